@@ -1,0 +1,206 @@
+"""Task manifolds in local coordinates: Euclidean R^n and the sphere S^2.
+
+A manifold turns coordinates ``x`` (in a chart) and their velocity ``xd``
+into a *state* object that the task maps leaving the node read. The sphere's
+state also carries the embedding into R^3 and its derivatives, computed once
+per evaluation and shared by every map and task on that node.
+
+The paper's DS (Eq. 1-2) needs the metric G and the Christoffel term
+Gamma(x)(xd, xd) of the manifold; both are here in closed form.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+NORTH = 0
+"""Stereographic chart projecting from the north pole (singular there)."""
+SOUTH = 1
+"""Stereographic chart projecting from the south pole (singular there)."""
+CHART_NAMES = {NORTH: "north", SOUTH: "south"}
+
+
+class EuclideanState:
+    """Point and velocity on R^n (no chart)."""
+
+    __slots__ = ("x", "xd", "chart")
+
+    def __init__(self, x: np.ndarray, xd: np.ndarray):
+        self.x = x
+        self.xd = xd
+        self.chart = None
+
+
+class Euclidean:
+    """R^n with the identity metric (Christoffel symbols vanish)."""
+
+    def __init__(self, dim: int, name: str | None = None):
+        if int(dim) != dim or dim < 1:
+            raise ValueError(f"Euclidean: dim must be a positive integer, got {dim!r}")
+        self.dim = int(dim)
+        self.name = name or f"R^{self.dim}"
+
+    def state(self, x: np.ndarray, xd: np.ndarray, chart=None) -> EuclideanState:
+        return EuclideanState(x, xd)
+
+    def metric(self, x: np.ndarray) -> np.ndarray:
+        return np.eye(self.dim)
+
+    def christoffel(self, x: np.ndarray, xd: np.ndarray) -> np.ndarray:
+        return np.zeros(self.dim)
+
+    def same_as(self, other) -> bool:
+        return isinstance(other, Euclidean) and other.dim == self.dim
+
+    def __repr__(self) -> str:
+        return self.name
+
+
+class SphereState:
+    """Point on S^2 in one stereographic chart, with its embedding.
+
+    Attributes: ``x``, ``xd`` chart coordinates and velocity; ``chart``;
+    ``u`` unit vector from the centre (p = c + r u); ``E`` = du/dx (3x2);
+    ``ud`` = E xd; ``udd0`` = Edot xd (the second derivative of u when
+    xdd = 0); ``p`` the embedded point.
+    """
+
+    __slots__ = ("x", "xd", "chart", "u", "E", "ud", "udd0", "p")
+
+
+class Sphere:
+    """The sphere S^2 of centre ``center`` and radius ``radius`` in R^3.
+
+    Two stereographic charts of the unit direction u = (p - c) / r:
+    north ``x = (u1, u2) / (1 - u3)`` and south ``x = (u1, u2) / (1 + u3)``.
+    Their transition is the inversion ``x' = x / |x|^2`` (both ways).
+    ``choose_chart`` picks the chart whose singular pole is in the other
+    hemisphere, so the coordinates of the chosen chart satisfy |x| <= 1.
+
+    The round metric is conformal in both charts,
+    ``G = lambda^2 I`` with ``lambda = 2 r / (1 + |x|^2)``; with
+    ``sigma = log(lambda)`` the Christoffel term is
+    ``Gamma(v, v)^k = 2 v_k (v . grad sigma) - |v|^2 d_k sigma``.
+    """
+
+    dim = 2
+
+    def __init__(self, center, radius: float, name: str = "S^2"):
+        center = np.asarray(center, dtype=float)
+        if center.shape != (3,) or not np.all(np.isfinite(center)):
+            raise ValueError(f"Sphere: center must be 3 finite numbers, got {center!r}")
+        if not np.isfinite(radius) or radius <= 0:
+            raise ValueError(f"Sphere: radius must be positive, got {radius!r}")
+        self.center = center
+        self.radius = float(radius)
+        self.name = name
+
+    # -- charts ------------------------------------------------------------
+    @staticmethod
+    def choose_chart(u: np.ndarray) -> int:
+        """Chart valid at unit direction ``u``: away from its singular pole."""
+        return NORTH if u[2] <= 0.0 else SOUTH
+
+    @staticmethod
+    def coordinates(u: np.ndarray, chart: int) -> np.ndarray:
+        """Chart coordinates of the unit direction ``u``."""
+        sign = 1.0 if chart == NORTH else -1.0
+        return u[:2] / (1.0 - sign * u[2])
+
+    @staticmethod
+    def direction(x: np.ndarray, chart: int) -> np.ndarray:
+        """Unit direction u of chart coordinates ``x`` (inverse projection)."""
+        sign = 1.0 if chart == NORTH else -1.0
+        s = x @ x
+        q = 1.0 / (1.0 + s)
+        return np.array([2.0 * x[0] * q, 2.0 * x[1] * q, sign * (1.0 - 2.0 * q)])
+
+    @staticmethod
+    def transition(x: np.ndarray, xd: np.ndarray | None = None):
+        """Coordinates (and velocity) in the other chart: x' = x / |x|^2.
+
+        Returns ``(x', T)`` with ``T = dx'/dx``, or ``(x', xd')`` when a
+        velocity is given.
+        """
+        s = x @ x
+        xn = x / s
+        T = np.eye(2) / s - 2.0 * np.outer(x, x) / (s * s)
+        if xd is None:
+            return xn, T
+        return xn, T @ xd
+
+    def point(self, x: np.ndarray, chart: int) -> np.ndarray:
+        """Embedded point p = c + r u(x) in R^3."""
+        return self.center + self.radius * self.direction(x, chart)
+
+    def chart_point(self, p: np.ndarray, chart: int | None = None):
+        """Chart and coordinates of an embedded point (radially projected)."""
+        w = np.asarray(p, dtype=float) - self.center
+        u = w / np.linalg.norm(w)
+        chart = self.choose_chart(u) if chart is None else chart
+        return self.coordinates(u, chart), chart
+
+    # -- state with embedding derivatives -----------------------------------
+    def state(self, x: np.ndarray, xd: np.ndarray, chart: int) -> SphereState:
+        sign = 1.0 if chart == NORTH else -1.0
+        s = x @ x
+        q = 1.0 / (1.0 + s)
+        sd = 2.0 * (x @ xd)
+        sdd = 2.0 * (xd @ xd)  # with xdd = 0
+        qd = -sd * q * q
+        qdd = -sdd * q * q + 2.0 * sd * sd * q * q * q
+        st = SphereState()
+        st.x, st.xd, st.chart = x, xd, chart
+        st.u = np.array([2.0 * x[0] * q, 2.0 * x[1] * q, sign * (1.0 - 2.0 * q)])
+        # du/dx: d(2 x q) = 2 q I - 4 q^2 x x^T ; d(u3) = sign * 4 q^2 x^T
+        E = np.empty((3, 2))
+        E[:2, :] = -4.0 * q * q * np.outer(x, x)
+        E[0, 0] += 2.0 * q
+        E[1, 1] += 2.0 * q
+        E[2, :] = sign * 4.0 * q * q * x
+        st.E = E
+        st.ud = E @ xd
+        udd = np.empty(3)
+        udd[:2] = 4.0 * xd * qd + 2.0 * x * qdd
+        udd[2] = -2.0 * sign * qdd
+        st.udd0 = udd
+        st.p = self.center + self.radius * st.u
+        return st
+
+    # -- Riemannian structure -----------------------------------------------
+    def metric(self, x: np.ndarray) -> np.ndarray:
+        lam = 2.0 * self.radius / (1.0 + x @ x)
+        return (lam * lam) * np.eye(2)
+
+    def metric_scale(self, x: np.ndarray) -> float:
+        """lambda^2, the conformal factor of G = lambda^2 I."""
+        lam = 2.0 * self.radius / (1.0 + x @ x)
+        return lam * lam
+
+    @staticmethod
+    def christoffel(x: np.ndarray, xd: np.ndarray) -> np.ndarray:
+        """Gamma(x)(xd, xd) of the round metric (independent of the radius)."""
+        dsigma = -2.0 * x / (1.0 + x @ x)
+        return 2.0 * xd * (xd @ dsigma) - (xd @ xd) * dsigma
+
+    def same_as(self, other) -> bool:
+        return (
+            isinstance(other, Sphere)
+            and np.allclose(other.center, self.center, rtol=0, atol=1e-12)
+            and abs(other.radius - self.radius) <= 1e-12
+        )
+
+    def on_sphere(self, p, tol: float = 1e-6) -> bool:
+        return abs(np.linalg.norm(np.asarray(p, float) - self.center) - self.radius) <= tol * max(
+            1.0, self.radius
+        )
+
+    def geodesic_distance(self, p1, p2) -> float:
+        """Great-circle distance between two points (radially projected)."""
+        a = np.asarray(p1, float) - self.center
+        b = np.asarray(p2, float) - self.center
+        return self.radius * float(np.arctan2(np.linalg.norm(np.cross(a, b)), a @ b))
+
+    def __repr__(self) -> str:
+        c = ", ".join(f"{v:g}" for v in self.center)
+        return f"{self.name}(c=({c}), r={self.radius:g})"

@@ -1,0 +1,227 @@
+"""Task maps: the edges of the PBDS tree.
+
+A task map f: M -> N is any object with ``domain`` and ``codomain``
+manifolds and ``evaluate(state, chart=None)`` returning
+``(y, J, Jdot_v, chart)``: the value in local coordinates of N, the Jacobian
+J = dy/dx (dim N x dim M), the velocity product Jdot * xd and the chart of N
+the value is expressed in (``None`` for Euclidean codomains). ``chart``
+requests a chart of N; ``None`` lets the map pick one valid at the value.
+
+Everything here is closed form. The robot's forward kinematics (computed by
+Drake) implements the same protocol in :mod:`drake_pbds.kinematics`;
+:class:`FunctionMap` wraps any callable that returns ``(y, J, Jdot_v)``.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Protocol
+
+import numpy as np
+
+from drake_pbds.manifolds import NORTH, Euclidean, Sphere
+
+_TINY = 1e-9  # |sin(theta)| below which a distance's gradient is undefined
+
+
+class TaskMap(Protocol):
+    domain: object
+    codomain: object
+
+    def evaluate(self, state, chart=None) -> tuple: ...
+
+
+class Identity:
+    """M -> M, in the same chart (e.g. the S^2 damping task, Table 1 row D)."""
+
+    def __init__(self, manifold):
+        self.domain = self.codomain = manifold
+        self._I = np.eye(manifold.dim)
+        self._zero = np.zeros(manifold.dim)
+
+    def evaluate(self, state, chart=None):
+        if chart is not None and chart != state.chart:
+            raise ValueError("Identity map: cannot change chart")
+        return state.x, self._I, self._zero, state.chart
+
+
+class FunctionMap:
+    """Hook for a map computed elsewhere: ``fn(state) -> (y, J, Jdot_v)``."""
+
+    def __init__(self, domain, codomain, fn: Callable, name: str = "function"):
+        if not isinstance(codomain, Euclidean):
+            raise ValueError(f"FunctionMap {name!r}: codomain must be Euclidean, got {codomain}")
+        self.domain, self.codomain, self.name = domain, codomain, name
+        self._fn = fn
+
+    def evaluate(self, state, chart=None):
+        y, J, jdv = self._fn(state)
+        return y, J, jdv, None
+
+
+class JointLimitDistances:
+    """R^n -> R^2n: y = [q - q_min, q_max - q], distances to both joint limits."""
+
+    def __init__(self, lower, upper):
+        lower = np.asarray(lower, float)
+        upper = np.asarray(upper, float)
+        if lower.shape != upper.shape or lower.ndim != 1:
+            raise ValueError(
+                f"JointLimitDistances: lower {lower.shape} and upper {upper.shape} must be equal 1-D"
+            )
+        if not np.all(upper > lower):
+            raise ValueError(f"JointLimitDistances: upper {upper} must exceed lower {lower}")
+        n = lower.size
+        self.lower, self.upper = lower, upper
+        self.domain = Euclidean(n)
+        self.codomain = Euclidean(2 * n)
+        self._J = np.vstack([np.eye(n), -np.eye(n)])
+        self._zero = np.zeros(2 * n)
+
+    def evaluate(self, state, chart=None):
+        q = state.x
+        return np.concatenate([q - self.lower, self.upper - q]), self._J, self._zero, None
+
+
+class SphereRetraction:
+    """R^3 -> S^2: radial retraction p -> c + r (p - c) / |p - c| (paper Sec. 4).
+
+    In the chart with sign s (north +1, south -1), with u = (p - c)/|p - c|
+    and a = 1 - s u3: x = (u1, u2) / a, so dx/du = [I/a | s u12 / a^2] and
+    du/dp = (I - u u^T) / |p - c|.
+    """
+
+    def __init__(self, sphere: Sphere):
+        self.sphere = sphere
+        self.domain = Euclidean(3)
+        self.codomain = sphere
+
+    def evaluate(self, state, chart=None):
+        w = state.x - self.sphere.center
+        pd = state.xd
+        n = max(np.sqrt(w @ w), _TINY)
+        u = w / n
+        up = u @ pd
+        ud = (pd - u * up) / n
+        udd = (-2.0 * ud * up - u * (ud @ pd)) / n
+        if chart is None:
+            chart = Sphere.choose_chart(u)
+        s = 1.0 if chart == NORTH else -1.0
+        a = 1.0 - s * u[2]
+        ad = -s * ud[2]
+        add = -s * udd[2]
+        x = u[:2] / a
+        Jc = np.empty((2, 3))
+        Jc[:, :2] = np.eye(2) / a
+        Jc[:, 2] = s * u[:2] / (a * a)
+        J = (Jc - np.outer(Jc @ u, u)) / n
+        jdv = udd[:2] / a - 2.0 * ud[:2] * ad / a**2 - u[:2] * add / a**2 + 2.0 * u[:2] * ad**2 / a**3
+        return x, J, jdv, chart
+
+
+class SphereSurfaceDistance:
+    """R^3 -> R: signed distance |p - c| - r to the sphere's surface."""
+
+    def __init__(self, sphere: Sphere):
+        self.sphere = sphere
+        self.domain = Euclidean(3)
+        self.codomain = Euclidean(1)
+
+    def evaluate(self, state, chart=None):
+        w = state.x - self.sphere.center
+        pd = state.xd
+        n = max(np.sqrt(w @ w), _TINY)
+        u = w / n
+        up = u @ pd
+        return (
+            np.array([n - self.sphere.radius]),
+            u.reshape(1, 3),
+            np.array([(pd @ pd - up * up) / n]),
+            None,
+        )
+
+
+def _cosines(state, points: np.ndarray):
+    """c = g.u, its rate and its second derivative (xdd = 0) for unit g's."""
+    return points @ state.u, points @ state.ud, points @ state.udd0, points @ state.E
+
+
+class GeodesicDistances:
+    """S^2 -> R^k: y_i = r * angle(u, g_i) - offset_i (Table 1, rows P and O).
+
+    With c = g.u and theta = arccos(c): dtheta/dt = -cdot / sin(theta) and
+    theta_dd = -cdd / sin(theta) - c cdot^2 / sin(theta)^3. Rows where
+    sin(theta) < 1e-9 (at g_i or its antipode, where the distance is not
+    differentiable) get J = 0 and Jdot_v = 0.
+    """
+
+    def __init__(self, sphere: Sphere, points, offsets=None):
+        self.sphere = sphere
+        self.points = _unit_directions(sphere, points, "GeodesicDistances")
+        k = len(self.points)
+        self.offsets = np.zeros(k) if offsets is None else np.asarray(offsets, float).reshape(k)
+        self.domain = sphere
+        self.codomain = Euclidean(k)
+
+    def evaluate(self, state, chart=None):
+        r = self.sphere.radius
+        c, cd, cdd, gE = _cosines(state, self.points)
+        sn = np.linalg.norm(np.cross(self.points, state.u), axis=1)
+        theta = np.arctan2(sn, c)
+        ok = sn > _TINY
+        inv = np.where(ok, 1.0 / np.where(ok, sn, 1.0), 0.0)
+        J = (-r * inv)[:, None] * gE
+        jdv = r * (-cdd * inv - c * cd * cd * inv**3)
+        return r * theta - self.offsets, J, jdv, None
+
+
+class HalfSquaredGeodesicDistance:
+    """S^2 -> R: y = d(p, goal)^2 / 2, the attractor's coordinate.
+
+    The geodesic distance d itself is not differentiable at the goal, and its
+    Jdot * v grows like |v|^2 / d there; y = d^2 / 2 is smooth at the goal
+    (its Hessian is the metric) and a linear potential k y on it is the
+    paper's potential k d^2 / 2 on S^2. With r the radius:
+    dy/du = -r^2 (theta / sin theta) g and
+    y_dd = r^2 (-(theta / sin theta) cdd + kappa(theta) cdot^2),
+    kappa = (1 - theta cot theta) / sin^2 theta (-> 1/3 at the goal).
+    At the goal's antipode (the potential's maximum) J = 0 and Jdot_v = 0.
+    """
+
+    def __init__(self, sphere: Sphere, goal):
+        self.sphere = sphere
+        self.goal = _unit_directions(sphere, goal, "HalfSquaredGeodesicDistance")
+        self.domain = sphere
+        self.codomain = Euclidean(1)
+
+    def evaluate(self, state, chart=None):
+        r2 = self.sphere.radius ** 2
+        c, cd, cdd, gE = _cosines(state, self.goal)
+        sn = float(np.linalg.norm(np.cross(self.goal[0], state.u)))
+        theta = float(np.arctan2(sn, c[0]))
+        y = np.array([0.5 * r2 * theta * theta])
+        if sn < _TINY and theta > 1.0:  # antipode
+            return y, np.zeros((1, 2)), np.zeros(1), None
+        ratio = 1.0 if theta < 1e-8 else theta / sn
+        if theta < 1e-3:
+            kappa = 1.0 / 3.0 + 2.0 * theta * theta / 15.0
+        else:
+            kappa = (1.0 - theta * c[0] / sn) / (sn * sn)
+        J = (-r2 * ratio) * gE
+        jdv = r2 * (-ratio * cdd + kappa * cd * cd)
+        return y, J, jdv, None
+
+
+def _unit_directions(sphere: Sphere, points, who: str) -> np.ndarray:
+    """Unit directions from the centre of points that must lie on the sphere."""
+    pts = np.atleast_2d(np.asarray(points, dtype=float))
+    if pts.ndim != 2 or pts.shape[1] != 3 or not np.all(np.isfinite(pts)):
+        raise ValueError(f"{who}: points must be finite 3-vectors, got {points!r}")
+    w = pts - sphere.center
+    n = np.linalg.norm(w, axis=1)
+    bad = np.abs(n - sphere.radius) > 1e-6 * max(1.0, sphere.radius)
+    if np.any(bad):
+        raise ValueError(
+            f"{who}: point {pts[np.argmax(bad)].tolist()} is not on {sphere} "
+            f"(distance to centre {n[np.argmax(bad)]:.6g})"
+        )
+    return w / n[:, None]

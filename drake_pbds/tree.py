@@ -1,0 +1,215 @@
+"""The PBDS tree: task manifolds on the nodes, task maps on the edges, leaf
+tasks anywhere (paper Sec. 3, Fig. 2b).
+
+One pass evaluates the whole tree. Every node accumulates, in its own
+coordinates, the normal equations of the weighted least-squares pullback
+
+    A = sum_i J_i^T W_i J_i,   B = sum_i J_i^T W_i b_i           (Eq. 5)
+
+over its leaf tasks, then passes them to its parent through its edge map
+f (Jacobian J_f, velocity product Jdot_f xd) by the chain rule:
+
+    A_parent += J_f^T A J_f,   B_parent += J_f^T (B - A Jdot_f xd_parent).
+
+This is exactly the flat sum of Eq. 5 over the composed root-to-leaf maps
+(the composed b_i is the child's b_i minus J_leaf Jdot_f xd), so a tree of any
+depth gives the same root acceleration xdd = A^+ B as its flattened form.
+A node's own flowing DS is its subtree solved as if it were the root.
+
+Rank deficiency: ``A^+`` is the pseudo-inverse through the eigen-decomposition
+of the symmetric PSD A, with eigenvalues below 1e-10 * max dropped: the
+minimum-norm least-squares acceleration, i.e. directions no task constrains
+get zero coordinate acceleration (for the conformal metrics used here this is
+also minimum-norm in the node's metric). Add a joint damping/posture task at
+the root to make A full rank.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from drake_pbds.manifolds import Sphere
+from drake_pbds.tasks import ObstacleAvoidance, PointAttractor
+
+_RCOND = 1e-10
+
+
+def solve_psd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Minimum-norm least-squares solution of A x = B for symmetric PSD A."""
+    w, V = np.linalg.eigh(A)
+    top = w[-1]
+    if not top > 0.0:
+        return np.zeros_like(B)
+    inv = np.where(w > _RCOND * top, 1.0 / np.where(w > 0.0, w, 1.0), 0.0)
+    return V @ (inv * (V.T @ B))
+
+
+class Node:
+    """A task manifold in the tree; ``chart`` forces one chart (None: auto)."""
+
+    def __init__(self, name: str, manifold, task_map=None, parent=None, chart=None):
+        self.name, self.manifold, self.map, self.parent = name, manifold, task_map, parent
+        self.chart = chart
+        self.children: list[Node] = []
+        self.tasks: list = []
+
+    def __repr__(self) -> str:
+        return f"Node({self.name!r}, {self.manifold})"
+
+
+@dataclass
+class NodeResult:
+    """What the QP and the loggers need of one node after an evaluation.
+
+    ``x, xd`` local coordinates (``chart`` for spheres); ``xdd`` the node's own
+    flowing DS; ``J, Jdot_qd`` the node's Jacobian and velocity product with
+    respect to the root; ``A, B`` its accumulated normal equations.
+    """
+
+    x: np.ndarray
+    xd: np.ndarray
+    chart: int | None
+    xdd: np.ndarray
+    J: np.ndarray
+    Jdot_qd: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+
+
+@dataclass
+class TreeResult:
+    qdd: np.ndarray
+    nodes: dict
+
+
+class PbdsTree:
+    """A PBDS tree rooted at ``root_manifold`` (the configuration space)."""
+
+    def __init__(self, root_manifold, root_name: str = "Q"):
+        self.root = Node(root_name, root_manifold)
+        self._nodes = {root_name: self.root}
+
+    # -- construction -------------------------------------------------------
+    def node(self, name: str) -> Node:
+        try:
+            return self._nodes[name]
+        except KeyError:
+            raise ValueError(f"PBDS tree: no node named {name!r} (have {sorted(self._nodes)})")
+
+    @property
+    def nodes(self) -> dict:
+        return dict(self._nodes)
+
+    def add_node(self, name: str, parent: str, task_map, chart=None) -> Node:
+        """Add the child ``name`` of ``parent`` reached through ``task_map``."""
+        if name in self._nodes:
+            raise ValueError(f"PBDS tree: node name {name!r} is already used")
+        p = self.node(parent)
+        if not task_map.domain.same_as(p.manifold):
+            raise ValueError(
+                f"PBDS tree: map to {name!r} has domain {task_map.domain} but its parent "
+                f"{parent!r} is {p.manifold}"
+            )
+        if chart is not None and not isinstance(task_map.codomain, Sphere):
+            raise ValueError(f"PBDS tree: chart={chart!r} given for non-sphere node {name!r}")
+        n = Node(name, task_map.codomain, task_map, p, chart)
+        p.children.append(n)
+        self._nodes[name] = n
+        return n
+
+    def add_task(self, node: str, task) -> None:
+        """Attach a leaf task to ``node``; its map must start at that node."""
+        n = self.node(node)
+        if not task.map.domain.same_as(n.manifold):
+            raise ValueError(
+                f"PBDS tree: task {task.name!r} has domain {task.map.domain} but node "
+                f"{node!r} is {n.manifold}"
+            )
+        _check_goals_clear(n.tasks + [task], node)
+        n.tasks.append(task)
+
+    # -- evaluation ---------------------------------------------------------
+    def evaluate(self, x, xd, chart=None, track=()) -> TreeResult:
+        """Root acceleration (Eq. 5 on the tree) and the tracked nodes' results."""
+        x = np.asarray(x, float)
+        xd = np.asarray(xd, float)
+        state = _node_state(self.root, x, xd, chart)
+        n = self.root.manifold.dim
+        out: dict = {}
+        A, B = self._accumulate(self.root, state, np.eye(n), np.zeros(n), set(track), out)
+        qdd = solve_psd(A, B)
+        if self.root.name in out:
+            out[self.root.name].xdd = qdd
+        return TreeResult(qdd, out)
+
+    def node_acceleration(self, name: str, x, xd, chart=None):
+        """The node's own flowing DS at (x, xd): its subtree solved as root."""
+        node = self.node(name)
+        state = _node_state(node, np.asarray(x, float), np.asarray(xd, float), chart)
+        m = node.manifold.dim
+        A, B = self._accumulate(node, state, np.eye(m), np.zeros(m), set(), {})
+        return solve_psd(A, B), state.chart
+
+    def energy(self, name: str, x, xd, chart=None) -> float:
+        """Sum of the weighted task energies of the subtree at ``name``."""
+        node = self.node(name)
+        return _energy(node, _node_state(node, np.asarray(x, float), np.asarray(xd, float), chart))
+
+    def _accumulate(self, node, state, J_root, jdv_root, track, out):
+        m = node.manifold.dim
+        A = np.zeros((m, m))
+        B = np.zeros(m)
+        for task in node.tasks:
+            J, W, b = task.terms(state)
+            JW = J.T * W if W.ndim == 1 else J.T @ W
+            A += JW @ J
+            B += JW @ b
+        for child in node.children:
+            y, J, jdv, chart = child.map.evaluate(state, child.chart)
+            cstate = child.manifold.state(y, J @ state.xd, chart)
+            Ac, Bc = self._accumulate(child, cstate, J @ J_root, J @ jdv_root + jdv, track, out)
+            JtA = J.T @ Ac
+            A += JtA @ J
+            B += J.T @ Bc - JtA @ jdv
+        if node.name in track:
+            xdd = solve_psd(A, B) if node is not self.root else None
+            out[node.name] = NodeResult(state.x, state.xd, state.chart, xdd, J_root, jdv_root, A, B)
+        return A, B
+
+
+def _node_state(node: Node, x, xd, chart):
+    if isinstance(node.manifold, Sphere):
+        chart = node.chart if chart is None else chart
+        if chart is None:
+            raise ValueError(f"PBDS tree: node {node.name!r} is a sphere: give its chart")
+    return node.manifold.state(x, xd, chart)
+
+
+def _energy(node: Node, state) -> float:
+    e = 0.0
+    for task in node.tasks:
+        if not hasattr(task, "energy"):
+            raise ValueError(f"PBDS tree: task {task.name!r} has no energy (its W is not w H)")
+        e += task.energy(state)
+    for child in node.children:
+        y, J, _, chart = child.map.evaluate(state, child.chart)
+        e += _energy(child, child.manifold.state(y, J @ state.xd, chart))
+    return e
+
+
+def _check_goals_clear(tasks: list, node: str) -> None:
+    """An obstacle may not cover an attractor's goal on the same node."""
+    goals = [t for t in tasks if isinstance(t, PointAttractor)]
+    for obs in (t for t in tasks if isinstance(t, ObstacleAvoidance)):
+        for g in goals:
+            for c, rho in zip(obs.centers, obs.radii):
+                d = obs.sphere.geodesic_distance(g.goal, c)
+                if d <= rho:
+                    raise ValueError(
+                        f"PBDS tree: obstacle at {np.round(c, 6).tolist()} with radius {rho:g} "
+                        f"covers goal {np.round(g.goal, 6).tolist()} of {g.name!r} on node "
+                        f"{node!r} (geodesic distance {d:.6g})"
+                    )
+
