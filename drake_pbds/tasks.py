@@ -173,7 +173,15 @@ class ObstacleAvoidance:
 
 class JointLimitBarrier:
     """Barrier at both ends of every joint: the obstacle DS on y = distances
-    to the limits (:class:`JointLimitDistances`), active while approaching."""
+    to the limits (:class:`JointLimitDistances`), active while approaching.
+
+    Unlike an obstacle on S^2 (whose weight is part of the S^2 DS the robot
+    tracks), a joint's weight must vanish far from its limits, or it would
+    brake every moving joint (ydd ~ 0 there). The weight is the barrier
+    metric's excess over the Euclidean one, W_ii = w (H_ii - 1) =
+    w expm1(a / (b y^b)), with the exponent capped at 20 so that A stays
+    well conditioned.
+    """
 
     def __init__(self, lower, upper, a: float, b: float, weight: float = 1.0,
                  name: str = "joint_limits"):
@@ -185,5 +193,6 @@ class JointLimitBarrier:
     def terms(self, state):
         y, J, jdv, _ = self.map.evaluate(state)
         yd = J @ state.xd
-        w = np.where(yd < 0.0, self.weight, 0.0)
+        excess = np.expm1(np.minimum(self.a / (self.b * np.maximum(y, 1e-6) ** self.b), 20.0))
+        w = np.where(yd < 0.0, self.weight * excess, 0.0)
         return J, w, barrier_acceleration(y, yd, self.a, self.b) - jdv

@@ -1,0 +1,300 @@
+"""Scenario configuration: dataclasses loaded from YAML with Drake's
+``yaml_load_typed``.
+
+Before Drake reads a file, :func:`load_scenario` checks the raw YAML against
+the dataclasses so that a bad file gets one message naming the file, the key
+path and what is wrong (:class:`ConfigError`); after loading,
+:func:`validate` checks the values (positive radii, gains, periods, points on
+the sphere, obstacles clear of the goal and the start).
+
+No ``from __future__ import annotations`` here: Drake's YAML loader reads
+the dataclass field types at run time.
+
+Units: metres, seconds, radians, newton-metres; every default below is the
+paper's scenario (``../shared/NOTES.md``) except where noted.
+"""
+
+
+import dataclasses as dc
+import math
+import types
+import typing
+from pathlib import Path
+
+import numpy as np
+from pydrake.common.yaml import yaml_load_data, yaml_load_typed
+
+REQUIRED = {"required": True}
+
+
+class ConfigError(ValueError):
+    """A scenario file or value is wrong; the message says where and why."""
+
+
+@dc.dataclass
+class RobotConfig:
+    model_url: str = "package://drake_models/iiwa_description/sdf/iiwa14_no_collision.sdf"
+    base_frame: str = "iiwa_link_0"
+    tool_frame: str = "iiwa_link_7"
+    tool_offset: list[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.1])
+    """Tool point in the tool frame, m (the end effector the tasks move)."""
+    controller_mass_scale: float = 1.0
+    """Model error: the controller plant's link masses are scaled by this."""
+    payload_kg: float = 0.0
+    """Model error: an unmodelled point mass on the simulated flange, kg."""
+
+
+@dc.dataclass
+class SpherePoint:
+    """A point on the sphere: ``direction`` from the centre (any length), or
+    an explicit ``point`` in the world frame (must lie on the sphere)."""
+
+    direction: list[float] | None = None
+    point: list[float] | None = None
+
+
+@dc.dataclass
+class SphereConfig:
+    center: list[float] = dc.field(default_factory=lambda: [0.7, 0.0, 0.5])
+    radius: float = 0.3
+
+
+@dc.dataclass
+class ObstacleConfig:
+    center: SpherePoint = dc.field(default_factory=SpherePoint, metadata=REQUIRED)
+    radius: float = dc.field(default=0.05, metadata=REQUIRED)
+    """Geodesic radius on the sphere, m."""
+
+
+@dc.dataclass
+class GainConfig:
+    stiffness: float = 0.0
+    damping: float = 0.0
+    weight: float = 1.0
+
+
+@dc.dataclass
+class BarrierConfig:
+    a: float = 1.0
+    b: float = 3.0
+    weight: float = 1.0
+
+
+@dc.dataclass
+class TasksConfig:
+    attractor: GainConfig = dc.field(default_factory=lambda: GainConfig(10.0, 0.0, 1.0))
+    """Potential k d^2 / 2 to the goal on S^2; stiffness 1/s^2."""
+    sphere_damping: GainConfig = dc.field(default_factory=lambda: GainConfig(0.0, 5.0, 1.0))
+    """Damping D = d I on S^2 (only ``damping`` and ``weight`` are used)."""
+    obstacle: BarrierConfig = dc.field(default_factory=BarrierConfig)
+    """Obstacle metric exp(a / (b y^b)), y in m."""
+    surface: GainConfig = dc.field(default_factory=lambda: GainConfig(400.0, 40.0, 1.0))
+    """Holds the tool point on the sphere (distance to the surface)."""
+    tool_axis: GainConfig = dc.field(default_factory=lambda: GainConfig(100.0, 20.0, 0.1))
+    """Keeps the tool z-axis pointing at the centre; weight 0 disables it."""
+    joint_limits: BarrierConfig = dc.field(default_factory=lambda: BarrierConfig(0.01, 2.0, 1.0))
+    """Barrier metric at both ends of every joint, y in rad."""
+    joint_damping: GainConfig = dc.field(default_factory=lambda: GainConfig(1.0, 5.0, 0.01))
+    """Posture spring to the initial joints and joint damping (regularizer)."""
+
+
+@dc.dataclass
+class QpConfig:
+    q_weight: float = 1.0
+    r_weight: float = 1e-8
+    slack_weight: float = 1000.0
+    """Weight of the task slack xi: high, so the tool point tracks the ee DS
+    and qdd_d shapes the redundancy (the paper uses 1)."""
+    tracked_node: str = "ee"
+    """Tree node whose DS the task constraint (Eq. 8) tracks."""
+    acceleration_limit: list[float] = dc.field(default_factory=lambda: [10.0] * 7)
+    """rad/s^2 per joint (the iiwa's model has none)."""
+    braking_fraction: float = 0.5
+    """Viable position bounds assume braking at this fraction of the limit."""
+    torque_scale: float = 1.0
+    """Fraction of the model's effort limits the QP may use."""
+    velocity_scale: float = 1.0
+    """Fraction of the model's velocity limits the QP may use."""
+    osqp: dict[str, float] = dc.field(default_factory=dict)
+    """Extra OSQP 1.x options (eps_abs, eps_rel, max_iter, polishing, ...)."""
+
+
+@dc.dataclass
+class InitialConfig:
+    q: list[float] = dc.field(default_factory=list)
+    """Initial joints, rad; empty: inverse kinematics of the start pose."""
+    ik_seed: list[float] = dc.field(
+        default_factory=lambda: [0.0, 0.0, 0.0, -math.pi / 4, 0.0, math.pi / 4, 0.0])
+
+
+@dc.dataclass
+class ScenarioConfig:
+    robot: RobotConfig = dc.field(default_factory=RobotConfig)
+    time_step: float = 1e-3
+    """Discrete plant period, s."""
+    control_period: float = 1e-3
+    """Period of both controllers, s."""
+    duration: float = 10.0
+    sphere: SphereConfig = dc.field(default_factory=SphereConfig)
+    start: SpherePoint = dc.field(default_factory=SpherePoint, metadata=REQUIRED)
+    goal: SpherePoint = dc.field(default_factory=SpherePoint, metadata=REQUIRED)
+    obstacles: list[ObstacleConfig] = dc.field(default_factory=list)
+    initial: InitialConfig = dc.field(default_factory=InitialConfig)
+    tasks: TasksConfig = dc.field(default_factory=TasksConfig)
+    qp: QpConfig = dc.field(default_factory=QpConfig)
+
+
+# -- loading -----------------------------------------------------------------
+def load_scenario(path) -> ScenarioConfig:
+    """Read and validate a scenario YAML file; raises ConfigError."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such file")
+    try:
+        path.read_text()
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{path}: cannot read: {err}") from None
+    try:
+        raw = yaml_load_data(path.read_text())
+    except Exception as err:  # the YAML parser's own message
+        raise ConfigError(f"{path}: not valid YAML: {err}") from None
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: the top level must be a mapping of keys")
+    _check(raw, ScenarioConfig, str(path), "")
+    config = yaml_load_typed(schema=ScenarioConfig, filename=str(path))
+    validate(config, str(path))
+    return config
+
+
+def _check(raw, schema, file: str, where: str) -> None:
+    """Raise ConfigError where ``raw`` does not fit ``schema``."""
+    here = where or "(top level)"
+    if dc.is_dataclass(schema):
+        if not isinstance(raw, dict):
+            raise ConfigError(f"{file}: {here}: expected a mapping, got {raw!r}")
+        fields = {f.name: f for f in dc.fields(schema)}
+        hints = typing.get_type_hints(schema)
+        for key in raw:
+            if key not in fields:
+                raise ConfigError(f"{file}: {_join(where, key)}: unknown key "
+                                  f"(expected one of {', '.join(fields)})")
+        for name, f in fields.items():
+            if name in raw:
+                _check(raw[name], hints[name], file, _join(where, name))
+            elif f.metadata.get("required"):
+                raise ConfigError(f"{file}: {_join(where, name)}: missing required value")
+        return
+    origin = typing.get_origin(schema)
+    args = typing.get_args(schema)
+    if origin in (typing.Union, types.UnionType):
+        if raw is None and type(None) in args:
+            return
+        (inner,) = [a for a in args if a is not type(None)]
+        _check(raw, inner, file, where)
+    elif origin is list:
+        if not isinstance(raw, list):
+            raise ConfigError(f"{file}: {here}: expected a list, got {raw!r}")
+        for i, item in enumerate(raw):
+            _check(item, args[0], file, f"{where}[{i}]")
+    elif origin is dict:
+        if not isinstance(raw, dict):
+            raise ConfigError(f"{file}: {here}: expected a mapping, got {raw!r}")
+        for key, item in raw.items():
+            _check(item, args[1], file, _join(where, key))
+    elif schema is float:
+        if isinstance(raw, bool) or not isinstance(raw, (int, float)):
+            raise ConfigError(f"{file}: {here}: expected a number, got {raw!r}")
+    elif schema is str:
+        if not isinstance(raw, str):
+            raise ConfigError(f"{file}: {here}: expected a string, got {raw!r}")
+
+
+def _join(where: str, key) -> str:
+    return f"{where}.{key}" if where else str(key)
+
+
+# -- values ------------------------------------------------------------------
+def sphere_point(p: SpherePoint, center: np.ndarray, radius: float, file: str, where: str):
+    """World point of a SpherePoint, checked to lie on the sphere."""
+    if (p.direction is None) == (p.point is None):
+        raise ConfigError(f"{file}: {where}: give exactly one of 'direction' or 'point'")
+    if p.direction is not None:
+        d = np.asarray(p.direction, float)
+        if d.shape != (3,) or not np.linalg.norm(d) > 0:
+            raise ConfigError(f"{file}: {where}.direction: must be a non-zero 3-vector, "
+                              f"got {p.direction}")
+        return center + radius * d / np.linalg.norm(d)
+    x = np.asarray(p.point, float)
+    if x.shape != (3,):
+        raise ConfigError(f"{file}: {where}.point: must be 3 numbers, got {p.point}")
+    off = abs(np.linalg.norm(x - center) - radius)
+    if off > 1e-6:
+        raise ConfigError(f"{file}: {where}.point: {p.point} is {off:.4g} m off the sphere "
+                          f"(centre {center.tolist()}, radius {radius:g})")
+    return x
+
+
+def validate(c: ScenarioConfig, file: str = "<config>") -> None:
+    """Check the values of a loaded scenario; raises ConfigError."""
+    def positive(where, value):
+        if not (np.isfinite(value) and value > 0):
+            raise ConfigError(f"{file}: {where}: must be positive, got {value!r}")
+
+    def non_negative(where, value):
+        if not (np.isfinite(value) and value >= 0):
+            raise ConfigError(f"{file}: {where}: must be non-negative, got {value!r}")
+
+    def vector(where, value, n):
+        if len(value) != n:
+            raise ConfigError(f"{file}: {where}: must have {n} numbers, got {len(value)}")
+
+    positive("time_step", c.time_step)
+    positive("control_period", c.control_period)
+    positive("duration", c.duration)
+    if c.control_period < c.time_step * (1 - 1e-9):
+        raise ConfigError(f"{file}: control_period: {c.control_period} must not be shorter "
+                          f"than time_step {c.time_step}")
+    vector("sphere.center", c.sphere.center, 3)
+    positive("sphere.radius", c.sphere.radius)
+    vector("robot.tool_offset", c.robot.tool_offset, 3)
+    positive("robot.controller_mass_scale", c.robot.controller_mass_scale)
+    non_negative("robot.payload_kg", c.robot.payload_kg)
+    center, r = np.asarray(c.sphere.center, float), c.sphere.radius
+    start = sphere_point(c.start, center, r, file, "start")
+    goal = sphere_point(c.goal, center, r, file, "goal")
+    for i, ob in enumerate(c.obstacles):
+        where = f"obstacles[{i}]"
+        positive(f"{where}.radius", ob.radius)
+        oc = sphere_point(ob.center, center, r, file, f"{where}.center")
+        for name, p in (("goal", goal), ("start", start)):
+            d = _geodesic(center, r, p, oc)
+            if d <= ob.radius:
+                raise ConfigError(f"{file}: {where}: covers the {name} (geodesic distance "
+                                  f"{d:.4g} m <= radius {ob.radius:g} m)")
+    t = c.tasks
+    positive("tasks.attractor.stiffness", t.attractor.stiffness)
+    for name in ("attractor", "sphere_damping", "surface", "tool_axis", "joint_damping"):
+        g = getattr(t, name)
+        non_negative(f"tasks.{name}.stiffness", g.stiffness)
+        non_negative(f"tasks.{name}.damping", g.damping)
+        (non_negative if name == "tool_axis" else positive)(f"tasks.{name}.weight", g.weight)
+    positive("tasks.sphere_damping.damping", t.sphere_damping.damping)
+    for name in ("obstacle", "joint_limits"):
+        b = getattr(t, name)
+        for key in ("a", "b", "weight"):
+            positive(f"tasks.{name}.{key}", getattr(b, key))
+    q = c.qp
+    positive("qp.q_weight", q.q_weight)
+    non_negative("qp.r_weight", q.r_weight)
+    positive("qp.slack_weight", q.slack_weight)
+    for i, a in enumerate(q.acceleration_limit):
+        positive(f"qp.acceleration_limit[{i}]", a)
+    for key in ("braking_fraction", "torque_scale", "velocity_scale"):
+        positive(f"qp.{key}", getattr(q, key))
+    if q.braking_fraction > 1:
+        raise ConfigError(f"{file}: qp.braking_fraction: must be at most 1, got {q.braking_fraction}")
+
+
+def _geodesic(center, r, a, b) -> float:
+    u, w = a - center, b - center
+    return r * float(np.arctan2(np.linalg.norm(np.cross(u, w)), u @ w))

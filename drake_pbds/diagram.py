@@ -1,0 +1,185 @@
+"""Turn one ScenarioConfig into a Drake Diagram and simulate it.
+
+The diagram (paper Fig. 1): the simulated iiwa14 ``MultibodyPlant`` (discrete,
+with SceneGraph) -> ``PbdsController`` -> ``QpInverseDynamicsController`` ->
+plant actuation, the controllers sharing a ``RobotModel`` built on a second
+plant (the MODEL block: no payload, masses optionally scaled), plus vector
+loggers at the control period and, optionally, Meshcat.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.math import RigidTransform
+from pydrake.multibody.inverse_kinematics import InverseKinematics
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
+from pydrake.multibody.tree import SpatialInertia
+from pydrake.solvers import Solve
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput
+
+from drake_pbds.config import ConfigError, ScenarioConfig
+from drake_pbds.kinematics import RobotModel, add_robot
+from drake_pbds.qp import InverseDynamicsQp, QpLimits
+from drake_pbds.scenario import EE, Geometry, build_tree, geometry
+from drake_pbds.systems import PbdsController, QpInverseDynamicsController
+
+LOGGED = {
+    # log name: (system attribute, output port)
+    "state": ("plant", None),
+    "tau": ("qp", "actuation"),
+    "qdd_qp": ("qp", "qp_acceleration"),
+    "diagnostics": ("qp", "diagnostics"),
+    "qdd_desired": ("pbds", "desired_acceleration"),
+    "task_state": ("pbds", "task_state"),
+    "task_acceleration": ("pbds", "task_acceleration"),
+}
+
+
+@dataclass
+class Simulation:
+    """A built scenario: the diagram, its parts and its initial joints."""
+
+    config: ScenarioConfig
+    diagram: object
+    plant: MultibodyPlant
+    robot: object  # model instance
+    model: RobotModel
+    pbds: PbdsController
+    qp: QpInverseDynamicsController
+    geometry: Geometry
+    q0: np.ndarray
+    limits: QpLimits
+    nominal_limits: QpLimits
+    loggers: dict = field(default_factory=dict)
+    meshcat: object = None
+
+    def simulator(self) -> Simulator:
+        sim = Simulator(self.diagram)
+        ctx = self.plant.GetMyMutableContextFromRoot(sim.get_mutable_context())
+        self.plant.SetPositions(ctx, self.robot, self.q0)
+        self.plant.SetVelocities(ctx, self.robot, np.zeros_like(self.q0))
+        sim.Initialize()
+        return sim
+
+    def logs(self, simulator) -> dict:
+        """Logged signals: ``t`` and one (N, size) array per entry of LOGGED."""
+        root = simulator.get_context()
+        out = {}
+        for name, logger in self.loggers.items():
+            log = logger.FindLog(root)
+            out.setdefault("t", log.sample_times().copy())
+            out[name] = log.data().T.copy()
+        return out
+
+
+def make_plant(config: ScenarioConfig, plant: MultibodyPlant, payload: bool):
+    robot = add_robot(plant, config.robot.model_url, config.robot.base_frame)
+    if payload and config.robot.payload_kg > 0:
+        body = plant.AddRigidBody("payload", robot,
+                                  SpatialInertia.PointMass(config.robot.payload_kg, np.zeros(3)))
+        plant.WeldFrames(plant.GetFrameByName(config.robot.tool_frame, robot), body.body_frame(),
+                         RigidTransform(np.asarray(config.robot.tool_offset, float)))
+    plant.Finalize()
+    return robot
+
+
+def plant_limits(plant: MultibodyPlant, config: ScenarioConfig, scaled: bool) -> QpLimits:
+    q = config.qp
+    tau = plant.GetEffortUpperLimits() * (q.torque_scale if scaled else 1.0)
+    vel = plant.GetVelocityUpperLimits() * (q.velocity_scale if scaled else 1.0)
+    acc = np.asarray(q.acceleration_limit, float)
+    if acc.size != plant.num_velocities():
+        raise ConfigError(f"qp.acceleration_limit: needs {plant.num_velocities()} numbers, "
+                          f"got {acc.size}")
+    return QpLimits(tau, acc, vel, plant.GetPositionLowerLimits(),
+                    plant.GetPositionUpperLimits(), q.braking_fraction * acc)
+
+
+def initial_joints(plant: MultibodyPlant, config: ScenarioConfig, geo: Geometry) -> np.ndarray:
+    """Joints from the config, or IK: tool point at the start, z-axis at the centre."""
+    n = plant.num_positions()
+    if config.initial.q:
+        q0 = np.asarray(config.initial.q, float)
+        if q0.size != n:
+            raise ConfigError(f"initial.q: needs {n} numbers, got {q0.size}")
+        return q0
+    seed = np.asarray(config.initial.ik_seed, float)
+    if seed.size != n:
+        raise ConfigError(f"initial.ik_seed: needs {n} numbers, got {seed.size}")
+    frame = plant.GetFrameByName(config.robot.tool_frame)
+    ik = InverseKinematics(plant)
+    tol = 1e-6
+    ik.AddPositionConstraint(frame, np.asarray(config.robot.tool_offset, float),
+                             plant.world_frame(), geo.start - tol, geo.start + tol)
+    inward = geo.sphere.center - geo.start
+    ik.AddAngleBetweenVectorsConstraint(plant.world_frame(), inward / np.linalg.norm(inward),
+                                        frame, np.array([0.0, 0.0, 1.0]), 0.0, 1e-4)
+    prog = ik.get_mutable_prog()
+    prog.AddQuadraticErrorCost(np.eye(n), seed, ik.q())
+    prog.SetInitialGuess(ik.q(), seed)
+    result = Solve(prog)
+    if not result.is_success():
+        raise ConfigError(f"start: inverse kinematics cannot reach the start pose "
+                          f"{np.round(geo.start, 4).tolist()} with the tool axis at the centre "
+                          f"(seed initial.ik_seed = {seed.tolist()})")
+    return result.GetSolution(ik.q())
+
+
+def build(config: ScenarioConfig, meshcat=None, file: str = "<config>") -> Simulation:
+    """Build the closed-loop diagram of one scenario."""
+    geo = geometry(config, file)
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=config.time_step)
+    robot = make_plant(config, plant, payload=True)
+
+    controller_plant = MultibodyPlant(0.0)
+    make_plant(config, controller_plant, payload=False)
+    model = RobotModel(controller_plant, config.robot.tool_frame, config.robot.tool_offset,
+                       config.robot.controller_mass_scale)
+    q0 = initial_joints(controller_plant, config, geo)
+    limits = plant_limits(controller_plant, config, scaled=True)
+    tree = build_tree(config, model, geo, limits.q_min, limits.q_max, posture=q0)
+    pbds = builder.AddSystem(PbdsController(model, tree, config.qp.tracked_node))
+    pbds.set_name("pbds")
+    qp = InverseDynamicsQp(model.nq, pbds.m, limits, config.control_period,
+                           config.qp.q_weight, config.qp.r_weight, config.qp.slack_weight,
+                           config.qp.osqp)
+    qpc = builder.AddSystem(QpInverseDynamicsController(model, qp, config.control_period))
+    qpc.set_name("qp")
+
+    state = plant.get_state_output_port(robot)
+    builder.Connect(state, pbds.GetInputPort("estimated_state"))
+    builder.Connect(state, qpc.GetInputPort("estimated_state"))
+    for name in ("desired_acceleration", "task_acceleration", "task_jacobian", "task_bias"):
+        builder.Connect(pbds.GetOutputPort(name), qpc.GetInputPort(name))
+    builder.Connect(qpc.GetOutputPort("actuation"), plant.get_actuation_input_port(robot))
+
+    systems = {"plant": plant, "qp": qpc, "pbds": pbds}
+    loggers = {}
+    for name, (owner, port) in LOGGED.items():
+        out = state if port is None else systems[owner].GetOutputPort(port)
+        loggers[name] = LogVectorOutput(out, builder, config.control_period)
+    if meshcat is not None:
+        from drake_pbds.visualization import add_meshcat
+        add_meshcat(builder, scene_graph, meshcat, geo)
+    diagram = builder.Build()
+    return Simulation(config, diagram, plant, robot, model, pbds, qpc, geo, q0, limits,
+                      plant_limits(controller_plant, config, scaled=False), loggers, meshcat)
+
+
+def simulate(sim: Simulation, duration: float | None = None, on_progress=None):
+    """Run the closed loop; returns (simulator, logs). ``on_progress(t)`` is
+    called about every 0.1 s of simulated time."""
+    duration = sim.config.duration if duration is None else duration
+    simulator = sim.simulator()
+    t, chunk = 0.0, 0.1
+    while t < duration - 1e-12:
+        t = min(t + chunk, duration)
+        simulator.AdvanceTo(t)
+        if on_progress is not None:
+            on_progress(t)
+    return simulator, sim.logs(simulator)

@@ -1,0 +1,180 @@
+"""The robot model and its forward kinematics as PBDS task maps.
+
+The iiwa14 is loaded from ``package://drake_models``; when the environment
+variable ``DRAKE_PBDS_MODELS_DIR`` is set, that folder is used as the
+``drake_models`` package instead of Drake's download.
+
+:class:`RobotModel` is the controller's model (its own plant and context):
+Drake is queried once per step for the tool point's pose, spatial Jacobian
+and bias acceleration (world frame) and for M and h; the task maps
+:class:`ToolPosition` and :class:`ToolAxisAlignment` read from it and follow
+the task-map protocol of :mod:`drake_pbds.task_maps`.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable, ModelInstanceIndex
+
+from drake_pbds.manifolds import Euclidean, Sphere
+
+MODELS_ENV = "DRAKE_PBDS_MODELS_DIR"
+
+
+class ModelError(RuntimeError):
+    """The robot model cannot be found or loaded."""
+
+
+def make_parser(plant: MultibodyPlant) -> Parser:
+    """A Parser whose ``drake_models`` package honours DRAKE_PBDS_MODELS_DIR."""
+    parser = Parser(plant)
+    local = os.environ.get(MODELS_ENV)
+    if local:
+        path = Path(local).expanduser()
+        if not (path / "package.xml").is_file():
+            raise ModelError(
+                f"{MODELS_ENV}={local!r} is not a drake_models package folder (no package.xml)"
+            )
+        pm = parser.package_map()
+        if pm.Contains("drake_models"):
+            pm.Remove("drake_models")
+        pm.Add("drake_models", str(path.resolve()))
+    return parser
+
+
+def add_robot(plant: MultibodyPlant, url: str, base_frame: str) -> ModelInstanceIndex:
+    """Add the robot model at ``url`` and weld ``base_frame`` to the world."""
+    parser = make_parser(plant)
+    try:
+        (model,) = parser.AddModels(url=url)
+    except RuntimeError as err:
+        raise ModelError(
+            f"cannot load robot model {url!r}: {err}. Without internet, set {MODELS_ENV} "
+            "to a local copy of the drake_models package."
+        ) from None
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(base_frame, model))
+    return model
+
+
+class RobotModel:
+    """The controller's model of the robot (the paper's MODEL and FK blocks).
+
+    Owns one context of a controller plant, separate from the simulated
+    plant. ``set_state(q, v)`` marks it at a state (a no-op for an unchanged
+    state, so the PBDS and QP controllers share one Drake query per step);
+    ``tool()`` then gives, in the world frame, ``p`` the tool point, ``R`` the
+    tool frame's rotation, ``Jw, Jv`` the angular and translational Jacobians
+    (w.r.t. v) and ``aw, av`` the bias accelerations Jdot*v; ``dynamics()``
+    gives ``M`` and ``h`` of M qdd + h = tau.
+    """
+
+    def __init__(self, plant: MultibodyPlant, tool_frame: str, tool_offset, mass_scale=1.0):
+        self.plant = plant
+        self.context = plant.CreateDefaultContext()
+        if mass_scale != 1.0:
+            for i in range(plant.num_bodies()):
+                body = plant.get_body(BodyIndex(i))
+                if body.default_mass() > 0 and np.isfinite(body.default_mass()):
+                    body.SetMass(self.context, body.default_mass() * mass_scale)
+        self.frame = plant.GetFrameByName(tool_frame)
+        self.offset = np.asarray(tool_offset, float).reshape(3)
+        self.nq = plant.num_positions()
+        self._world = plant.world_frame()
+        self._q = self._v = None
+        self._tool_ok = self._dyn_ok = False
+
+    def set_state(self, q: np.ndarray, v: np.ndarray) -> None:
+        if q is self._q and v is self._v:
+            return
+        if self._q is not None and np.array_equal(q, self._q) and np.array_equal(v, self._v):
+            self._q, self._v = q, v
+            return
+        self.plant.SetPositions(self.context, q)
+        self.plant.SetVelocities(self.context, v)
+        self._q, self._v = q, v
+        self._tool_ok = self._dyn_ok = False
+
+    def tool(self) -> "RobotModel":
+        if not self._tool_ok:
+            plant, ctx, W = self.plant, self.context, self._world
+            X = self.frame.CalcPoseInWorld(ctx)
+            self.R = X.rotation().matrix()
+            self.p = X.translation() + self.R @ self.offset
+            J = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, self.frame,
+                                                  self.offset, W, W)
+            self.Jw, self.Jv = J[:3], J[3:]
+            bias = plant.CalcBiasSpatialAcceleration(ctx, JacobianWrtVariable.kV, self.frame,
+                                                     self.offset, W, W)
+            self.aw = bias.rotational()
+            self.av = bias.translational()
+            self._tool_ok = True
+        return self
+
+    def dynamics(self):
+        """(M, h) at the current state: h = C(q, v) v - tau_gravity(q)."""
+        if not self._dyn_ok:
+            plant, ctx = self.plant, self.context
+            self.M = plant.CalcMassMatrix(ctx)
+            self.tau_g = plant.CalcGravityGeneralizedForces(ctx)
+            self.h = plant.CalcBiasTerm(ctx) - self.tau_g
+            self._dyn_ok = True
+        return self.M, self.h
+
+    def gravity_torque(self) -> np.ndarray:
+        """Torque holding the robot still against gravity at the current q."""
+        self.dynamics()
+        return -self.tau_g
+
+
+class ToolPosition:
+    """Q -> R^3: the tool point in the world frame (the paper's FK to SE(3),
+    position part), J and Jdot*v from Drake."""
+
+    def __init__(self, model: RobotModel):
+        self.model = model
+        self.domain = Euclidean(model.nq)
+        self.codomain = Euclidean(3)
+
+    def evaluate(self, state, chart=None):
+        self.model.set_state(state.x, state.xd)
+        k = self.model.tool()
+        return k.p, k.Jv, k.av, None
+
+
+class ToolAxisAlignment:
+    """Q -> R^3: e = z_tool + (p - c) / |p - c|, zero when the tool z-axis
+    points at the sphere's centre c.
+
+    With w = p - c, n = |w|, u = w / n: zdot = omega x z, so
+    J = -[z]x Jw + (I - u u^T) Jv / n, and with Jdot*v terms
+    zdd = aw x z + omega x (omega x z),
+    udd = (I - u u^T) av / n - (2 ud (u . pd) + u (ud . pd)) / n.
+    """
+
+    def __init__(self, model: RobotModel, sphere: Sphere):
+        self.model, self.sphere = model, sphere
+        self.domain = Euclidean(model.nq)
+        self.codomain = Euclidean(3)
+
+    def evaluate(self, state, chart=None):
+        self.model.set_state(state.x, state.xd)
+        k = self.model.tool()
+        v = state.xd
+        z = k.R[:, 2]
+        w = k.p - self.sphere.center
+        n = np.sqrt(w @ w)
+        u = w / n
+        P = (np.eye(3) - np.outer(u, u)) / n
+        Jz = np.cross(k.Jw.T, z).T  # columns: omega_i x z
+        J = Jz + P @ k.Jv
+        omega = k.Jw @ v
+        pd = k.Jv @ v
+        ud = P @ pd
+        zdd = np.cross(k.aw, z) + np.cross(omega, np.cross(omega, z))
+        udd = P @ k.av - (2.0 * ud * (u @ pd) + u * (ud @ pd)) / n
+        return z + u, J, zdd + udd, None

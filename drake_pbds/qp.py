@@ -1,0 +1,191 @@
+"""The inverse-dynamics QP of the paper (Eq. 6-8), built once, updated per step.
+
+Unknown z = [qdd, tau, xi] (joint accelerations, torques, task slack):
+
+    min  1/2 qdd^T Q qdd - qdd_d^T Q qdd + 1/2 tau^T R tau + 1/2 w_xi |xi|^2
+    s.t. M qdd - tau = -h                     (dynamics, Eq. 4; S = I)
+         J qdd + xi = xdd_d - Jdot qd         (task tracking, Eq. 8)
+         qdd_lo <= qdd <= qdd_hi,  |tau| <= tau_max
+
+The acceleration box merges, joint by joint, the acceleration limits, the
+velocity limits one step ahead ((+-v_max - v) / dt) and viable position
+bounds: after this step the joint must still be able to stop before its
+limit braking at ``a_brake``. With the simulator's semi-implicit Euler
+(v' = v + dt qdd, q' = q + dt v'), v'^2 <= 2 a_brake (q_max - q') gives
+
+    v' <= -a_brake dt + sqrt(a_brake^2 dt^2 + 2 a_brake (q_max - q)),
+
+which also implies q' <= q_max (and symmetrically at q_min). When the state
+is outside the viable set (after a push), acceleration limits win: the box is
+clamped into [-a_max, a_max], i.e. the joint brakes as hard as allowed.
+
+The program is built once; each step only updates the cost's linear term,
+the equality coefficients and the acceleration bounds, and OSQP is
+warm-started from the previous solution. If OSQP fails, or returns
+non-finite numbers, the fallback torque is the inverse dynamics of a brake
+qdd = clip(-v / dt, acceleration box), clipped to the torque limits.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.solvers import (
+    MathematicalProgram,
+    MathematicalProgramResult,
+    OsqpSolver,
+    SolverOptions,
+)
+
+DEFAULT_OSQP_OPTIONS = {
+    "eps_abs": 1e-6,
+    "eps_rel": 1e-6,
+    "max_iter": 4000,
+    "polishing": 0,  # OSQP prints a line per solve when polishing is on
+    "verbose": 0,
+}
+
+
+@dataclass
+class QpLimits:
+    """Per-joint limits: torques, accelerations, velocities and positions."""
+
+    tau_max: np.ndarray
+    qdd_max: np.ndarray
+    v_max: np.ndarray
+    q_min: np.ndarray
+    q_max: np.ndarray
+    a_brake: np.ndarray
+
+    def __post_init__(self):
+        n = np.asarray(self.tau_max).size
+        for key in ("tau_max", "qdd_max", "v_max", "q_min", "q_max", "a_brake"):
+            val = np.asarray(getattr(self, key), float).reshape(-1)
+            if val.size != n or not np.all(np.isfinite(val)):
+                raise ValueError(f"QpLimits: {key} must be {n} finite numbers, got {val}")
+            setattr(self, key, val)
+        for key in ("tau_max", "qdd_max", "v_max", "a_brake"):
+            if np.any(getattr(self, key) <= 0):
+                raise ValueError(f"QpLimits: {key} must be positive, got {getattr(self, key)}")
+        if np.any(self.q_max <= self.q_min):
+            raise ValueError(f"QpLimits: q_max {self.q_max} must exceed q_min {self.q_min}")
+
+
+# Indices of limit kinds in QpSolution.active (per joint booleans).
+LIMIT_KINDS = ("torque", "acceleration", "velocity", "position")
+
+
+@dataclass
+class QpSolution:
+    qdd: np.ndarray
+    tau: np.ndarray
+    xi: np.ndarray
+    success: bool
+    fallback: bool
+    iterations: int
+    active: np.ndarray = field(default_factory=lambda: np.zeros((4, 0), bool))
+
+    @property
+    def slack_norm(self) -> float:
+        return float(np.linalg.norm(self.xi))
+
+
+class InverseDynamicsQp:
+    """Eq. 6-8 as a Drake MathematicalProgram solved by OSQP."""
+
+    def __init__(self, n: int, task_dim: int, limits: QpLimits, dt: float,
+                 q_weight=1.0, r_weight=0.0, slack_weight=1.0, osqp_options=None):
+        if not dt > 0:
+            raise ValueError(f"InverseDynamicsQp: dt must be positive, got {dt!r}")
+        if not slack_weight > 0:
+            raise ValueError(f"InverseDynamicsQp: slack_weight must be positive, got {slack_weight!r}")
+        Q = np.broadcast_to(np.asarray(q_weight, float), (n,)).copy()
+        R = np.broadcast_to(np.asarray(r_weight, float), (n,)).copy()
+        if np.any(Q <= 0) or np.any(R < 0):
+            raise ValueError(f"InverseDynamicsQp: q_weight must be > 0 and r_weight >= 0, "
+                             f"got {q_weight!r}, {r_weight!r}")
+        self.n, self.m, self.dt, self.limits = n, task_dim, float(dt), limits
+        self._Q = Q
+        nz = 2 * n + task_dim
+        self.prog = prog = MathematicalProgram()
+        self.qdd = prog.NewContinuousVariables(n, "qdd")
+        self.tau = prog.NewContinuousVariables(n, "tau")
+        self.xi = prog.NewContinuousVariables(task_dim, "xi")
+        z = np.concatenate([self.qdd, self.tau, self.xi])
+        self._H = np.diag(np.concatenate([Q, R, np.full(task_dim, float(slack_weight))]))
+        self._g = np.zeros(nz)
+        self._cost = prog.AddQuadraticCost(self._H, self._g, z, is_convex=True).evaluator()
+        self._Aeq = np.zeros((n + task_dim, nz))
+        self._Aeq[:n, n:2 * n] = -np.eye(n)
+        self._Aeq[n:, 2 * n:] = np.eye(task_dim)
+        self._beq = np.zeros(n + task_dim)
+        self._eq = prog.AddLinearEqualityConstraint(self._Aeq, self._beq, z).evaluator()
+        self._qdd_box = prog.AddBoundingBoxConstraint(-limits.qdd_max, limits.qdd_max,
+                                                      self.qdd).evaluator()
+        prog.AddBoundingBoxConstraint(-limits.tau_max, limits.tau_max, self.tau)
+        self._solver = OsqpSolver()
+        self._options = SolverOptions()
+        for key, value in {**DEFAULT_OSQP_OPTIONS, **(osqp_options or {})}.items():
+            self._options.SetOption(OsqpSolver.id(), key, value)
+        self._result = MathematicalProgramResult()
+        self._guess = np.zeros(nz)
+        self.failures = 0
+
+    def acceleration_bounds(self, q: np.ndarray, v: np.ndarray):
+        """The merged acceleration box and which kind of limit sets each side."""
+        L, dt = self.limits, self.dt
+        a = L.a_brake
+        gap_hi = np.maximum(L.q_max - q, 0.0)
+        gap_lo = np.maximum(q - L.q_min, 0.0)
+        s_hi = -a * dt + np.sqrt((a * dt) ** 2 + 2.0 * a * gap_hi)
+        s_lo = -a * dt + np.sqrt((a * dt) ** 2 + 2.0 * a * gap_lo)
+        bounds_hi = np.vstack([L.qdd_max, (L.v_max - v) / dt, (s_hi - v) / dt])
+        bounds_lo = np.vstack([-L.qdd_max, (-L.v_max - v) / dt, (-s_lo - v) / dt])
+        hi = np.clip(bounds_hi.min(axis=0), -L.qdd_max, L.qdd_max)
+        lo = np.clip(bounds_lo.max(axis=0), -L.qdd_max, hi)
+        return lo, hi, bounds_lo, bounds_hi
+
+    def solve(self, M, h, J, Jdot_qd, qdd_d, xdd_d, q, v) -> QpSolution:
+        n = self.n
+        lo, hi, blo, bhi = self.acceleration_bounds(q, v)
+        self._g[:n] = -self._Q * qdd_d
+        self._cost.UpdateCoefficients(self._H, self._g, 0.0, True)
+        self._Aeq[:n, :n] = M
+        self._Aeq[n:, :n] = J
+        self._beq[:n] = -h
+        self._beq[n:] = xdd_d - Jdot_qd
+        self._eq.UpdateCoefficients(self._Aeq, self._beq)
+        self._qdd_box.set_bounds(lo, hi)
+        res = self._result
+        self._solver.Solve(self.prog, self._guess, self._options, res)
+        z = res.get_x_val()
+        iterations = int(res.get_solver_details().iter)
+        if res.is_success() and np.all(np.isfinite(z)):
+            self._guess = z
+            qdd, tau, xi = z[:n], z[n:2 * n], z[2 * n:]
+            tau = np.clip(tau, -self.limits.tau_max, self.limits.tau_max)
+            return QpSolution(qdd, tau, xi, True, False, iterations,
+                              self._active(qdd, tau, lo, hi, blo, bhi))
+        self.failures += 1
+        return self.fallback(M, h, v, lo, hi, iterations)
+
+    def fallback(self, M, h, v, lo, hi, iterations=0) -> QpSolution:
+        """Brake within the acceleration box, torques clipped to their limits."""
+        n = self.n
+        tau_max = self.limits.tau_max
+        qdd = np.clip(-v / self.dt, lo, hi)
+        tau = np.clip(M @ qdd + h, -tau_max, tau_max)
+        qdd = np.linalg.solve(M, tau - h)
+        return QpSolution(qdd, tau, np.zeros(self.m), False, True, iterations,
+                          np.zeros((4, n), bool))
+
+    def _active(self, qdd, tau, lo, hi, blo, bhi) -> np.ndarray:
+        tol = 1e-6
+        act = np.zeros((4, self.n), bool)
+        act[0] = np.abs(tau) >= self.limits.tau_max * (1.0 - tol)
+        at_hi = qdd >= hi - tol * (1.0 + np.abs(hi))
+        at_lo = qdd <= lo + tol * (1.0 + np.abs(lo))
+        for k in range(3):  # which limit sets the bound the solution sits on
+            act[1 + k] = (at_hi & np.isclose(bhi[k], hi)) | (at_lo & np.isclose(blo[k], lo))
+        return act

@@ -1,0 +1,178 @@
+"""The two Drake LeafSystems of the control loop (paper Fig. 1).
+
+``PbdsController`` (the PBDS block) evaluates the tree once per input state
+(a cache entry shared by all its output ports) and outputs the desired joint
+acceleration and what the QP needs of the tracked node.
+
+``QpInverseDynamicsController`` (the QP block) solves Eq. 6-8 in a periodic
+discrete update at the control period and holds its torque until the next
+one (zero-order hold: a torque computed from the state at t_k acts from the
+next plant step, one control period of delay, as on a real 1 kHz loop).
+Because the PBDS outputs are direct feedthrough of the state, the PBDS block
+runs exactly when the QP samples it: once per control period.
+
+Both read the same :class:`~drake_pbds.kinematics.RobotModel` (the MODEL
+block, a controller plant separate from the simulated one), so the state is
+set and the kinematics queried once per step.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
+
+from drake_pbds.kinematics import RobotModel
+from drake_pbds.manifolds import Sphere
+from drake_pbds.qp import LIMIT_KINDS, InverseDynamicsQp
+from drake_pbds.tree import PbdsTree
+
+DIAGNOSTICS = (
+    "success",            # 1 if OSQP solved this step
+    "fallback",           # 1 if the fallback torque was used
+    "failures",           # solver failures so far
+    "iterations",         # OSQP iterations this step
+    "slack_norm",         # |xi|, m/s^2
+    "step_time_us",       # wall time of this update: PBDS (via its ports) + QP
+    "torque_active",      # number of joints at each kind of limit
+    "acceleration_active",
+    "velocity_active",
+    "position_active",
+    "invalid_state",      # 1 if the estimated state was not finite
+    "invalid_states",     # invalid states so far
+)
+
+
+class PbdsController(LeafSystem):
+    """The PBDS block.
+
+    Input ``estimated_state`` [q, v]. Outputs ``desired_acceleration``
+    (qdd_d, Eq. 5 on the tree), ``task_acceleration`` (the tracked node's own
+    DS xdd_d), ``task_jacobian`` (its J w.r.t. v, row-major), ``task_bias``
+    (Jdot v) and ``task_state`` [x, xd] of the tracked node, for logging.
+    A non-finite state repeats the last valid outputs.
+    """
+
+    def __init__(self, model: RobotModel, tree: PbdsTree, tracked_node: str):
+        super().__init__()
+        self.model, self.tree, self.tracked = model, tree, tracked_node
+        n = model.nq
+        m = tree.node(tracked_node).manifold.dim
+        if isinstance(tree.node(tracked_node).manifold, Sphere):
+            raise ValueError(f"PbdsController: tracked node {tracked_node!r} must be Euclidean "
+                             "(its coordinates are the QP's task space)")
+        self.n, self.m = n, m
+        self.evaluations = 0
+        self._state_port = self.DeclareVectorInputPort("estimated_state", 2 * n)
+        self._last = None
+        self._cache = self.DeclareCacheEntry(
+            "pbds_tree_result",
+            ValueProducer(allocate=lambda: AbstractValue.Make(object()), calc=self._calc),
+            {self._state_port.ticket()},
+        )
+        self._track = (tracked_node,)
+
+        def port(name, size, getter):
+            def calc(context, output: BasicVector):
+                output.SetFromVector(getter(self._cache.Eval(context)))
+            self.DeclareVectorOutputPort(name, size, calc, {self._cache.ticket()})
+
+        port("desired_acceleration", n, lambda r: r[0])
+        port("task_acceleration", m, lambda r: r[1].xdd)
+        port("task_jacobian", m * n, lambda r: r[1].J.reshape(-1))
+        port("task_bias", m, lambda r: r[1].Jdot_qd)
+        port("task_state", 2 * m, lambda r: np.concatenate([r[1].x, r[1].xd]))
+
+    def _calc(self, context, value):
+        x = self._state_port.Eval(context)
+        if not np.all(np.isfinite(x)):
+            if self._last is None:
+                raise RuntimeError("PbdsController: the first estimated state is not finite")
+            value.set_value(self._last)
+            return
+        n = self.n
+        result = self.tree.evaluate(x[:n], x[n:], track=self._track)
+        self.evaluations += 1
+        self._last = (result.qdd, result.nodes[self.tracked])
+        value.set_value(self._last)
+
+
+class QpInverseDynamicsController(LeafSystem):
+    """The QP block (Eq. 6-8).
+
+    Inputs ``estimated_state``, ``desired_acceleration``,
+    ``task_acceleration``, ``task_jacobian``, ``task_bias``. Outputs
+    ``actuation`` (tau, held between updates), ``qp_acceleration`` (the
+    QP's qdd) and ``diagnostics`` (fields in :data:`DIAGNOSTICS`).
+
+    A non-finite state or PBDS input: the torque is the last valid gravity
+    compensation tau = -h(q, 0) (clipped to the limits), flagged as
+    ``invalid_state``; the QP resumes as soon as the inputs are finite.
+    """
+
+    def __init__(self, model: RobotModel, qp: InverseDynamicsQp, control_period: float):
+        super().__init__()
+        if not control_period > 0:
+            raise ValueError(f"QpInverseDynamicsController: control_period must be positive, "
+                             f"got {control_period!r}")
+        self.model, self.qp, self.period = model, qp, float(control_period)
+        n, m = qp.n, qp.m
+        self.n = n
+        self.updates = 0
+        self._in = {
+            name: self.DeclareVectorInputPort(name, size)
+            for name, size in (("estimated_state", 2 * n), ("desired_acceleration", n),
+                               ("task_acceleration", m), ("task_jacobian", m * n),
+                               ("task_bias", m))
+        }
+        self._tau = self.DeclareDiscreteState(n)
+        self._qdd = self.DeclareDiscreteState(n)
+        self._diag = self.DeclareDiscreteState(len(DIAGNOSTICS))
+        self.DeclareStateOutputPort("actuation", self._tau)
+        self.DeclareStateOutputPort("qp_acceleration", self._qdd)
+        self.DeclareStateOutputPort("diagnostics", self._diag)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+        self.DeclareInitializationDiscreteUpdateEvent(self._update)
+        self._safe_tau = np.zeros(n)
+        self._invalid = 0
+
+    def _update(self, context, discrete_state):
+        t0 = time.perf_counter()
+        n = self.n
+        x = self._in["estimated_state"].Eval(context)
+        qdd_d = self._in["desired_acceleration"].Eval(context)
+        xdd_d = self._in["task_acceleration"].Eval(context)
+        J = self._in["task_jacobian"].Eval(context).reshape(self.qp.m, n)
+        jdv = self._in["task_bias"].Eval(context)
+        diag = np.zeros(len(DIAGNOSTICS))
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(qdd_d))
+                and np.all(np.isfinite(xdd_d)) and np.all(np.isfinite(J))
+                and np.all(np.isfinite(jdv))):
+            self._invalid += 1
+            tau = self._safe_tau
+            qdd = np.zeros(n)
+            diag[DIAGNOSTICS.index("invalid_state")] = 1.0
+        else:
+            q, v = x[:n], x[n:]
+            self.model.set_state(q, v)
+            M, h = self.model.dynamics()
+            sol = self.qp.solve(M, h, J, jdv, qdd_d, xdd_d, q, v)
+            tau, qdd = sol.tau, sol.qdd
+            self._safe_tau = np.clip(self.model.gravity_torque(), -self.qp.limits.tau_max,
+                                     self.qp.limits.tau_max)
+            diag[0] = float(sol.success)
+            diag[1] = float(sol.fallback)
+            diag[3] = sol.iterations
+            diag[4] = sol.slack_norm
+            for k, kind in enumerate(LIMIT_KINDS):
+                diag[DIAGNOSTICS.index(f"{kind}_active")] = np.count_nonzero(sol.active[k])
+        diag[2] = self.qp.failures
+        diag[DIAGNOSTICS.index("invalid_states")] = self._invalid
+        self.updates += 1
+        dt_us = (time.perf_counter() - t0) * 1e6
+        diag[5] = dt_us
+        discrete_state.set_value(self._tau, tau)
+        discrete_state.set_value(self._qdd, qdd)
+        discrete_state.set_value(self._diag, diag)
