@@ -94,7 +94,7 @@ class TasksConfig:
     """Keeps the tool z-axis pointing at the centre; weight 0 disables it."""
     joint_limits: BarrierConfig = dc.field(default_factory=lambda: BarrierConfig(0.01, 2.0, 1.0))
     """Barrier metric at both ends of every joint, y in rad."""
-    joint_damping: GainConfig = dc.field(default_factory=lambda: GainConfig(1.0, 5.0, 0.01))
+    joint_damping: GainConfig = dc.field(default_factory=lambda: GainConfig(1.0, 5.0, 1.0))
     """Posture spring to the initial joints and joint damping (regularizer)."""
 
 
@@ -102,7 +102,7 @@ class TasksConfig:
 class QpConfig:
     q_weight: float = 1.0
     r_weight: float = 1e-8
-    slack_weight: float = 1000.0
+    slack_weight: float = 1e4
     """Weight of the task slack xi: high, so the tool point tracks the ee DS
     and qdd_d shapes the redundancy (the paper uses 1)."""
     tracked_node: str = "ee"

@@ -28,14 +28,13 @@ from drake_pbds.scenario import EE, Geometry, build_tree, geometry
 from drake_pbds.systems import PbdsController, QpInverseDynamicsController
 
 LOGGED = {
-    # log name: (system attribute, output port)
+    # log name: (system, output port); the PBDS outputs are logged through the
+    # QP's ``reference`` port so that a logger never evaluates the tree itself.
     "state": ("plant", None),
     "tau": ("qp", "actuation"),
     "qdd_qp": ("qp", "qp_acceleration"),
+    "reference": ("qp", "reference"),
     "diagnostics": ("qp", "diagnostics"),
-    "qdd_desired": ("pbds", "desired_acceleration"),
-    "task_state": ("pbds", "task_state"),
-    "task_acceleration": ("pbds", "task_acceleration"),
 }
 
 
@@ -66,13 +65,20 @@ class Simulation:
         return sim
 
     def logs(self, simulator) -> dict:
-        """Logged signals: ``t`` and one (N, size) array per entry of LOGGED."""
+        """Logged signals: ``t``, one (N, size) array per entry of LOGGED, the
+        references split into ``qdd_desired`` and ``task_acceleration``, and
+        the tool point ``ee_p``, ``ee_v`` (forward kinematics of the log)."""
         root = simulator.get_context()
         out = {}
         for name, logger in self.loggers.items():
             log = logger.FindLog(root)
             out.setdefault("t", log.sample_times().copy())
             out[name] = log.data().T.copy()
+        n = self.q0.size
+        out["qdd_desired"] = out["reference"][:, :n]
+        out["task_acceleration"] = out.pop("reference")[:, n:]
+        out["ee_p"], out["ee_v"] = self.model.tool_trajectory(out["state"][:, :n],
+                                                              out["state"][:, n:])
         return out
 
 
@@ -182,4 +188,6 @@ def simulate(sim: Simulation, duration: float | None = None, on_progress=None):
         simulator.AdvanceTo(t)
         if on_progress is not None:
             on_progress(t)
+    # the periodic loggers' sample at t = duration is due after the last step
+    sim.diagram.ForcedPublish(simulator.get_context())
     return simulator, sim.logs(simulator)

@@ -115,6 +115,17 @@ class RobotModel:
             self._tool_ok = True
         return self
 
+    def tool_trajectory(self, q: np.ndarray, v: np.ndarray):
+        """Tool point positions and velocities (N, 3) along joint samples."""
+        p = np.empty((len(q), 3))
+        pd = np.empty((len(q), 3))
+        for i in range(len(q)):
+            self.set_state(q[i], v[i])
+            self.tool()
+            p[i] = self.p
+            pd[i] = self.Jv @ v[i]
+        return p, pd
+
     def dynamics(self):
         """(M, h) at the current state: h = C(q, v) v - tau_gravity(q)."""
         if not self._dyn_ok:

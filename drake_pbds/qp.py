@@ -116,7 +116,8 @@ class InverseDynamicsQp:
         self._H = np.diag(np.concatenate([Q, R, np.full(task_dim, float(slack_weight))]))
         self._g = np.zeros(nz)
         self._cost = prog.AddQuadraticCost(self._H, self._g, z, is_convex=True).evaluator()
-        self._Aeq = np.zeros((n + task_dim, nz))
+        # Fortran order: Drake copies a C-ordered matrix on every update (~40 us).
+        self._Aeq = np.zeros((n + task_dim, nz), order="F")
         self._Aeq[:n, n:2 * n] = -np.eye(n)
         self._Aeq[n:, 2 * n:] = np.eye(task_dim)
         self._beq = np.zeros(n + task_dim)
@@ -133,18 +134,21 @@ class InverseDynamicsQp:
         self.failures = 0
 
     def acceleration_bounds(self, q: np.ndarray, v: np.ndarray):
-        """The merged acceleration box and which kind of limit sets each side."""
+        """The merged acceleration box and, per side, the bounds of the three
+        kinds (acceleration, velocity, position) it was merged from."""
         L, dt = self.limits, self.dt
         a = L.a_brake
-        gap_hi = np.maximum(L.q_max - q, 0.0)
-        gap_lo = np.maximum(q - L.q_min, 0.0)
-        s_hi = -a * dt + np.sqrt((a * dt) ** 2 + 2.0 * a * gap_hi)
-        s_lo = -a * dt + np.sqrt((a * dt) ** 2 + 2.0 * a * gap_lo)
-        bounds_hi = np.vstack([L.qdd_max, (L.v_max - v) / dt, (s_hi - v) / dt])
-        bounds_lo = np.vstack([-L.qdd_max, (-L.v_max - v) / dt, (-s_lo - v) / dt])
-        hi = np.clip(bounds_hi.min(axis=0), -L.qdd_max, L.qdd_max)
-        lo = np.clip(bounds_lo.max(axis=0), -L.qdd_max, hi)
-        return lo, hi, bounds_lo, bounds_hi
+        adt = a * dt
+        s_hi = np.sqrt(adt * adt + 2.0 * a * np.maximum(L.q_max - q, 0.0)) - adt
+        s_lo = np.sqrt(adt * adt + 2.0 * a * np.maximum(q - L.q_min, 0.0)) - adt
+        vel_hi = (L.v_max - v) / dt
+        vel_lo = (-L.v_max - v) / dt
+        pos_hi = (s_hi - v) / dt
+        pos_lo = (-s_lo - v) / dt
+        amax = L.qdd_max
+        hi = np.clip(np.minimum(np.minimum(amax, vel_hi), pos_hi), -amax, amax)
+        lo = np.clip(np.maximum(np.maximum(-amax, vel_lo), pos_lo), -amax, hi)
+        return lo, hi, (-amax, vel_lo, pos_lo), (amax, vel_hi, pos_hi)
 
     def solve(self, M, h, J, Jdot_qd, qdd_d, xdd_d, q, v) -> QpSolution:
         n = self.n
@@ -187,5 +191,5 @@ class InverseDynamicsQp:
         at_hi = qdd >= hi - tol * (1.0 + np.abs(hi))
         at_lo = qdd <= lo + tol * (1.0 + np.abs(lo))
         for k in range(3):  # which limit sets the bound the solution sits on
-            act[1 + k] = (at_hi & np.isclose(bhi[k], hi)) | (at_lo & np.isclose(blo[k], lo))
+            act[1 + k] = (at_hi & (bhi[k] <= hi)) | (at_lo & (blo[k] >= lo))
         return act

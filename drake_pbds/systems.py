@@ -6,10 +6,13 @@ acceleration and what the QP needs of the tracked node.
 
 ``QpInverseDynamicsController`` (the QP block) solves Eq. 6-8 in a periodic
 discrete update at the control period and holds its torque until the next
-one (zero-order hold: a torque computed from the state at t_k acts from the
-next plant step, one control period of delay, as on a real 1 kHz loop).
+one (zero-order hold). With Drake's discrete MultibodyPlant, the update
+stamped t_k reads the state the plant has just computed for the next step,
+so the torque of each plant step is computed from the state at its start
+(observed with drake 1.58; see ``test_each_controller_runs_once_per_control_period``).
 Because the PBDS outputs are direct feedthrough of the state, the PBDS block
-runs exactly when the QP samples it: once per control period.
+runs exactly when the QP samples it: once per control period. The QP keeps
+the PBDS references it used on its ``reference`` port, for logging.
 
 Both read the same :class:`~drake_pbds.kinematics.RobotModel` (the MODEL
 block, a controller plant separate from the simulated one), so the state is
@@ -92,10 +95,16 @@ class PbdsController(LeafSystem):
                 raise RuntimeError("PbdsController: the first estimated state is not finite")
             value.set_value(self._last)
             return
+        if self._last is not None and np.array_equal(x, self._last_x):
+            # Drake may invalidate the cache between a logger's publish and
+            # the QP's update at the same state; don't evaluate twice.
+            value.set_value(self._last)
+            return
         n = self.n
         result = self.tree.evaluate(x[:n], x[n:], track=self._track)
         self.evaluations += 1
         self._last = (result.qdd, result.nodes[self.tracked])
+        self._last_x = x.copy()
         value.set_value(self._last)
 
 
@@ -105,7 +114,8 @@ class QpInverseDynamicsController(LeafSystem):
     Inputs ``estimated_state``, ``desired_acceleration``,
     ``task_acceleration``, ``task_jacobian``, ``task_bias``. Outputs
     ``actuation`` (tau, held between updates), ``qp_acceleration`` (the
-    QP's qdd) and ``diagnostics`` (fields in :data:`DIAGNOSTICS`).
+    QP's qdd), ``reference`` ([qdd_d, xdd_d] it was given) and
+    ``diagnostics`` (fields in :data:`DIAGNOSTICS`).
 
     A non-finite state or PBDS input: the torque is the last valid gravity
     compensation tau = -h(q, 0) (clipped to the limits), flagged as
@@ -129,9 +139,11 @@ class QpInverseDynamicsController(LeafSystem):
         }
         self._tau = self.DeclareDiscreteState(n)
         self._qdd = self.DeclareDiscreteState(n)
+        self._ref = self.DeclareDiscreteState(n + m)
         self._diag = self.DeclareDiscreteState(len(DIAGNOSTICS))
         self.DeclareStateOutputPort("actuation", self._tau)
         self.DeclareStateOutputPort("qp_acceleration", self._qdd)
+        self.DeclareStateOutputPort("reference", self._ref)
         self.DeclareStateOutputPort("diagnostics", self._diag)
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
@@ -175,4 +187,5 @@ class QpInverseDynamicsController(LeafSystem):
         diag[5] = dt_us
         discrete_state.set_value(self._tau, tau)
         discrete_state.set_value(self._qdd, qdd)
+        discrete_state.set_value(self._ref, np.concatenate([qdd_d, xdd_d]))
         discrete_state.set_value(self._diag, diag)

@@ -1,0 +1,161 @@
+"""System-level tests of the two LeafSystems, the QP and the closed loop."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydrake.multibody.tree import MultibodyForces
+from pydrake.solvers import ClarabelSolver, MathematicalProgram
+
+from drake_pbds.config import load_scenario
+from drake_pbds.diagram import build, simulate
+from drake_pbds.metrics import compute_metrics
+from drake_pbds.qp import InverseDynamicsQp, QpLimits
+
+DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
+PAPER = DIAGRAMS / "iiwa_sphere_obstacles.yaml"
+
+
+@pytest.fixture(scope="module")
+def paper_sim():
+    return build(load_scenario(PAPER))
+
+
+def test_ports_have_names_and_sizes(paper_sim):
+    pbds, qp = paper_sim.pbds, paper_sim.qp
+    outs = {pbds.get_output_port(i).get_name(): pbds.get_output_port(i).size()
+            for i in range(pbds.num_output_ports())}
+    assert outs == {"desired_acceleration": 7, "task_acceleration": 3, "task_jacobian": 21,
+                    "task_bias": 3, "task_state": 6}
+    assert pbds.get_input_port(0).get_name() == "estimated_state"
+    assert pbds.get_input_port(0).size() == 14
+    ins = {qp.get_input_port(i).get_name(): qp.get_input_port(i).size()
+           for i in range(qp.num_input_ports())}
+    assert ins == {"estimated_state": 14, "desired_acceleration": 7, "task_acceleration": 3,
+                   "task_jacobian": 21, "task_bias": 3}
+    outs = {qp.get_output_port(i).get_name(): qp.get_output_port(i).size()
+            for i in range(qp.num_output_ports())}
+    assert outs["actuation"] == 7 and outs["qp_acceleration"] == 7 and "diagnostics" in outs
+
+
+@pytest.mark.parametrize("period", [1e-3, 2e-3])
+def test_each_controller_runs_once_per_control_period(period):
+    config = load_scenario(PAPER)
+    config.control_period = period
+    sim = build(config)
+    duration = 0.05
+    simulate(sim, duration)
+    periods = int(round(duration / period))
+    # one update per period, plus the initialization update at t = 0
+    assert sim.qp.updates == periods + 1
+    assert sim.pbds.evaluations == periods + 1
+
+
+def _dynamics_at(sim, q, v):
+    sim.model.set_state(q, v)
+    M, h = sim.model.dynamics()
+    return M.copy(), h.copy()
+
+
+def _drake_inverse_dynamics(sim, q, v, vdot):
+    plant = sim.model.plant
+    ctx = plant.CreateDefaultContext()
+    plant.SetPositions(ctx, q)
+    plant.SetVelocities(ctx, v)
+    forces = MultibodyForces(plant)
+    plant.CalcForceElementsContribution(ctx, forces)  # gravity
+    return plant.CalcInverseDynamics(ctx, vdot, forces)
+
+
+def test_qp_torque_equals_drake_inverse_dynamics(paper_sim):
+    rng = np.random.default_rng(0)
+    lim = paper_sim.limits
+    big = QpLimits(lim.tau_max * 1e3, lim.qdd_max * 1e3, lim.v_max * 1e3,
+                   lim.q_min - 10, lim.q_max + 10, lim.a_brake * 1e3)
+    qp = InverseDynamicsQp(7, 3, big, 1e-3, q_weight=1.0, r_weight=0.0, slack_weight=1.0)
+    for _ in range(5):
+        q = paper_sim.q0 + rng.uniform(-0.3, 0.3, 7)
+        v = rng.uniform(-0.5, 0.5, 7)
+        qdd_d = rng.uniform(-2, 2, 7)
+        M, h = _dynamics_at(paper_sim, q, v)
+        # no task constraint: J = 0 and a zero right-hand side
+        sol = qp.solve(M, h, np.zeros((3, 7)), np.zeros(3), qdd_d, np.zeros(3), q, v)
+        assert sol.success and not sol.active.any()
+        tau_id = _drake_inverse_dynamics(paper_sim, q, v, qdd_d)
+        assert np.linalg.norm(sol.tau - tau_id) <= 1e-6 * np.linalg.norm(tau_id)
+        assert np.allclose(sol.qdd, qdd_d, atol=1e-6)
+
+
+def test_active_torque_limit_is_respected_and_optimal(paper_sim):
+    lim = paper_sim.limits
+    q, v = paper_sim.q0, np.array([0.2, -0.1, 0.1, 0.3, -0.2, 0.1, 0.0])
+    M, h = _dynamics_at(paper_sim, q, v)
+    qdd_d = np.array([8.0, 8.0, -8.0, 8.0, 8.0, 8.0, 8.0])
+    tau_max = lim.tau_max.copy()
+    tau_max[1] = 0.5 * abs(M[1] @ qdd_d + h[1])  # make joint 2's limit bind
+    limits = QpLimits(tau_max, lim.qdd_max * 10, lim.v_max * 100, lim.q_min - 10,
+                      lim.q_max + 10, lim.a_brake * 10)
+    qp = InverseDynamicsQp(7, 3, limits, 1e-3, r_weight=0.0,
+                           osqp_options={"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 50000})
+    sol = qp.solve(M, h, np.zeros((3, 7)), np.zeros(3), qdd_d, np.zeros(3), q, v)
+    assert sol.success
+    assert np.all(np.abs(sol.tau) <= tau_max)
+    assert sol.active[0, 1]
+    # reference: the same problem (min |qdd - qdd_d|^2, |M qdd + h| <= tau_max) by Clarabel
+    prog = MathematicalProgram()
+    x = prog.NewContinuousVariables(7)
+    prog.AddQuadraticErrorCost(np.eye(7), qdd_d, x)
+    prog.AddLinearConstraint(M, -tau_max - h, tau_max - h, x)
+    ref = ClarabelSolver().Solve(prog)
+    assert ref.is_success()
+    best = np.sum((ref.GetSolution(x) - qdd_d) ** 2)
+    ours = np.sum((sol.qdd - qdd_d) ** 2)
+    assert ours <= best * (1 + 1e-5) + 1e-9
+    assert np.allclose(sol.qdd, ref.GetSolution(x), atol=1e-4)
+    # and the torque really is the dynamics of the returned acceleration
+    assert np.allclose(M @ sol.qdd + h, sol.tau, atol=1e-5)
+
+
+def test_viable_position_bounds_stop_before_the_limit():
+    n = 1
+    lim = QpLimits([100.0], [10.0], [2.0], [-1.0], [1.0], [5.0])
+    qp = InverseDynamicsQp(n, 1, lim, 1e-3)
+    q, v, dt = np.array([0.0]), np.array([1.9]), 1e-3
+    for _ in range(3000):  # push towards q_max as hard as allowed
+        lo, hi, _, _ = qp.acceleration_bounds(q, v)
+        assert lo[0] <= hi[0]
+        v = v + dt * hi
+        q = q + dt * v
+        assert q[0] <= 1.0 and abs(v[0]) <= 2.0 + 1e-12
+    assert q[0] > 0.99  # it does get close: the bound is not needlessly conservative
+
+
+CLOSED_LOOP = ["iiwa_sphere_obstacles.yaml", "iiwa_sphere_three_obstacles.yaml"]
+
+
+@pytest.fixture(scope="module", params=CLOSED_LOOP)
+def closed_loop(request):
+    sim = build(load_scenario(DIAGRAMS / request.param))
+    _, logs = simulate(sim)
+    return sim, logs, compute_metrics(sim, logs)
+
+
+def test_closed_loop_reaches_goal_on_sphere(closed_loop):
+    sim, logs, m = closed_loop
+    assert m["duration_s"] == pytest.approx(10.0)
+    assert m["goal_distance_final_m"] < 5e-3
+    assert m["sphere_deviation_max_m"] < 5e-3
+    for axis in "xyz":
+        assert m["tracking_rmse_m"][axis] <= 5e-3, axis
+
+
+def test_closed_loop_avoids_obstacles(closed_loop):
+    assert closed_loop[2]["obstacle_clearance_min_m"] > 0.0
+
+
+def test_closed_loop_respects_limits(closed_loop):
+    sim, logs, m = closed_loop
+    assert m["torque_ratio_max"] <= 1.0
+    assert m["velocity_ratio_max"] <= 1.0
+    assert m["joint_limit_margin_min_rad"] > 0.0
+    assert m["qp_failures"] == 0 and m["nan_outputs"] == 0 and m["invalid_states"] == 0
