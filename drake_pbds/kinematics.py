@@ -21,6 +21,7 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable, ModelInstanceIndex
 
+from drake_pbds.linalg import cross3, skew
 from drake_pbds.manifolds import Euclidean, Sphere
 
 MODELS_ENV = "DRAKE_PBDS_MODELS_DIR"
@@ -181,11 +182,10 @@ class ToolAxisAlignment:
         n = np.sqrt(w @ w)
         u = w / n
         P = (np.eye(3) - np.outer(u, u)) / n
-        Jz = np.cross(k.Jw.T, z).T  # columns: omega_i x z
-        J = Jz + P @ k.Jv
+        J = skew(z).T @ k.Jw + P @ k.Jv  # omega x z = -[z]x omega
         omega = k.Jw @ v
         pd = k.Jv @ v
         ud = P @ pd
-        zdd = np.cross(k.aw, z) + np.cross(omega, np.cross(omega, z))
+        zdd = cross3(k.aw, z) + cross3(omega, cross3(omega, z))
         udd = P @ k.av - (2.0 * ud * (u @ pd) + u * (ud @ pd)) / n
         return z + u, J, zdd + udd, None

@@ -1,0 +1,26 @@
+"""Small dense 3-vector helpers for the per-step path.
+
+``np.cross`` costs ~20 us per call (axis normalisation); these cost ~2 us.
+"""
+
+import numpy as np
+
+
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b for two 3-vectors."""
+    return np.array([a[1] * b[2] - a[2] * b[1],
+                     a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
+def skew(a: np.ndarray) -> np.ndarray:
+    """[a]x, the matrix with [a]x b = a x b."""
+    return np.array([[0.0, -a[2], a[1]],
+                     [a[2], 0.0, -a[0]],
+                     [-a[1], a[0], 0.0]])
+
+
+def cross_rows(points: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise p_i x b for a (k, 3) array."""
+    x, y, z = points[:, 0], points[:, 1], points[:, 2]
+    return np.stack([y * b[2] - z * b[1], z * b[0] - x * b[2], x * b[1] - y * b[0]], axis=1)
