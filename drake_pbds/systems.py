@@ -21,6 +21,7 @@ set and the kinematics queried once per step.
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -46,6 +47,8 @@ DIAGNOSTICS = (
     "invalid_state",      # 1 if the estimated state was not finite
     "invalid_states",     # invalid states so far
 )
+_D = {name: i for i, name in enumerate(DIAGNOSTICS)}
+assert list(DIAGNOSTICS[6:10]) == [f"{k}_active" for k in LIMIT_KINDS]
 
 
 class PbdsController(LeafSystem):
@@ -147,7 +150,7 @@ class QpInverseDynamicsController(LeafSystem):
         self.DeclareStateOutputPort("diagnostics", self._diag)
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
-        self._safe_tau = np.zeros(n)
+        self._gravity = np.zeros(n)
         self._invalid = 0
 
     def _update(self, context, discrete_state):
@@ -159,32 +162,28 @@ class QpInverseDynamicsController(LeafSystem):
         J = self._in["task_jacobian"].Eval(context).reshape(self.qp.m, n)
         jdv = self._in["task_bias"].Eval(context)
         diag = np.zeros(len(DIAGNOSTICS))
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(qdd_d))
-                and np.all(np.isfinite(xdd_d)) and np.all(np.isfinite(J))
-                and np.all(np.isfinite(jdv))):
+        # a sum is finite iff every term is (one check instead of five)
+        if not math.isfinite(x.sum() + qdd_d.sum() + xdd_d.sum() + J.sum() + jdv.sum()):
             self._invalid += 1
-            tau = self._safe_tau
+            tau = np.clip(self._gravity, -self.qp.limits.tau_max, self.qp.limits.tau_max)
             qdd = np.zeros(n)
-            diag[DIAGNOSTICS.index("invalid_state")] = 1.0
+            diag[_D["invalid_state"]] = 1.0
         else:
             q, v = x[:n], x[n:]
             self.model.set_state(q, v)
             M, h = self.model.dynamics()
             sol = self.qp.solve(M, h, J, jdv, qdd_d, xdd_d, q, v)
             tau, qdd = sol.tau, sol.qdd
-            self._safe_tau = np.clip(self.model.gravity_torque(), -self.qp.limits.tau_max,
-                                     self.qp.limits.tau_max)
-            diag[0] = float(sol.success)
-            diag[1] = float(sol.fallback)
-            diag[3] = sol.iterations
-            diag[4] = sol.slack_norm
-            for k, kind in enumerate(LIMIT_KINDS):
-                diag[DIAGNOSTICS.index(f"{kind}_active")] = np.count_nonzero(sol.active[k])
-        diag[2] = self.qp.failures
-        diag[DIAGNOSTICS.index("invalid_states")] = self._invalid
+            self._gravity = self.model.gravity_torque()
+            diag[_D["success"]] = sol.success
+            diag[_D["fallback"]] = sol.fallback
+            diag[_D["iterations"]] = sol.iterations
+            diag[_D["slack_norm"]] = sol.slack_norm
+            diag[_D["torque_active"]:_D["position_active"] + 1] = sol.active.sum(axis=1)
+        diag[_D["failures"]] = self.qp.failures
+        diag[_D["invalid_states"]] = self._invalid
         self.updates += 1
-        dt_us = (time.perf_counter() - t0) * 1e6
-        diag[5] = dt_us
+        diag[_D["step_time_us"]] = (time.perf_counter() - t0) * 1e6
         discrete_state.set_value(self._tau, tau)
         discrete_state.set_value(self._qdd, qdd)
         discrete_state.set_value(self._ref, np.concatenate([qdd_d, xdd_d]))
