@@ -189,7 +189,7 @@ class HalfSquaredGeodesicDistance:
 
     def __init__(self, sphere: Sphere, goal):
         self.sphere = sphere
-        self.goal = _unit_directions(sphere, goal, "HalfSquaredGeodesicDistance")
+        self.goal = _unit_directions(sphere, goal, "HalfSquaredGeodesicDistance", "goal")
         self.domain = sphere
         self.codomain = Euclidean(1)
 
@@ -211,17 +211,20 @@ class HalfSquaredGeodesicDistance:
         return y, J, jdv, None
 
 
-def _unit_directions(sphere: Sphere, points, who: str) -> np.ndarray:
-    """Unit directions from the centre of points that must lie on the sphere."""
+def _unit_directions(sphere: Sphere, points, who: str, what: str = "points") -> np.ndarray:
+    """Unit directions from the centre of points that must lie on the sphere.
+
+    ``what`` names the caller's parameter in the error messages.
+    """
     pts = np.atleast_2d(np.asarray(points, dtype=float))
     if pts.ndim != 2 or pts.shape[1] != 3 or not np.all(np.isfinite(pts)):
-        raise ValueError(f"{who}: points must be finite 3-vectors, got {points!r}")
+        raise ValueError(f"{who}: {what} must be finite 3-vectors, got {points!r}")
     w = pts - sphere.center
     n = np.linalg.norm(w, axis=1)
     bad = np.abs(n - sphere.radius) > 1e-6 * max(1.0, sphere.radius)
     if np.any(bad):
         raise ValueError(
-            f"{who}: point {pts[np.argmax(bad)].tolist()} is not on {sphere} "
+            f"{who}: {what} {pts[np.argmax(bad)].tolist()} is not on {sphere} "
             f"(distance to centre {n[np.argmax(bad)]:.6g})"
         )
     return w / n[:, None]

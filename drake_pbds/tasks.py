@@ -150,7 +150,7 @@ class ObstacleAvoidance:
     def __init__(self, sphere: Sphere, centers, radii, a: float = 1.0, b: float = 3.0,
                  weight: float = 1.0, name: str = "obstacles"):
         radii = np.atleast_1d(np.asarray(radii, float))
-        dirs = _unit_directions(sphere, centers, name)
+        dirs = _unit_directions(sphere, centers, name, "centers")
         if radii.shape != (len(dirs),):
             raise ValueError(f"{name}: need one radius per centre, got {radii.shape[0]} radii "
                              f"for {len(dirs)} centres")
