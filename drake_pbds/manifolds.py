@@ -142,29 +142,29 @@ class Sphere:
 
     # -- state with embedding derivatives -----------------------------------
     def state(self, x: np.ndarray, xd: np.ndarray, chart: int) -> SphereState:
+        # Scalar arithmetic: on 2- and 3-vectors it is several times faster
+        # than numpy's per-call overhead (this runs every control step).
         sign = 1.0 if chart == NORTH else -1.0
-        s = x @ x
-        q = 1.0 / (1.0 + s)
-        sd = 2.0 * (x @ xd)
-        sdd = 2.0 * (xd @ xd)  # with xdd = 0
-        qd = -sd * q * q
-        qdd = -sdd * q * q + 2.0 * sd * sd * q * q * q
+        x0, x1 = float(x[0]), float(x[1])
+        v0, v1 = float(xd[0]), float(xd[1])
+        q = 1.0 / (1.0 + x0 * x0 + x1 * x1)
+        sd = 2.0 * (x0 * v0 + x1 * v1)
+        qq = q * q
+        qd = -sd * qq
+        qdd = -2.0 * (v0 * v0 + v1 * v1) * qq + 2.0 * sd * sd * qq * q  # with xdd = 0
+        # du/dx: d(2 x q) = 2 q I - 4 q^2 x x^T ; d(u3) = sign * 4 q^2 x^T
+        f = 4.0 * qq
+        e00, e01, e11 = 2.0 * q - f * x0 * x0, -f * x0 * x1, 2.0 * q - f * x1 * x1
+        e20, e21 = sign * f * x0, sign * f * x1
         st = SphereState()
         st.x, st.xd, st.chart = x, xd, chart
-        st.u = np.array([2.0 * x[0] * q, 2.0 * x[1] * q, sign * (1.0 - 2.0 * q)])
-        # du/dx: d(2 x q) = 2 q I - 4 q^2 x x^T ; d(u3) = sign * 4 q^2 x^T
-        E = np.empty((3, 2))
-        E[:2, :] = -4.0 * q * q * np.outer(x, x)
-        E[0, 0] += 2.0 * q
-        E[1, 1] += 2.0 * q
-        E[2, :] = sign * 4.0 * q * q * x
-        st.E = E
-        st.ud = E @ xd
-        udd = np.empty(3)
-        udd[:2] = 4.0 * xd * qd + 2.0 * x * qdd
-        udd[2] = -2.0 * sign * qdd
-        st.udd0 = udd
-        st.p = self.center + self.radius * st.u
+        u = np.array([2.0 * x0 * q, 2.0 * x1 * q, sign * (1.0 - 2.0 * q)])
+        st.u = u
+        st.E = np.array([[e00, e01], [e01, e11], [e20, e21]])
+        st.ud = np.array([e00 * v0 + e01 * v1, e01 * v0 + e11 * v1, e20 * v0 + e21 * v1])
+        st.udd0 = np.array([4.0 * v0 * qd + 2.0 * x0 * qdd, 4.0 * v1 * qd + 2.0 * x1 * qdd,
+                            -2.0 * sign * qdd])
+        st.p = self.center + self.radius * u
         return st
 
     # -- Riemannian structure -----------------------------------------------
@@ -174,14 +174,17 @@ class Sphere:
 
     def metric_scale(self, x: np.ndarray) -> float:
         """lambda^2, the conformal factor of G = lambda^2 I."""
-        lam = 2.0 * self.radius / (1.0 + x @ x)
+        lam = 2.0 * self.radius / (1.0 + x[0] * x[0] + x[1] * x[1])
         return lam * lam
 
     @staticmethod
     def christoffel(x: np.ndarray, xd: np.ndarray) -> np.ndarray:
         """Gamma(x)(xd, xd) of the round metric (independent of the radius)."""
-        dsigma = -2.0 * x / (1.0 + x @ x)
-        return 2.0 * xd * (xd @ dsigma) - (xd @ xd) * dsigma
+        x0, x1, v0, v1 = x[0], x[1], xd[0], xd[1]
+        k = -2.0 / (1.0 + x0 * x0 + x1 * x1)  # d sigma = k x
+        vs = k * (v0 * x0 + v1 * x1)
+        vv = k * (v0 * v0 + v1 * v1)
+        return np.array([2.0 * v0 * vs - vv * x0, 2.0 * v1 * vs - vv * x1])
 
     def same_as(self, other) -> bool:
         return (

@@ -16,9 +16,12 @@ from __future__ import annotations
 
 from typing import Callable, Protocol
 
+import math
+
 import numpy as np
 
-from drake_pbds.manifolds import NORTH, Euclidean, Sphere
+from drake_pbds.linalg import cross3, cross_rows
+from drake_pbds.manifolds import NORTH, SOUTH, Euclidean, Sphere
 
 _TINY = 1e-9  # |sin(theta)| below which a distance's gradient is undefined
 
@@ -96,26 +99,34 @@ class SphereRetraction:
         self.codomain = sphere
 
     def evaluate(self, state, chart=None):
-        w = state.x - self.sphere.center
-        pd = state.xd
-        n = max(np.sqrt(w @ w), _TINY)
-        u = w / n
-        up = u @ pd
-        ud = (pd - u * up) / n
-        udd = (-2.0 * ud * up - u * (ud @ pd)) / n
+        c = self.sphere.center
+        w0, w1, w2 = state.x[0] - c[0], state.x[1] - c[1], state.x[2] - c[2]
+        p0, p1, p2 = state.xd[0], state.xd[1], state.xd[2]
+        n = max(math.sqrt(w0 * w0 + w1 * w1 + w2 * w2), _TINY)
+        u0, u1, u2 = w0 / n, w1 / n, w2 / n
+        up = u0 * p0 + u1 * p1 + u2 * p2
+        d0, d1, d2 = (p0 - u0 * up) / n, (p1 - u1 * up) / n, (p2 - u2 * up) / n  # udot
+        dp = d0 * p0 + d1 * p1 + d2 * p2
+        # uddot with pdd = 0
+        a0, a1, a2 = ((-2.0 * d0 * up - u0 * dp) / n, (-2.0 * d1 * up - u1 * dp) / n,
+                      (-2.0 * d2 * up - u2 * dp) / n)
         if chart is None:
-            chart = Sphere.choose_chart(u)
+            chart = NORTH if u2 <= 0.0 else SOUTH
         s = 1.0 if chart == NORTH else -1.0
-        a = 1.0 - s * u[2]
-        ad = -s * ud[2]
-        add = -s * udd[2]
-        x = u[:2] / a
-        Jc = np.empty((2, 3))
-        Jc[:, :2] = np.eye(2) / a
-        Jc[:, 2] = s * u[:2] / (a * a)
-        J = (Jc - np.outer(Jc @ u, u)) / n
-        jdv = udd[:2] / a - 2.0 * ud[:2] * ad / a**2 - u[:2] * add / a**2 + 2.0 * u[:2] * ad**2 / a**3
-        return x, J, jdv, chart
+        a = 1.0 - s * u2
+        ad = -s * d2
+        add = -s * a2
+        ia = 1.0 / a
+        # Jc = dx/du = [I/a | s u12 / a^2]; J = Jc (I - u u^T) / n
+        c0, c1 = s * u0 * ia * ia, s * u1 * ia * ia
+        g0 = u0 * ia + c0 * u2  # (Jc u)
+        g1 = u1 * ia + c1 * u2
+        J = np.array([[(ia - g0 * u0) / n, -g0 * u1 / n, (c0 - g0 * u2) / n],
+                      [-g1 * u0 / n, (ia - g1 * u1) / n, (c1 - g1 * u2) / n]])
+        k1 = -2.0 * ad * ia * ia
+        k2 = -add * ia * ia + 2.0 * ad * ad * ia * ia * ia
+        jdv = np.array([a0 * ia + d0 * k1 + u0 * k2, a1 * ia + d1 * k1 + u1 * k2])
+        return np.array([u0 * ia, u1 * ia]), J, jdv, chart
 
 
 class SphereSurfaceDistance:
@@ -129,7 +140,7 @@ class SphereSurfaceDistance:
     def evaluate(self, state, chart=None):
         w = state.x - self.sphere.center
         pd = state.xd
-        n = max(np.sqrt(w @ w), _TINY)
+        n = max(math.sqrt(w @ w), _TINY)
         u = w / n
         up = u @ pd
         return (
@@ -165,7 +176,8 @@ class GeodesicDistances:
     def evaluate(self, state, chart=None):
         r = self.sphere.radius
         c, cd, cdd, gE = _cosines(state, self.points)
-        sn = np.linalg.norm(np.cross(self.points, state.u), axis=1)
+        cr = cross_rows(self.points, state.u)
+        sn = np.sqrt(np.einsum("ij,ij->i", cr, cr))
         theta = np.arctan2(sn, c)
         ok = sn > _TINY
         inv = np.where(ok, 1.0 / np.where(ok, sn, 1.0), 0.0)
@@ -196,8 +208,9 @@ class HalfSquaredGeodesicDistance:
     def evaluate(self, state, chart=None):
         r2 = self.sphere.radius ** 2
         c, cd, cdd, gE = _cosines(state, self.goal)
-        sn = float(np.linalg.norm(np.cross(self.goal[0], state.u)))
-        theta = float(np.arctan2(sn, c[0]))
+        cr = cross3(self.goal[0], state.u)
+        sn = math.sqrt(cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2])
+        theta = math.atan2(sn, c[0])
         y = np.array([0.5 * r2 * theta * theta])
         if sn < _TINY and theta > 1.0:  # antipode
             return y, np.zeros((1, 2)), np.zeros(1), None

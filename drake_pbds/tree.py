@@ -90,6 +90,7 @@ class PbdsTree:
     def __init__(self, root_manifold, root_name: str = "Q"):
         self.root = Node(root_name, root_manifold)
         self._nodes = {root_name: self.root}
+        self._paths: dict = {}
 
     # -- construction -------------------------------------------------------
     def node(self, name: str) -> Node:
@@ -117,6 +118,7 @@ class PbdsTree:
         n = Node(name, task_map.codomain, task_map, p, chart)
         p.children.append(n)
         self._nodes[name] = n
+        self._paths.clear()
         return n
 
     def add_task(self, node: str, task) -> None:
@@ -138,7 +140,7 @@ class PbdsTree:
         state = _node_state(self.root, x, xd, chart)
         n = self.root.manifold.dim
         out: dict = {}
-        A, B = self._accumulate(self.root, state, np.eye(n), np.zeros(n), set(track), out)
+        A, B = self._accumulate(self.root, state, np.eye(n), np.zeros(n), frozenset(track), out)
         qdd = solve_psd(A, B)
         if self.root.name in out:
             out[self.root.name].xdd = qdd
@@ -149,7 +151,7 @@ class PbdsTree:
         node = self.node(name)
         state = _node_state(node, np.asarray(x, float), np.asarray(xd, float), chart)
         m = node.manifold.dim
-        A, B = self._accumulate(node, state, np.eye(m), np.zeros(m), set(), {})
+        A, B = self._accumulate(node, state, None, None, frozenset(), {})
         return solve_psd(A, B), state.chart
 
     def energy(self, name: str, x, xd, chart=None) -> float:
@@ -158,25 +160,59 @@ class PbdsTree:
         return _energy(node, _node_state(node, np.asarray(x, float), np.asarray(xd, float), chart))
 
     def _accumulate(self, node, state, J_root, jdv_root, track, out):
-        m = node.manifold.dim
-        A = np.zeros((m, m))
-        B = np.zeros(m)
-        for task in node.tasks:
-            J, W, b = task.terms(state)
-            JW = J.T * W if W.ndim == 1 else J.T @ W
-            A += JW @ J
-            B += JW @ b
+        """Normal equations (A, B) of ``node``'s subtree in its coordinates.
+
+        ``J_root, jdv_root`` (the node's J and Jdot*qd w.r.t. the root) are
+        only composed along paths to tracked nodes (``None`` elsewhere).
+        """
+        terms = [task.terms(state) for task in node.tasks]
+        diagonal = [t for t in terms if t[1].ndim == 1]
+        if len(diagonal) > 1:  # one product for all diagonal-weight tasks
+            J = np.concatenate([t[0] for t in diagonal])
+            JW = J.T * np.concatenate([t[1] for t in diagonal])
+            A = JW @ J
+            B = JW @ np.concatenate([t[2] for t in diagonal])
+        elif diagonal:
+            J, W, b = diagonal[0]
+            JW = J.T * W
+            A, B = JW @ J, JW @ b
+        else:
+            m = node.manifold.dim
+            A, B = np.zeros((m, m)), np.zeros(m)
+        for J, W, b in terms:
+            if W.ndim == 2:
+                JW = J.T @ W
+                A = A + JW @ J
+                B = B + JW @ b
         for child in node.children:
             y, J, jdv, chart = child.map.evaluate(state, child.chart)
             cstate = child.manifold.state(y, J @ state.xd, chart)
-            Ac, Bc = self._accumulate(child, cstate, J @ J_root, J @ jdv_root + jdv, track, out)
+            if J_root is not None and child.name in self._tracked_paths(track):
+                cJ, cjdv = J @ J_root, J @ jdv_root + jdv
+            else:
+                cJ = cjdv = None
+            Ac, Bc = self._accumulate(child, cstate, cJ, cjdv, track, out)
             JtA = J.T @ Ac
-            A += JtA @ J
-            B += J.T @ Bc - JtA @ jdv
+            A = A + JtA @ J
+            B = B + J.T @ Bc - JtA @ jdv
         if node.name in track:
             xdd = solve_psd(A, B) if node is not self.root else None
             out[node.name] = NodeResult(state.x, state.xd, state.chart, xdd, J_root, jdv_root, A, B)
         return A, B
+
+    def _tracked_paths(self, track) -> frozenset:
+        """Names of the tracked nodes and of all their ancestors."""
+        key = frozenset(track)
+        paths = self._paths.get(key)
+        if paths is None:
+            names = set()
+            for name in key:
+                n = self.node(name)
+                while n is not None:
+                    names.add(n.name)
+                    n = n.parent
+            paths = self._paths[key] = frozenset(names)
+        return paths
 
 
 def _node_state(node: Node, x, xd, chart):
