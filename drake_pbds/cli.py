@@ -1,0 +1,570 @@
+"""The ``drake-pbds`` command line.
+
+    drake-pbds simulate DIAGRAM.yaml [--duration S] [--out DIR] [--meshcat] [--json FILE]
+    drake-pbds ds DIAGRAM.yaml [--samples N] [--speed V] [--duration S] [--out DIR]
+    drake-pbds graph DIAGRAM.yaml [--out DIR]
+    drake-pbds benchmark ...      (drake_pbds.benchmark, when installed)
+    drake-pbds campaign ...       (drake_pbds.campaign, when installed)
+
+Bad input (a wrong scenario file, an unreachable start pose, a missing
+robot model, an output folder that cannot be written) prints one line
+``error: <file>: <key path>: <what is wrong>`` on stderr and exits with
+status 2, before anything is written: every command checks its output
+folder first, writes its files into a temporary folder beside it and moves
+them in only once all of them exist.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+EXIT_ERROR = 2
+
+# subcommands implemented in other modules: name -> one-line help
+EXTERNAL = {
+    "benchmark": "timing benchmark of the controllers (drake_pbds.benchmark)",
+    "campaign": "batch of scenario runs (drake_pbds.campaign)",
+}
+
+SIMULATE_FILES = {
+    "metrics": "metrics.json",
+    "logs": "logs.npz",
+    "fig4b": "fig4b_position_velocity.png",
+    "fig4c": "fig4c_tracking.png",
+    "torques": "torques.png",
+    "joints": "joints.png",
+    "step_time": "step_time.png",
+    "html": "meshcat.html",
+}
+DS_FILES = {"fig4a": "fig4a_ds.png", "trajectories": "ds_trajectories.npz"}
+GRAPH_FILES = {"dot": "diagram.dot", "svg": "diagram.svg", "tree": "pbds_tree.svg"}
+
+
+class CliError(Exception):
+    """A user-facing error: printed as ``error: <message>``, exit status 2."""
+
+
+# -- output folders --------------------------------------------------------------
+def _probe_writable(folder: Path, what: str) -> None:
+    try:
+        probe = tempfile.mkdtemp(prefix=".drake-pbds-probe-", dir=folder)
+    except OSError as err:
+        raise CliError(f"{what}: cannot write in {folder}: {err.strerror or err}") from None
+    os.rmdir(probe)
+
+
+def _existing_ancestor(path: Path) -> Path:
+    p = path.absolute()
+    while not p.exists():
+        p = p.parent
+    return p
+
+
+class OutputDir:
+    """An output folder that is checked up front and filled atomically.
+
+    ``OutputDir(path)`` raises CliError unless the folder exists and is
+    writable, or can be created. ``stage()`` gives a temporary folder on the
+    same file system; ``commit()`` creates the folder and moves the staged
+    files into it (replacing files of the same names); ``discard()`` drops
+    them.
+    """
+
+    def __init__(self, path, option: str = "--out"):
+        self.path = Path(path)
+        self.option = option
+        what = f"{option} {path}"
+        if self.path.exists():
+            if not self.path.is_dir():
+                raise CliError(f"{what}: exists and is not a folder")
+            self._base = self.path
+        else:
+            base = _existing_ancestor(self.path)
+            if not base.is_dir():
+                raise CliError(f"{what}: cannot create the folder: {base} is not a folder")
+            self._base = base
+        _probe_writable(self._base, what)
+        self._stage: Path | None = None
+
+    def stage(self) -> Path:
+        if self._stage is None:
+            self._stage = Path(tempfile.mkdtemp(prefix=".drake-pbds-", dir=self._base))
+        return self._stage
+
+    def commit(self) -> list[Path]:
+        stage = self.stage()
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+            moved = []
+            for f in sorted(stage.iterdir()):
+                target = self.path / f.name
+                os.replace(f, target)
+                moved.append(target)
+        except OSError as err:
+            self.discard()
+            raise CliError(f"{self.option} {self.path}: cannot write: {err}") from None
+        shutil.rmtree(stage, ignore_errors=True)
+        self._stage = None
+        return moved
+
+    def discard(self) -> None:
+        if self._stage is not None:
+            shutil.rmtree(self._stage, ignore_errors=True)
+            self._stage = None
+
+
+def _check_output_file(path: str, option: str) -> Path | None:
+    """An output file given on the command line ('-' is stdout)."""
+    if path == "-":
+        return None
+    p = Path(path)
+    if p.is_dir():
+        raise CliError(f"{option} {path}: is a folder")
+    parent = p.absolute().parent
+    if not parent.is_dir():
+        raise CliError(f"{option} {path}: folder {parent} does not exist")
+    _probe_writable(parent, f"{option} {path}")
+    return p
+
+
+# -- loading and building -------------------------------------------------------
+def _load(path: str):
+    from drake_pbds.config import load_scenario
+
+    return Path(path), load_scenario(path)
+
+
+def _build(config, path: Path, meshcat=None):
+    """diagram.build with every error message naming the scenario file."""
+    from drake_pbds.config import ConfigError
+    from drake_pbds.diagram import build
+    from drake_pbds.kinematics import ModelError
+
+    try:
+        return build(config, meshcat, file=str(path))
+    except (ConfigError, ModelError, ValueError) as err:
+        msg = str(err)
+        if not msg.startswith(str(path)):
+            msg = f"{path}: {msg}"
+        raise CliError(msg) from None
+
+
+def _duration(args, config) -> float:
+    d = config.duration if args.duration is None else args.duration
+    if not (math.isfinite(d) and d > 0):
+        raise CliError(f"--duration: must be a positive number of seconds, got {d!r}")
+    return float(d)
+
+
+def _start_meshcat(announce: bool):
+    import logging
+
+    from pydrake.geometry import StartMeshcat
+
+    log = logging.getLogger("drake")
+    level = log.level
+    if not announce:
+        log.setLevel(logging.WARNING)  # no "Meshcat listening ..." line
+    try:
+        return StartMeshcat()
+    except Exception as err:  # no free port, no sockets, ...
+        raise CliError(f"cannot start Meshcat (needed for the meshcat.html recording): "
+                       f"{err}") from None
+    finally:
+        log.setLevel(level)
+
+
+def _json_ready(x):
+    """Metrics as JSON: non-finite numbers become null, numpy scalars floats."""
+    if isinstance(x, dict):
+        return {k: _json_ready(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_ready(v) for v in x]
+    if isinstance(x, bool) or x is None or isinstance(x, str):
+        return x
+    if isinstance(x, int):
+        return int(x)
+    v = float(x)
+    return v if math.isfinite(v) else None
+
+
+def _flatten(d: dict, prefix: str = "") -> list[tuple[str, object]]:
+    rows = []
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            rows.extend(_flatten(v, key + "."))
+        else:
+            rows.append((key, v))
+    return rows
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool) or isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def summary_table(metrics: dict) -> str:
+    rows = _flatten(metrics)
+    w = max(len(k) for k, _ in rows)
+    lines = [f"{'metric':<{w}}  value", f"{'-' * w}  {'-' * 10}"]
+    lines += [f"{k:<{w}}  {_fmt(v)}" for k, v in rows]
+    return "\n".join(lines)
+
+
+# -- simulate --------------------------------------------------------------------
+def cmd_simulate(args) -> int:
+    path, config = _load(args.diagram)
+    duration = _duration(args, config)
+    config.duration = duration
+    out = OutputDir(args.out)
+    json_file = _check_output_file(args.json, "--json") if args.json else None
+
+    # the heavy imports only once the input is known to be good
+    import numpy as np
+    from tqdm import tqdm
+
+    from drake_pbds import plots
+    from drake_pbds import visualization as vis_mod
+    from drake_pbds.diagram import simulate
+    from drake_pbds.metrics import compute_metrics, ds_reference
+    from drake_pbds.systems import DIAGNOSTICS
+
+    meshcat = _start_meshcat(announce=args.meshcat)
+    sim = _build(config, path, meshcat)
+    visualizer = vis_mod.find_visualizer(sim.diagram)
+    if args.meshcat:
+        print(f"Meshcat: {meshcat.web_url()}  (live; the run is paced to real time)", flush=True)
+    visualizer.StartRecording(set_transforms_while_recording=True)
+
+    bar = tqdm(total=duration, unit="s", file=sys.stderr, dynamic_ncols=True,
+               desc=path.name, bar_format="{desc}: {percentage:3.0f}%|{bar}| "
+               "{n:.1f}/{total:.1f} s simulated [{elapsed}<{remaining}{postfix}]")
+    wall0 = time.perf_counter()
+
+    def on_progress(t):
+        if args.meshcat:  # pace the run to real time for the live viewer
+            ahead = t - (time.perf_counter() - wall0)
+            if ahead > 0:
+                time.sleep(ahead)
+        elapsed = time.perf_counter() - wall0
+        bar.update(t - bar.n)
+        bar.set_postfix_str(f"{t / max(elapsed, 1e-9):.2f}x real time", refresh=False)
+
+    try:
+        simulator, logs = simulate(sim, duration, on_progress)
+    finally:
+        bar.close()
+    wall = time.perf_counter() - wall0
+    visualizer.StopRecording()
+
+    ref = ds_reference(sim, logs)
+    metrics = compute_metrics(sim, logs, ref)
+    step = logs["diagnostics"][:, DIAGNOSTICS.index("step_time_us")]
+    metrics["controller_step_us"] = {"median": float(np.median(step)),
+                                     "p99": float(np.percentile(step, 99))}
+    metrics["realtime_factor"] = float(logs["t"][-1]) / wall
+    metrics = _json_ready(metrics)
+
+    vis_mod.draw_paths(meshcat, sim.geometry, logs["ee_p"], ref.p)
+    vis_mod.animate_markers(visualizer, meshcat, {
+        "end_effector": (logs["t"], logs["ee_p"], vis_mod.EE_RGBA),
+        "ds_reference": (ref.t, ref.p, vis_mod.DS_RGBA),
+    })
+    visualizer.PublishRecording()
+
+    n = sim.q0.size
+    t = logs["t"]
+    lim = sim.nominal_limits
+    geo = sim.geometry
+    stage = out.stage()
+    try:
+        f = SIMULATE_FILES
+        (stage / f["metrics"]).write_text(json.dumps(metrics, indent=2) + "\n")
+        np.savez_compressed(
+            stage / f["logs"], t=t, q=logs["state"][:, :n], v=logs["state"][:, n:],
+            tau=logs["tau"], qdd_desired=logs["qdd_desired"], qdd_qp=logs["qdd_qp"],
+            task_acceleration=logs["task_acceleration"], ee_p=logs["ee_p"], ee_v=logs["ee_v"],
+            diagnostics=logs["diagnostics"], diagnostics_names=np.array(DIAGNOSTICS),
+            ds_t=ref.t, ds_p=ref.p, ds_v=ref.pd, goal=geo.goal, start=geo.start,
+            sphere_center=geo.sphere.center, sphere_radius=geo.sphere.radius,
+            obstacle_centers=geo.obstacle_centers, obstacle_radii=geo.obstacle_radii,
+            tau_max=lim.tau_max, v_max=lim.v_max, q_min=lim.q_min, q_max=lim.q_max)
+        name = path.name
+        plots.position_velocity(t, logs["ee_p"], logs["ee_v"], geo.goal, stage / f["fig4b"],
+                                f"End-effector position and velocity (paper Fig. 4b): {name}")
+        plots.tracking(t, logs["ee_p"], ref.t, ref.p, metrics["tracking_rmse_m"],
+                       stage / f["fig4c"],
+                       f"End-effector tracking of the S$^2$ DS (paper Fig. 4c): {name}")
+        plots.torques(t, logs["tau"], lim.tau_max, stage / f["torques"],
+                      f"Joint torques against their limits: {name}")
+        plots.joints(t, logs["state"][:, :n], lim.q_min, lim.q_max, stage / f["joints"],
+                     f"Joint positions against their limits: {name}")
+        plots.step_time(step, stage / f["step_time"],
+                        f"Controller step time, PBDS + QP (wall clock): {name}")
+        (stage / f["html"]).write_text(meshcat.StaticHtml())
+    except BaseException:
+        out.discard()
+        raise
+    written = out.commit()
+    if json_file is not None:
+        json_file.write_text(json.dumps(metrics, indent=2) + "\n")
+    elif args.json == "-":
+        print(json.dumps(metrics, indent=2))
+
+    print(summary_table(metrics))
+    print(f"wrote {len(written)} files to {out.path}/: " + ", ".join(p.name for p in written))
+    if args.meshcat and sys.stdin is not None and sys.stdin.isatty():
+        try:
+            input(f"Meshcat is still serving {meshcat.web_url()}; press Enter to quit. ")
+        except EOFError:
+            pass
+    return 0
+
+
+# -- ds ----------------------------------------------------------------------------
+def fan_velocities(start, center, n: int, speed: float):
+    """n tangent velocities of magnitude ``speed`` at ``start``, evenly fanned."""
+    import numpy as np
+
+    u = np.asarray(start, float) - np.asarray(center, float)
+    u /= np.linalg.norm(u)
+    ref = np.array([0.0, 0.0, 1.0]) if abs(u[2]) < 0.95 else np.array([1.0, 0.0, 0.0])
+    e1 = np.cross(u, ref)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(u, e1)
+    angles = 2.0 * np.pi * np.arange(n) / n
+    return [speed * (np.cos(a) * e1 + np.sin(a) * e2) for a in angles]
+
+
+def cmd_ds(args) -> int:
+    path, config = _load(args.diagram)
+    duration = _duration(args, config)
+    if args.samples < 1:
+        raise CliError(f"--samples: must be at least 1, got {args.samples}")
+    if not (math.isfinite(args.speed) and args.speed >= 0):
+        raise CliError(f"--speed: must be a non-negative speed in m/s, got {args.speed!r}")
+    if not (math.isfinite(args.dt) and 0 < args.dt <= duration):
+        raise CliError(f"--dt: must be positive and at most the duration, got {args.dt!r}")
+    out = OutputDir(args.out)
+
+    import numpy as np
+    from tqdm import tqdm
+
+    from drake_pbds import plots
+    from drake_pbds.ds_rollout import rollout_sphere_ds
+    from drake_pbds.scenario import S2, geometry, sphere_tree
+
+    try:
+        geo = geometry(config, str(path))
+        tree = sphere_tree(config, geo)
+    except ValueError as err:
+        msg = str(err)
+        raise CliError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
+
+    v0s = fan_velocities(geo.start, geo.sphere.center, args.samples, args.speed)
+    trajs = []
+    for v0 in tqdm(v0s, desc="S^2 DS fan", unit="traj", file=sys.stderr, dynamic_ncols=True):
+        trajs.append(rollout_sphere_ds(tree, S2, geo.start, v0, args.dt, duration))
+    nominal = rollout_sphere_ds(tree, S2, geo.start, np.zeros(3), args.dt, duration)
+
+    def clearance(p):
+        if not len(geo.obstacle_radii):
+            return float("inf")
+        u = (p - geo.sphere.center) / np.linalg.norm(p - geo.sphere.center, axis=1)[:, None]
+        dirs = (geo.obstacle_centers - geo.sphere.center) / geo.sphere.radius
+        ang = np.arccos(np.clip(u @ dirs.T, -1, 1))
+        return float(np.min(geo.sphere.radius * ang - geo.obstacle_radii))
+
+    finals = [float(np.linalg.norm(tr.p[-1] - geo.goal)) for tr in trajs]
+    clear = [clearance(tr.p) for tr in trajs]
+    stage = out.stage()
+    try:
+        plots.ds_fan(geo.sphere.center, geo.sphere.radius, geo.goal, geo.start,
+                     config.tasks.attractor.stiffness, geo.obstacle_centers, geo.obstacle_radii,
+                     [tr.p for tr in trajs], stage / DS_FILES["fig4a"], nominal=nominal.p,
+                     title=f"Pullback DS on S$^2$ (paper Fig. 4a): {path.name}, "
+                           f"{args.samples} initial velocities of {args.speed:g} m/s")
+        np.savez_compressed(stage / DS_FILES["trajectories"], t=nominal.t,
+                            p=np.array([tr.p for tr in trajs]), v0=np.array(v0s),
+                            nominal=nominal.p, goal=geo.goal, start=geo.start,
+                            final_goal_distance_m=np.array(finals),
+                            obstacle_clearance_min_m=np.array(clear))
+    except BaseException:
+        out.discard()
+        raise
+    written = out.commit()
+    tol = 1e-3
+    reached = sum(d < tol for d in finals)
+    print(f"{args.samples} trajectories over {duration:g} s from initial speed {args.speed:g} m/s: "
+          f"{reached} end within {tol * 1e3:g} mm of the goal (worst {max(finals) * 1e3:.3g} mm); "
+          f"closest approach to an obstacle {min(clear) * 1e3:.3g} mm"
+          + (" (inside an obstacle!)" if min(clear) < 0 else ""))
+    print(f"wrote {len(written)} files to {out.path}/: " + ", ".join(p.name for p in written))
+    return 0
+
+
+# -- graph ---------------------------------------------------------------------------
+def cmd_graph(args) -> int:
+    from drake_pbds.tree_graph import write_tree_svg
+
+    path, config = _load(args.diagram)
+    out = OutputDir(args.out)
+    sim = _build(config, path)
+    stage = out.stage()
+    note = ""
+    try:
+        dot_file = stage / GRAPH_FILES["dot"]
+        dot_file.write_text(sim.diagram.GetGraphvizString())
+        write_tree_svg(sim.pbds.tree, stage / GRAPH_FILES["tree"],
+                       f"PBDS tree of {path.name} (paper Fig. 3b)", tracked=sim.pbds.tracked)
+        dot = shutil.which("dot")
+        final_dot = out.path / GRAPH_FILES["dot"]
+        if dot is None:
+            note = (f"graphviz 'dot' is not on PATH: wrote the diagram as {final_dot} instead of "
+                    f"an SVG (render it with: dot -Tsvg {final_dot} -o "
+                    f"{out.path / GRAPH_FILES['svg']})")
+        else:
+            try:
+                run = subprocess.run([dot, "-Tsvg", str(dot_file), "-o",
+                                      str(stage / GRAPH_FILES["svg"])],
+                                     capture_output=True, text=True, timeout=120)
+                failed = run.returncode != 0 or not (stage / GRAPH_FILES["svg"]).is_file()
+                why = (run.stderr.strip().splitlines() or [f"exit status {run.returncode}"])[-1]
+            except (OSError, subprocess.TimeoutExpired) as err:
+                failed, why = True, str(err)
+            if failed:
+                (stage / GRAPH_FILES["svg"]).unlink(missing_ok=True)
+                note = (f"graphviz 'dot' ({dot}) failed: {why}: wrote the diagram as {final_dot} "
+                        f"instead of an SVG")
+    except BaseException:
+        out.discard()
+        raise
+    written = out.commit()
+    if note:
+        print(f"note: {note}", file=sys.stderr)
+    print(f"wrote {len(written)} files to {out.path}/: " + ", ".join(p.name for p in written))
+    return 0
+
+
+# -- benchmark / campaign (other modules, imported lazily) ----------------------------
+def run_external(name: str, argv: list[str]) -> int:
+    modname = f"drake_pbds.{name}"
+    try:
+        module = importlib.import_module(modname)
+    except ModuleNotFoundError as err:
+        if err.name != modname:
+            raise
+        print(f"error: drake-pbds {name} is not available: module {modname} is not installed",
+              file=sys.stderr)
+        return EXIT_ERROR
+    if not (callable(getattr(module, "add_arguments", None))
+            and callable(getattr(module, "run", None))):
+        print(f"error: drake-pbds {name} is not available: {modname} has no "
+              f"add_arguments(parser) and run(args)", file=sys.stderr)
+        return EXIT_ERROR
+    doc = (module.__doc__ or "").strip().splitlines()
+    parser = argparse.ArgumentParser(prog=f"drake-pbds {name}",
+                                     description=doc[0] if doc else EXTERNAL[name])
+    module.add_arguments(parser)
+    args = parser.parse_args(argv)
+    rc = module.run(args)
+    return 0 if rc is None else int(rc)
+
+
+# -- parser / main -----------------------------------------------------------------------
+def make_parser() -> argparse.ArgumentParser:
+    from drake_pbds import __version__
+
+    p = argparse.ArgumentParser(
+        prog="drake-pbds",
+        description="Hybrid QP-PBDS control of a KUKA iiwa14 in Drake.",
+        epilog="Without internet, set DRAKE_PBDS_MODELS_DIR to a local copy of the "
+               "drake_models package.")
+    p.add_argument("--version", action="version", version=f"drake-pbds {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    s = sub.add_parser("simulate", help="run a scenario's closed loop; metrics, logs, plots, "
+                                        "Meshcat recording",
+                       description="Run the closed loop of DIAGRAM.yaml and write metrics.json, "
+                                   "logs.npz, the PNG plots and meshcat.html to --out.")
+    s.add_argument("diagram", metavar="DIAGRAM.yaml")
+    s.add_argument("--duration", type=float, metavar="S",
+                   help="simulated time, s (default: the file's duration)")
+    s.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
+    s.add_argument("--meshcat", action="store_true",
+                   help="print the live Meshcat URL and pace the run to real time")
+    s.add_argument("--json", metavar="FILE", help="also write the metrics to FILE ('-': stdout)")
+    s.set_defaults(handler=cmd_simulate)
+
+    s = sub.add_parser("ds", help="the pure S^2 DS from a fan of initial velocities (Fig. 4a)",
+                       description="Integrate the scenario's S^2 DS (no robot) from the start "
+                                   "with N initial velocities and plot them (paper Fig. 4a).")
+    s.add_argument("diagram", metavar="DIAGRAM.yaml")
+    s.add_argument("--samples", type=int, default=8, metavar="N",
+                   help="number of initial velocities (default: 8)")
+    s.add_argument("--speed", type=float, default=1.0, metavar="V",
+                   help="initial speed, m/s (default: 1.0)")
+    s.add_argument("--duration", type=float, metavar="S",
+                   help="integration time, s (default: the file's duration)")
+    s.add_argument("--dt", type=float, default=0.01, metavar="S",
+                   help="RK4 step, s (default: 0.01)")
+    s.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
+    s.set_defaults(handler=cmd_ds)
+
+    s = sub.add_parser("graph", help="the Drake diagram (SVG, or .dot without graphviz) and "
+                                     "the PBDS tree (SVG)")
+    s.add_argument("diagram", metavar="DIAGRAM.yaml")
+    s.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
+    s.set_defaults(handler=cmd_graph)
+
+    for name, text in EXTERNAL.items():  # listed for --help; dispatched in main()
+        sub.add_parser(name, help=text, add_help=False)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        if argv and argv[0] in EXTERNAL:
+            return run_external(argv[0], argv[1:])
+        args = make_parser().parse_args(argv)
+        return args.handler(args)
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+    except Exception as err:
+        if not _is_user_error(err):
+            raise
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_ERROR
+
+
+def _is_user_error(err: Exception) -> bool:
+    """CliError, config.ConfigError or kinematics.ModelError (those modules
+    are looked up only if loaded: an error of theirs implies they are)."""
+    kinds = [CliError]
+    for module, name in (("drake_pbds.config", "ConfigError"),
+                         ("drake_pbds.kinematics", "ModelError")):
+        if module in sys.modules:
+            kinds.append(getattr(sys.modules[module], name))
+    return isinstance(err, tuple(kinds))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
