@@ -28,6 +28,7 @@ qdd = clip(-v / dt, acceleration box), clipped to the torque limits.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -132,6 +133,7 @@ class InverseDynamicsQp:
         self._result = MathematicalProgramResult()
         self._guess = np.zeros(nz)
         self.failures = 0
+        self.update_us = self.solve_us = 0.0
 
     def acceleration_bounds(self, q: np.ndarray, v: np.ndarray):
         """The merged acceleration box and, per side, the bounds of the three
@@ -151,6 +153,8 @@ class InverseDynamicsQp:
         return lo, hi, (-amax, vel_lo, pos_lo), (amax, vel_hi, pos_hi)
 
     def solve(self, M, h, J, Jdot_qd, qdd_d, xdd_d, q, v) -> QpSolution:
+        """One control step; ``update_us`` and ``solve_us`` time its phases."""
+        t0 = time.perf_counter()
         n = self.n
         lo, hi, blo, bhi = self.acceleration_bounds(q, v)
         self._g[:n] = -self._Q * qdd_d
@@ -162,7 +166,10 @@ class InverseDynamicsQp:
         self._eq.UpdateCoefficients(self._Aeq, self._beq)
         self._qdd_box.set_bounds(lo, hi)
         res = self._result
+        t1 = time.perf_counter()
         self._solver.Solve(self.prog, self._guess, self._options, res)
+        t2 = time.perf_counter()
+        self.update_us, self.solve_us = (t1 - t0) * 1e6, (t2 - t1) * 1e6
         z = res.get_x_val()
         iterations = int(res.get_solver_details().iter)
         if res.is_success() and np.all(np.isfinite(z)):

@@ -46,6 +46,9 @@ DIAGNOSTICS = (
     "position_active",
     "invalid_state",      # 1 if the estimated state was not finite
     "invalid_states",     # invalid states so far
+    "pbds_us",            # wall time reading the inputs (the PBDS tree runs there)
+    "qp_update_us",       # wall time updating the QP's bounds and coefficients
+    "qp_solve_us",        # wall time of OSQP's Solve (Drake's setup included)
 )
 _D = {name: i for i, name in enumerate(DIAGNOSTICS)}
 assert list(DIAGNOSTICS[6:10]) == [f"{k}_active" for k in LIMIT_KINDS]
@@ -162,6 +165,7 @@ class QpInverseDynamicsController(LeafSystem):
         J = self._in["task_jacobian"].Eval(context).reshape(self.qp.m, n)
         jdv = self._in["task_bias"].Eval(context)
         diag = np.zeros(len(DIAGNOSTICS))
+        diag[_D["pbds_us"]] = (time.perf_counter() - t0) * 1e6
         # a sum is finite iff every term is (one check instead of five)
         if not math.isfinite(x.sum() + qdd_d.sum() + xdd_d.sum() + J.sum() + jdv.sum()):
             self._invalid += 1
@@ -179,6 +183,8 @@ class QpInverseDynamicsController(LeafSystem):
             diag[_D["fallback"]] = sol.fallback
             diag[_D["iterations"]] = sol.iterations
             diag[_D["slack_norm"]] = sol.slack_norm
+            diag[_D["qp_update_us"]] = self.qp.update_us
+            diag[_D["qp_solve_us"]] = self.qp.solve_us
             diag[_D["torque_active"]:_D["position_active"] + 1] = sol.active.sum(axis=1)
         diag[_D["failures"]] = self.qp.failures
         diag[_D["invalid_states"]] = self._invalid
