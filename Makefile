@@ -25,5 +25,20 @@ $(STAMP): pyproject.toml
 test: $(STAMP)
 	$(VPY) -m pytest -q
 
+# The paper's scenario end to end, everything in out/: the closed loop
+# (metrics.json, logs.npz, plots, meshcat.html), the pure S^2 DS (Fig. 4a)
+# and the diagram and PBDS tree graphs. Offline: DRAKE_PBDS_MODELS_DIR if
+# set, else ../shared/drake_models if it exists (as .ci/run does).
+DEMO = diagrams/iiwa_sphere_obstacles.yaml
+demo: $(STAMP)
+	@models="$${DRAKE_PBDS_MODELS_DIR:-}"; shared="$$(cd .. && pwd)/shared/drake_models"; \
+	if [ -z "$$models" ] && [ -d "$$shared" ]; then models="$$shared"; fi; \
+	if [ -n "$$models" ]; then export DRAKE_PBDS_MODELS_DIR="$$models"; \
+	  echo "DRAKE_PBDS_MODELS_DIR=$$models"; fi; \
+	export MPLBACKEND=Agg; set -e; \
+	$(VENV)/bin/drake-pbds simulate $(DEMO) --out out; \
+	$(VENV)/bin/drake-pbds ds $(DEMO) --out out; \
+	$(VENV)/bin/drake-pbds graph $(DEMO) --out out
+
 clean:
 	rm -rf $(VENV) out build *.egg-info

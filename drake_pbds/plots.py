@@ -150,7 +150,7 @@ def step_time(step_us, path, title: str = "") -> Path:
     ax = fig.subplots()
     if s.size:
         med, p99 = np.median(s), np.percentile(s, 99)
-        top = max(np.percentile(s, 99.9), p99 * 1.05)
+        top = min(float(s.max()), 3.0 * p99)  # the bulk, not the first-step outliers
         shown = s[s <= top]
         ax.hist(shown, bins=60, color="tab:blue", alpha=0.8)
         ax.axvline(med, color="tab:green", lw=1.6, label=f"median {med:.0f} us")

@@ -1,0 +1,87 @@
+#!/usr/bin/env python3
+"""A moving goal: the attractor's goal is moved between Simulator.AdvanceTo
+calls while the closed loop of a scenario file runs.
+
+The goal circles the file's goal on the sphere (a geodesic circle of radius
+--circle, one turn per --period seconds); the tool point follows it.
+
+There is no public setter for the goal yet: PointAttractor keeps it twice,
+as ``task.goal`` (the world point, used by the tree's goal checks) and as
+``task.map.goal`` (a (1, 3) array of the unit direction from the centre, the
+HalfSquaredGeodesicDistance map that the DS reads). ``set_goal`` below sets
+both; the obstacle-covers-goal check of PbdsTree.add_task is not run again,
+so the circle is checked against the obstacles here.
+
+    python scripts/moving_goal.py [DIAGRAM.yaml] [--duration S]
+"""
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from drake_pbds.config import load_scenario
+from drake_pbds.diagram import build
+from drake_pbds.scenario import S2
+from drake_pbds.tasks import PointAttractor
+
+DEFAULT = Path(__file__).resolve().parents[1] / "diagrams" / "iiwa_sphere_obstacles.yaml"
+STEP = 0.01  # s between goal updates
+
+
+def set_goal(task: PointAttractor, sphere, point) -> None:
+    """Move ``task``'s goal to ``point`` (projected onto the sphere)."""
+    u = np.asarray(point, float) - sphere.center
+    u /= np.linalg.norm(u)
+    task.map.goal = u[None, :]
+    task.goal = sphere.center + sphere.radius * u
+
+
+def circle_point(sphere, center_point, rho: float, angle: float):
+    """Point at geodesic distance ``rho`` from ``center_point``, at ``angle``."""
+    d = (np.asarray(center_point) - sphere.center) / sphere.radius
+    e1 = np.cross(d, [0.0, 0.0, 1.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(d, e1)
+    a = rho / sphere.radius
+    return sphere.center + sphere.radius * (np.cos(a) * d + np.sin(a) * (
+        np.cos(angle) * e1 + np.sin(angle) * e2))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("diagram", nargs="?", default=str(DEFAULT), metavar="DIAGRAM.yaml")
+    parser.add_argument("--duration", type=float, default=12.0, help="simulated time, s")
+    parser.add_argument("--circle", type=float, default=0.05, help="circle radius, m")
+    parser.add_argument("--period", type=float, default=6.0, help="time of one turn, s")
+    args = parser.parse_args()
+
+    sim = build(load_scenario(args.diagram), file=args.diagram)
+    sphere = sim.geometry.sphere
+    (attractor,) = [t for t in sim.pbds.tree.node(S2).tasks if isinstance(t, PointAttractor)]
+    centre = attractor.goal.copy()
+    for angle in np.linspace(0, 2 * np.pi, 73):
+        p = circle_point(sphere, centre, args.circle, angle)
+        for oc, rho in zip(sim.geometry.obstacle_centers, sim.geometry.obstacle_radii):
+            if sphere.geodesic_distance(p, oc) <= rho:
+                raise SystemExit("the goal's circle crosses an obstacle: choose a smaller --circle")
+
+    simulator = sim.simulator()
+    plant_ctx = sim.plant.GetMyContextFromRoot(simulator.get_context())
+    t, next_print = 0.0, 0.0
+    while t < args.duration - 1e-9:
+        goal = circle_point(sphere, centre, args.circle, 2 * np.pi * t / args.period)
+        set_goal(attractor, sphere, goal)
+        t = min(t + STEP, args.duration)
+        simulator.AdvanceTo(t)
+        if t >= next_print - 1e-9 or t >= args.duration - 1e-9:
+            q = sim.plant.GetPositions(plant_ctx, sim.robot)
+            v = sim.plant.GetVelocities(plant_ctx, sim.robot)
+            p = sim.model.tool_trajectory(q[None], v[None])[0][0]
+            print(f"t = {t:5.2f} s  goal {np.round(goal, 3)}  tool point "
+                  f"{1e3 * np.linalg.norm(p - goal):7.2f} mm from it")
+            next_print += 1.0
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,103 @@
+"""The example programs in scripts/ run (on a short duration), and the README
+and the Makefile's demo target stay in step with the code."""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import os
+import re
+import subprocess
+import sys
+import typing
+from pathlib import Path
+
+import pytest
+
+from drake_pbds import config as C
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED_MODELS = ROOT.parent / "shared" / "drake_models"
+
+
+def env() -> dict:
+    e = dict(os.environ)
+    if not e.get("DRAKE_PBDS_MODELS_DIR") and SHARED_MODELS.is_dir():
+        e["DRAKE_PBDS_MODELS_DIR"] = str(SHARED_MODELS)
+    return e
+
+
+def run_script(name: str, *args) -> subprocess.CompletedProcess:
+    res = subprocess.run([sys.executable, str(ROOT / "scripts" / name), *args],
+                         capture_output=True, text=True, env=env(), timeout=120)
+    assert res.returncode == 0, res.stderr
+    return res
+
+
+def test_every_script_is_tested():
+    tested = {"paper_in_python.py", "hand_wired_loop.py", "moving_goal.py"}
+    assert {p.name for p in (ROOT / "scripts").glob("*.py")} == tested
+
+
+def test_paper_in_python():
+    out = run_script("paper_in_python.py", "--duration", "0.3").stdout
+    assert re.search(r"^duration_s\s+0\.3", out, re.M)
+    assert re.search(r"^qp_failures\s+0$", out, re.M)
+
+
+def test_hand_wired_loop():
+    out = run_script("hand_wired_loop.py", "--duration", "0.5").stdout
+    line = out.strip().splitlines()[-1]
+    assert line.startswith("t =  0.50 s")
+    off = float(re.search(r"off the sphere ([+-][0-9.]+) mm", line).group(1))
+    assert abs(off) < 1.0
+
+
+def test_moving_goal_moves_the_goal():
+    out = run_script("moving_goal.py", "--duration", "0.5", "--period", "1.0").stdout
+    goals = re.findall(r"goal \[([^\]]+)\]", out)
+    assert len(goals) >= 2 and goals[0] != goals[-1]
+
+
+# -- README and Makefile ----------------------------------------------------------------
+LEAVES = (C.GainConfig, C.BarrierConfig, C.SpherePoint)
+
+
+def config_keys(cls=C.ScenarioConfig, prefix: str = "") -> list[str]:
+    """Every key path of the YAML schema (gain/barrier/point groups as one key)."""
+    keys = []
+    hints = typing.get_type_hints(cls)
+    for f in dc.fields(cls):
+        t = hints[f.name]
+        if dc.is_dataclass(t) and t not in LEAVES:
+            keys += config_keys(t, f"{prefix}{f.name}.")
+        else:
+            keys.append(prefix + f.name)
+        if typing.get_origin(t) is list and dc.is_dataclass(typing.get_args(t)[0]):
+            keys += config_keys(typing.get_args(t)[0], f"{prefix}{f.name}[i].")
+    return keys
+
+
+def test_readme_documents_every_config_key():
+    readme = (ROOT / "README.md").read_text()
+    missing = [k for k in config_keys() if f"`{k}`" not in readme]
+    for cls in LEAVES:
+        missing += [f"{cls.__name__}.{f.name}" for f in dc.fields(cls)
+                    if f"`{f.name}`" not in readme]
+    assert not missing, f"README.md lacks these ScenarioConfig keys: {missing}"
+
+
+def test_readme_quickstart_and_makefile_demo():
+    readme = (ROOT / "README.md").read_text()
+    assert "make demo" in readme and "make test" in readme
+    assert "DRAKE_PBDS_MODELS_DIR" in readme
+    make = (ROOT / "Makefile").read_text()
+    demo = make[make.index("\ndemo:"):]
+    assert "MPLBACKEND=Agg" in demo and "DRAKE_PBDS_MODELS_DIR" in demo
+    assert "shared/drake_models" in demo and "$(STAMP)" in demo.splitlines()[1]
+
+
+@pytest.mark.parametrize("image", ["docs/fig4a_ds.png", "docs/fig4c_tracking.png",
+                                   "docs/pbds_tree.svg"])
+def test_readme_pictures_exist(image):
+    assert image in (ROOT / "README.md").read_text()
+    assert (ROOT / image).is_file()
