@@ -129,6 +129,21 @@ def test_simulate_meshcat_html_has_the_scene(simulate_run):
     assert any(p.startswith("/drake/visualizer/iiwa14/iiwa_link_7") for p in paths)
 
 
+def test_simulate_meshcat_prints_url_and_runs_in_real_time(tmp_path):
+    import time
+
+    t0 = time.perf_counter()
+    res = subprocess.run([sys.executable, "-m", "drake_pbds.cli", "simulate", str(PAPER),
+                          "--duration", "0.3", "--meshcat", "--out", str(tmp_path / "o")],
+                         capture_output=True, text=True, env=cli_env(), timeout=120,
+                         stdin=subprocess.DEVNULL)
+    assert res.returncode == 0, res.stderr
+    assert re.search(r"^Meshcat: http://localhost:\d+", res.stdout, re.M), res.stdout
+    assert time.perf_counter() - t0 >= 0.3
+    assert json.loads((tmp_path / "o" / "metrics.json").read_text())["realtime_factor"] <= 1.05
+    assert (tmp_path / "o" / "meshcat.html").stat().st_size > 1_000_000
+
+
 # -- ds ----------------------------------------------------------------------------------
 def test_ds_writes_fig4a(tmp_path):
     out = tmp_path / "ds"
