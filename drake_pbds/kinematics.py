@@ -25,6 +25,7 @@ from drake_pbds.linalg import cross3, skew
 from drake_pbds.manifolds import Euclidean, Sphere
 
 MODELS_ENV = "DRAKE_PBDS_MODELS_DIR"
+_I3 = np.eye(3)
 
 
 class ModelError(RuntimeError):
@@ -86,18 +87,19 @@ class RobotModel:
         self.offset = np.asarray(tool_offset, float).reshape(3)
         self.nq = plant.num_positions()
         self._world = plant.world_frame()
-        self._q = self._v = None
+        self._q = self._v = self._key = None
         self._tool_ok = self._dyn_ok = False
 
     def set_state(self, q: np.ndarray, v: np.ndarray) -> None:
         if q is self._q and v is self._v:
             return
-        if self._q is not None and np.array_equal(q, self._q) and np.array_equal(v, self._v):
-            self._q, self._v = q, v
+        key = q.tobytes() + v.tobytes()  # cheaper than comparing arrays
+        self._q, self._v = q, v
+        if key == self._key:
             return
+        self._key = key
         self.plant.SetPositions(self.context, q)
         self.plant.SetVelocities(self.context, v)
-        self._q, self._v = q, v
         self._tool_ok = self._dyn_ok = False
 
     def tool(self) -> "RobotModel":
@@ -181,7 +183,7 @@ class ToolAxisAlignment:
         w = k.p - self.sphere.center
         n = np.sqrt(w @ w)
         u = w / n
-        P = (np.eye(3) - np.outer(u, u)) / n
+        P = (_I3 - np.outer(u, u)) / n
         J = skew(z).T @ k.Jw + P @ k.Jv  # omega x z = -[z]x omega
         omega = k.Jw @ v
         pd = k.Jv @ v

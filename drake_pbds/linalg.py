@@ -18,9 +18,3 @@ def skew(a: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -a[2], a[1]],
                      [a[2], 0.0, -a[0]],
                      [-a[1], a[0], 0.0]])
-
-
-def cross_rows(points: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise p_i x b for a (k, 3) array."""
-    x, y, z = points[:, 0], points[:, 1], points[:, 2]
-    return np.stack([y * b[2] - z * b[1], z * b[0] - x * b[2], x * b[1] - y * b[0]], axis=1)

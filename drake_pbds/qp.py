@@ -28,6 +28,7 @@ qdd = clip(-v / dt, acceleration box), clipped to the torque limits.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -89,7 +90,7 @@ class QpSolution:
 
     @property
     def slack_norm(self) -> float:
-        return float(np.linalg.norm(self.xi))
+        return math.sqrt(self.xi @ self.xi)
 
 
 class InverseDynamicsQp:
@@ -114,9 +115,11 @@ class InverseDynamicsQp:
         self.tau = prog.NewContinuousVariables(n, "tau")
         self.xi = prog.NewContinuousVariables(task_dim, "xi")
         z = np.concatenate([self.qdd, self.tau, self.xi])
-        self._H = np.diag(np.concatenate([Q, R, np.full(task_dim, float(slack_weight))]))
-        self._g = np.zeros(nz)
-        self._cost = prog.AddQuadraticCost(self._H, self._g, z, is_convex=True).evaluator()
+        H = np.diag(np.concatenate([Q, R, np.full(task_dim, float(slack_weight))]))
+        prog.AddQuadraticCost(H, np.zeros(nz), z, is_convex=True)
+        # the only cost term that changes: -qdd_d^T Q qdd (a vector update is cheap)
+        self._g = np.zeros(n)
+        self._cost = prog.AddLinearCost(self._g, 0.0, self.qdd).evaluator()
         # Fortran order: Drake copies a C-ordered matrix on every update (~40 us).
         self._Aeq = np.zeros((n + task_dim, nz), order="F")
         self._Aeq[:n, n:2 * n] = -np.eye(n)
@@ -125,7 +128,8 @@ class InverseDynamicsQp:
         self._eq = prog.AddLinearEqualityConstraint(self._Aeq, self._beq, z).evaluator()
         self._qdd_box = prog.AddBoundingBoxConstraint(-limits.qdd_max, limits.qdd_max,
                                                       self.qdd).evaluator()
-        prog.AddBoundingBoxConstraint(-limits.tau_max, limits.tau_max, self.tau)
+        self._tau_box = prog.AddBoundingBoxConstraint(-limits.tau_max, limits.tau_max,
+                                                      self.tau).evaluator()
         self._solver = OsqpSolver()
         self._options = SolverOptions()
         for key, value in {**DEFAULT_OSQP_OPTIONS, **(osqp_options or {})}.items():
@@ -134,22 +138,37 @@ class InverseDynamicsQp:
         self._guess = np.zeros(nz)
         self.failures = 0
         self.update_us = self.solve_us = 0.0
+        self._set_constants()
+
+    def _set_constants(self):
+        L = self.limits
+        self._adt = L.a_brake * self.dt
+        self._adt2 = self._adt * self._adt
+        self._two_a = 2.0 * L.a_brake
+
+    def set_limits(self, limits: QpLimits) -> None:
+        """Replace the limits (e.g. a torque cut at run time)."""
+        if limits.tau_max.size != self.n:
+            raise ValueError(f"InverseDynamicsQp: limits for {limits.tau_max.size} joints, "
+                             f"expected {self.n}")
+        self.limits = limits
+        self._tau_box.set_bounds(-limits.tau_max, limits.tau_max)
+        self._set_constants()
 
     def acceleration_bounds(self, q: np.ndarray, v: np.ndarray):
         """The merged acceleration box and, per side, the bounds of the three
         kinds (acceleration, velocity, position) it was merged from."""
         L, dt = self.limits, self.dt
-        a = L.a_brake
-        adt = a * dt
-        s_hi = np.sqrt(adt * adt + 2.0 * a * np.maximum(L.q_max - q, 0.0)) - adt
-        s_lo = np.sqrt(adt * adt + 2.0 * a * np.maximum(q - L.q_min, 0.0)) - adt
+        adt, adt2, two_a = self._adt, self._adt2, self._two_a
+        s_hi = np.sqrt(adt2 + two_a * np.maximum(L.q_max - q, 0.0)) - adt
+        s_lo = np.sqrt(adt2 + two_a * np.maximum(q - L.q_min, 0.0)) - adt
         vel_hi = (L.v_max - v) / dt
         vel_lo = (-L.v_max - v) / dt
         pos_hi = (s_hi - v) / dt
         pos_lo = (-s_lo - v) / dt
         amax = L.qdd_max
-        hi = np.clip(np.minimum(np.minimum(amax, vel_hi), pos_hi), -amax, amax)
-        lo = np.clip(np.maximum(np.maximum(-amax, vel_lo), pos_lo), -amax, hi)
+        hi = np.maximum(np.minimum(np.minimum(amax, vel_hi), pos_hi), -amax)
+        lo = np.minimum(np.maximum(np.maximum(-amax, vel_lo), pos_lo), hi)
         return lo, hi, (-amax, vel_lo, pos_lo), (amax, vel_hi, pos_hi)
 
     def solve(self, M, h, J, Jdot_qd, qdd_d, xdd_d, q, v) -> QpSolution:
@@ -157,8 +176,9 @@ class InverseDynamicsQp:
         t0 = time.perf_counter()
         n = self.n
         lo, hi, blo, bhi = self.acceleration_bounds(q, v)
-        self._g[:n] = -self._Q * qdd_d
-        self._cost.UpdateCoefficients(self._H, self._g, 0.0, True)
+        np.multiply(self._Q, qdd_d, out=self._g)
+        np.negative(self._g, out=self._g)
+        self._cost.UpdateCoefficients(self._g, 0.0)
         self._Aeq[:n, :n] = M
         self._Aeq[n:, :n] = J
         self._beq[:n] = -h
@@ -172,10 +192,11 @@ class InverseDynamicsQp:
         self.update_us, self.solve_us = (t1 - t0) * 1e6, (t2 - t1) * 1e6
         z = res.get_x_val()
         iterations = int(res.get_solver_details().iter)
-        if res.is_success() and np.all(np.isfinite(z)):
+        if res.is_success() and math.isfinite(z.sum()):
             self._guess = z
             qdd, tau, xi = z[:n], z[n:2 * n], z[2 * n:]
-            tau = np.clip(tau, -self.limits.tau_max, self.limits.tau_max)
+            tmax = self.limits.tau_max  # OSQP meets bounds to its tolerance only
+            tau = np.maximum(np.minimum(tau, tmax), -tmax)
             return QpSolution(qdd, tau, xi, True, False, iterations,
                               self._active(qdd, tau, lo, hi, blo, bhi))
         self.failures += 1
@@ -193,10 +214,10 @@ class InverseDynamicsQp:
 
     def _active(self, qdd, tau, lo, hi, blo, bhi) -> np.ndarray:
         tol = 1e-6
-        act = np.zeros((4, self.n), bool)
+        act = np.empty((4, self.n), bool)
         act[0] = np.abs(tau) >= self.limits.tau_max * (1.0 - tol)
         at_hi = qdd >= hi - tol * (1.0 + np.abs(hi))
         at_lo = qdd <= lo + tol * (1.0 + np.abs(lo))
-        for k in range(3):  # which limit sets the bound the solution sits on
-            act[1 + k] = (at_hi & (bhi[k] <= hi)) | (at_lo & (blo[k] >= lo))
+        # which kind of limit sets the bound the solution sits on
+        act[1:] = (at_hi & (np.array(bhi) <= hi)) | (at_lo & (np.array(blo) >= lo))
         return act

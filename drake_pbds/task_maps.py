@@ -20,10 +20,12 @@ import math
 
 import numpy as np
 
-from drake_pbds.linalg import cross3, cross_rows
+from drake_pbds.linalg import cross3
 from drake_pbds.manifolds import NORTH, SOUTH, Euclidean, Sphere
 
 _TINY = 1e-9  # |sin(theta)| below which a distance's gradient is undefined
+_I120 = np.array([1, 2, 0])  # index permutations of a cross product
+_I201 = np.array([2, 0, 1])
 
 
 class TaskMap(Protocol):
@@ -170,13 +172,16 @@ class GeodesicDistances:
         self.points = _unit_directions(sphere, points, "GeodesicDistances")
         k = len(self.points)
         self.offsets = np.zeros(k) if offsets is None else np.asarray(offsets, float).reshape(k)
+        self._p120 = self.points[:, _I120].copy()
+        self._p201 = self.points[:, _I201].copy()
         self.domain = sphere
         self.codomain = Euclidean(k)
 
     def evaluate(self, state, chart=None):
         r = self.sphere.radius
         c, cd, cdd, gE = _cosines(state, self.points)
-        cr = cross_rows(self.points, state.u)
+        u = state.u
+        cr = self._p120 * u[_I201] - self._p201 * u[_I120]  # g_i x u
         sn = np.sqrt(np.einsum("ij,ij->i", cr, cr))
         theta = np.arctan2(sn, c)
         ok = sn > _TINY

@@ -16,12 +16,14 @@ This is exactly the flat sum of Eq. 5 over the composed root-to-leaf maps
 depth gives the same root acceleration xdd = A^+ B as its flattened form.
 A node's own flowing DS is its subtree solved as if it were the root.
 
-Rank deficiency: ``A^+`` is the pseudo-inverse through the eigen-decomposition
-of the symmetric PSD A, with eigenvalues below 1e-10 * max dropped: the
-minimum-norm least-squares acceleration, i.e. directions no task constrains
-get zero coordinate acceleration (for the conformal metrics used here this is
-also minimum-norm in the node's metric). Add a joint damping/posture task at
-the root to make A full rank.
+Rank deficiency: a well-conditioned A is solved directly (Cholesky says so:
+its smallest squared pivot, an upper bound of the smallest eigenvalue, is
+above 1e-10 of A's largest diagonal entry). Otherwise ``A^+`` is the
+pseudo-inverse through the eigen-decomposition of A, with eigenvalues below
+1e-10 * max dropped: the minimum-norm least-squares acceleration, i.e.
+directions no task constrains get zero coordinate acceleration (for the
+conformal metrics used here this is also minimum-norm in the node's metric).
+Add a joint damping/posture task at the root to make A full rank.
 """
 
 from __future__ import annotations
@@ -37,7 +39,21 @@ _RCOND = 1e-10
 
 
 def solve_psd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """Minimum-norm least-squares solution of A x = B for symmetric PSD A."""
+    """Least-squares solution of A x = B for symmetric PSD A (minimum norm
+    when A is singular)."""
+    try:
+        L = np.linalg.cholesky(A)
+    except np.linalg.LinAlgError:
+        return pinv_solve(A, B)
+    d = np.diagonal(L)
+    # the smallest squared pivot bounds the smallest eigenvalue from above
+    if d.min() ** 2 <= _RCOND * np.diagonal(A).max():
+        return pinv_solve(A, B)
+    return np.linalg.solve(A, B)
+
+
+def pinv_solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Pseudo-inverse solution: eigenvalues below 1e-10 * max are dropped."""
     w, V = np.linalg.eigh(A)
     top = w[-1]
     if not top > 0.0:
