@@ -13,6 +13,7 @@ the task-map protocol of :mod:`drake_pbds.task_maps`.
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -181,13 +182,14 @@ class ToolAxisAlignment:
         v = state.xd
         z = k.R[:, 2]
         w = k.p - self.sphere.center
-        n = np.sqrt(w @ w)
+        n = math.sqrt(w @ w)
         u = w / n
         P = (_I3 - np.outer(u, u)) / n
         J = skew(z).T @ k.Jw + P @ k.Jv  # omega x z = -[z]x omega
         omega = k.Jw @ v
         pd = k.Jv @ v
-        ud = P @ pd
-        zdd = cross3(k.aw, z) + cross3(omega, cross3(omega, z))
-        udd = P @ k.av - (2.0 * ud * (u @ pd) + u * (ud @ pd)) / n
+        Ppd = P @ pd  # = udot
+        wz = cross3(omega, z)
+        zdd = cross3(k.aw, z) + cross3(omega, wz)
+        udd = P @ k.av - (2.0 * (u @ pd) / n) * Ppd - ((Ppd @ pd) / n) * u
         return z + u, J, zdd + udd, None

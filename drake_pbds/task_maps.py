@@ -79,12 +79,12 @@ class JointLimitDistances:
         self.lower, self.upper = lower, upper
         self.domain = Euclidean(n)
         self.codomain = Euclidean(2 * n)
-        self._J = np.vstack([np.eye(n), -np.eye(n)])
+        self.jacobian = np.vstack([np.eye(n), -np.eye(n)])
         self._zero = np.zeros(2 * n)
 
     def evaluate(self, state, chart=None):
         q = state.x
-        return np.concatenate([q - self.lower, self.upper - q]), self._J, self._zero, None
+        return np.concatenate([q - self.lower, self.upper - q]), self.jacobian, self._zero, None
 
 
 class SphereRetraction:
@@ -207,15 +207,20 @@ class HalfSquaredGeodesicDistance:
     def __init__(self, sphere: Sphere, goal):
         self.sphere = sphere
         self.goal = _unit_directions(sphere, goal, "HalfSquaredGeodesicDistance", "goal")
+        self._g = tuple(float(v) for v in self.goal[0])
         self.domain = sphere
         self.codomain = Euclidean(1)
 
     def evaluate(self, state, chart=None):
         r2 = self.sphere.radius ** 2
-        c, cd, cdd, gE = _cosines(state, self.goal)
-        cr = cross3(self.goal[0], state.u)
-        sn = math.sqrt(cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2])
-        theta = math.atan2(sn, c[0])
+        g0, g1, g2 = self._g
+        u0, u1, u2 = state.u
+        c = g0 * u0 + g1 * u1 + g2 * u2
+        cd = self.goal[0] @ state.ud
+        cdd = self.goal[0] @ state.udd0
+        x0, x1, x2 = g1 * u2 - g2 * u1, g2 * u0 - g0 * u2, g0 * u1 - g1 * u0  # g x u
+        sn = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+        theta = math.atan2(sn, c)
         y = np.array([0.5 * r2 * theta * theta])
         if sn < _TINY and theta > 1.0:  # antipode
             return y, np.zeros((1, 2)), np.zeros(1), None
@@ -223,9 +228,9 @@ class HalfSquaredGeodesicDistance:
         if theta < 1e-3:
             kappa = 1.0 / 3.0 + 2.0 * theta * theta / 15.0
         else:
-            kappa = (1.0 - theta * c[0] / sn) / (sn * sn)
-        J = (-r2 * ratio) * gE
-        jdv = r2 * (-ratio * cdd + kappa * cd * cd)
+            kappa = (1.0 - theta * c / sn) / (sn * sn)
+        J = (-r2 * ratio) * (self.goal @ state.E)
+        jdv = np.array([r2 * (-ratio * cdd + kappa * cd * cd)])
         return y, J, jdv, None
 
 

@@ -191,8 +191,11 @@ class JointLimitBarrier:
         self.a, self.b, self.weight = float(a), float(b), float(weight)
 
     def terms(self, state):
-        y, J, jdv, _ = self.map.evaluate(state)
-        yd = J @ state.xd
-        excess = np.expm1(np.minimum(self.a / (self.b * np.maximum(y, 1e-6) ** self.b), 20.0))
+        q, qd = state.x, state.xd
+        L = self.map
+        # the map is linear (J = [I; -I], Jdot = 0): no products needed
+        y = np.maximum(np.concatenate([q - L.lower, L.upper - q]), 1e-6)
+        yd = np.concatenate([qd, -qd])
+        excess = np.expm1(np.minimum(self.a / self.b * y ** -self.b, 20.0))
         w = np.where(yd < 0.0, self.weight * excess, 0.0)
-        return J, w, barrier_acceleration(y, yd, self.a, self.b) - jdv
+        return L.jacobian, w, barrier_acceleration(y, yd, self.a, self.b)
