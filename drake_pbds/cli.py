@@ -152,7 +152,9 @@ def _build(config, path: Path, meshcat=None):
 
     try:
         return build(config, meshcat, file=str(path))
-    except (ConfigError, ModelError, ValueError) as err:
+    except (ConfigError, ModelError, ValueError, RuntimeError) as err:
+        # building is a function of the file alone: Drake's RuntimeErrors
+        # here are bad names in it (e.g. robot.tool_frame)
         msg = str(err)
         if not msg.startswith(str(path)):
             msg = f"{path}: {msg}"
@@ -252,9 +254,7 @@ def cmd_simulate(args) -> int:
         print(f"Meshcat: {meshcat.web_url()}  (live; the run is paced to real time)", flush=True)
     visualizer.StartRecording(set_transforms_while_recording=True)
 
-    bar = tqdm(total=duration, unit="s", file=sys.stderr, dynamic_ncols=True,
-               desc=path.name, bar_format="{desc}: {percentage:3.0f}%|{bar}| "
-               "{n:.1f}/{total:.1f} s simulated [{elapsed}<{remaining}{postfix}]")
+    bars = []  # the bar starts with the first 0.1 s: no bar before an early error
     wall0 = time.perf_counter()
 
     def on_progress(t):
@@ -263,13 +263,22 @@ def cmd_simulate(args) -> int:
             if ahead > 0:
                 time.sleep(ahead)
         elapsed = time.perf_counter() - wall0
-        bar.update(t - bar.n)
-        bar.set_postfix_str(f"{t / max(elapsed, 1e-9):.2f}x real time", refresh=False)
+        if not bars:
+            bars.append(tqdm(total=duration, unit="s", file=sys.stderr, dynamic_ncols=True,
+                             desc=path.name, bar_format="{desc}: {percentage:3.0f}%|{bar}| "
+                             "{n:.1f}/{total:.1f} s simulated [{elapsed}<{remaining}{postfix}]"))
+        bars[0].set_postfix_str(f"{t / max(elapsed, 1e-9):.2f}x real time", refresh=False)
+        bars[0].update(t - bars[0].n)
 
     try:
         simulator, logs = simulate(sim, duration, on_progress)
+    except RuntimeError as err:
+        if "solver option" in str(err):  # raised by OSQP's first solve
+            raise CliError(f"{path}: qp.osqp: {err}") from None
+        raise
     finally:
-        bar.close()
+        for bar in bars:
+            bar.close()
     wall = time.perf_counter() - wall0
     visualizer.StopRecording()
 

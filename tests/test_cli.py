@@ -243,6 +243,9 @@ BAD_FILES = {
     "ik_unreachable": ("sphere: {center: [2.5, 0.0, 0.5], radius: 0.3}\n" + GOOD,
                        ["start", "inverse kinematics cannot reach"]),
     "yaml_syntax": ("start: [1, 2\n", ["not valid YAML"]),
+    "tool_frame": (GOOD + "robot: {tool_frame: nope}\n", ["no Frame named 'nope'"]),
+    "osqp_option": (GOOD + "qp: {osqp: {bogus_option: 1}}\n", ["qp.osqp", "bogus_option"]),
+    "tracked_node": (GOOD + "qp: {tracked_node: s2}\n", ["tracked node 's2'"]),
 }
 
 
