@@ -24,6 +24,8 @@ from pathlib import Path
 import numpy as np
 from pydrake.common.yaml import yaml_load_data, yaml_load_typed
 
+from drake_pbds.manifolds import Sphere
+
 REQUIRED = {"required": True}
 
 
@@ -267,7 +269,7 @@ def validate(c: ScenarioConfig, file: str = "<config>") -> None:
         positive(f"{where}.radius", ob.radius)
         oc = sphere_point(ob.center, center, r, file, f"{where}.center")
         for name, p in (("goal", goal), ("start", start)):
-            d = _geodesic(center, r, p, oc)
+            d = Sphere(center, r).geodesic_distance(p, oc)
             if d <= ob.radius:
                 raise ConfigError(f"{file}: {where}: covers the {name} (geodesic distance "
                                   f"{d:.4g} m <= radius {ob.radius:g} m)")
@@ -293,8 +295,3 @@ def validate(c: ScenarioConfig, file: str = "<config>") -> None:
         positive(f"qp.{key}", getattr(q, key))
     if q.braking_fraction > 1:
         raise ConfigError(f"{file}: qp.braking_fraction: must be at most 1, got {q.braking_fraction}")
-
-
-def _geodesic(center, r, a, b) -> float:
-    u, w = a - center, b - center
-    return r * float(np.arctan2(np.linalg.norm(np.cross(u, w)), u @ w))

@@ -40,13 +40,13 @@ class Identity:
 
     def __init__(self, manifold):
         self.domain = self.codomain = manifold
-        self._I = np.eye(manifold.dim)
+        self.jacobian = np.eye(manifold.dim)
         self._zero = np.zeros(manifold.dim)
 
     def evaluate(self, state, chart=None):
         if chart is not None and chart != state.chart:
             raise ValueError("Identity map: cannot change chart")
-        return state.x, self._I, self._zero, state.chart
+        return state.x, self.jacobian, self._zero, state.chart
 
 
 class FunctionMap:

@@ -131,7 +131,7 @@ class SphereDamping:
     def terms(self, state):
         x, xd = state.x, state.xd
         w = np.full(2, self.weight * self.sphere.metric_scale(x))
-        return self.map._I, w, -self.damping * xd - Sphere.christoffel(x, xd)
+        return self.map.jacobian, w, -self.damping * xd - Sphere.christoffel(x, xd)
 
     def energy(self, state):
         return self.weight * 0.5 * self.sphere.metric_scale(state.x) * (state.xd @ state.xd)
