@@ -268,7 +268,8 @@ def cmd_simulate(args) -> int:
                              desc=path.name, bar_format="{desc}: {percentage:3.0f}%|{bar}| "
                              "{n:.1f}/{total:.1f} s simulated [{elapsed}<{remaining}{postfix}]"))
         bars[0].set_postfix_str(f"{t / max(elapsed, 1e-9):.2f}x real time", refresh=False)
-        bars[0].update(t - bars[0].n)
+        bars[0].n = t  # absolute, so that the end is exactly 100 %
+        bars[0].update(0)
 
     try:
         simulator, logs = simulate(sim, duration, on_progress)
