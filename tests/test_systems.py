@@ -1,5 +1,6 @@
 """System-level tests of the two LeafSystems, the QP and the closed loop."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -137,11 +138,11 @@ CLOSED_LOOP = ["iiwa_sphere_obstacles.yaml", "iiwa_sphere_three_obstacles.yaml"]
 def closed_loop(request):
     sim = build(load_scenario(DIAGRAMS / request.param))
     _, logs = simulate(sim)
-    return sim, logs, compute_metrics(sim, logs)
+    return sim, logs, compute_metrics(sim, logs), request.param
 
 
 def test_closed_loop_reaches_goal_on_sphere(closed_loop):
-    sim, logs, m = closed_loop
+    sim, logs, m, _ = closed_loop
     assert m["duration_s"] == pytest.approx(10.0)
     assert m["goal_distance_final_m"] < 5e-3
     assert m["sphere_deviation_max_m"] < 5e-3
@@ -154,8 +155,27 @@ def test_closed_loop_avoids_obstacles(closed_loop):
 
 
 def test_closed_loop_respects_limits(closed_loop):
-    sim, logs, m = closed_loop
+    sim, logs, m, _ = closed_loop
     assert m["torque_ratio_max"] <= 1.0
     assert m["velocity_ratio_max"] <= 1.0
     assert m["joint_limit_margin_min_rad"] > 0.0
     assert m["qp_failures"] == 0 and m["nan_outputs"] == 0 and m["invalid_states"] == 0
+
+
+def _numbers(d, prefix=""):
+    for k, v in d.items():
+        if isinstance(v, dict):
+            yield from _numbers(v, f"{prefix}{k}.")
+        else:
+            yield f"{prefix}{k}", v
+
+
+def test_speedups_leave_the_closed_loop_unchanged(closed_loop):
+    """Issue 5: the optimised controller reproduces the metrics measured
+    before the speed-ups (tests/data/closed_loop_reference.json) to 1e-6."""
+    _, _, m, name = closed_loop
+    reference = json.loads((Path(__file__).parent / "data" / "closed_loop_reference.json")
+                           .read_text())[name]
+    now = dict(_numbers(m))
+    for key, value in _numbers(reference):
+        assert abs(now[key] - value) <= 1e-6, (key, now[key], value)
