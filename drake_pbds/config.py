@@ -108,7 +108,7 @@ class QpConfig:
     """Weight of the task slack xi: high, so the tool point tracks the ee DS
     and qdd_d shapes the redundancy (the paper uses 1)."""
     tracked_node: str = "ee"
-    """Tree node whose DS the task constraint (Eq. 8) tracks."""
+    """Tree node whose DS the task constraint (Eq. 7) tracks."""
     acceleration_limit: list[float] = dc.field(default_factory=lambda: [10.0] * 7)
     """rad/s^2 per joint (the iiwa's model has none)."""
     braking_fraction: float = 0.5

@@ -1,10 +1,10 @@
-"""The inverse-dynamics QP of the paper (Eq. 6-8), built once, updated per step.
+"""The inverse-dynamics QP of the paper (Eq. 4-7), built once, updated per step.
 
 Unknown z = [qdd, tau, xi] (joint accelerations, torques, task slack):
 
     min  1/2 qdd^T Q qdd - qdd_d^T Q qdd + 1/2 tau^T R tau + 1/2 w_xi |xi|^2
     s.t. M qdd - tau = -h                     (dynamics, Eq. 4; S = I)
-         J qdd + xi = xdd_d - Jdot qd         (task tracking, Eq. 8)
+         J qdd + xi = xdd_d - Jdot qd         (task tracking, Eq. 7)
          qdd_lo <= qdd <= qdd_hi,  |tau| <= tau_max
 
 The acceleration box merges, joint by joint, the acceleration limits, the
@@ -94,7 +94,7 @@ class QpSolution:
 
 
 class InverseDynamicsQp:
-    """Eq. 6-8 as a Drake MathematicalProgram solved by OSQP."""
+    """Eq. 5-7 as a Drake MathematicalProgram solved by OSQP."""
 
     def __init__(self, n: int, task_dim: int, limits: QpLimits, dt: float,
                  q_weight=1.0, r_weight=0.0, slack_weight=1.0, osqp_options=None):

@@ -4,7 +4,7 @@
 (a cache entry shared by all its output ports) and outputs the desired joint
 acceleration and what the QP needs of the tracked node.
 
-``QpInverseDynamicsController`` (the QP block) solves Eq. 6-8 in a periodic
+``QpInverseDynamicsController`` (the QP block) solves Eq. 5-7 in a periodic
 discrete update at the control period and holds its torque until the next
 one (zero-order hold). With Drake's discrete MultibodyPlant, the update
 stamped t_k reads the state the plant has just computed for the next step,
@@ -58,7 +58,7 @@ class PbdsController(LeafSystem):
     """The PBDS block.
 
     Input ``estimated_state`` [q, v]. Outputs ``desired_acceleration``
-    (qdd_d, Eq. 5 on the tree), ``task_acceleration`` (the tracked node's own
+    (qdd_d, Eq. 8 on the tree), ``task_acceleration`` (the tracked node's own
     DS xdd_d), ``task_jacobian`` (its J w.r.t. v, row-major), ``task_bias``
     (Jdot v) and ``task_state`` [x, xd] of the tracked node, for logging.
     A non-finite state repeats the last valid outputs.
@@ -115,7 +115,7 @@ class PbdsController(LeafSystem):
 
 
 class QpInverseDynamicsController(LeafSystem):
-    """The QP block (Eq. 6-8).
+    """The QP block (Eq. 5-7).
 
     Inputs ``estimated_state``, ``desired_acceleration``,
     ``task_acceleration``, ``task_jacobian``, ``task_bias``. Outputs

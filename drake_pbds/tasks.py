@@ -5,7 +5,7 @@ Each task owns the map from its node to its leaf manifold and a DS
     ydd = -H^-1 grad(phi) - D yd - Gamma(y)(yd, yd)          (Eq. 1-2)
 
 with metric H, potential phi and dissipation D, plus a weight metric W.
-``terms(state)`` returns what the pullback (Eq. 3-5) needs:
+``terms(state)`` returns what the pullback (Eq. 3 and 8) needs:
 ``(J, W, b)`` with ``b = ydd_desired - Jdot yd``; ``W`` is a vector when the
 weight metric is diagonal (most tasks: it avoids dense products).
 

@@ -4,14 +4,14 @@ tasks anywhere (paper Sec. 3, Fig. 2b).
 One pass evaluates the whole tree. Every node accumulates, in its own
 coordinates, the normal equations of the weighted least-squares pullback
 
-    A = sum_i J_i^T W_i J_i,   B = sum_i J_i^T W_i b_i           (Eq. 5)
+    A = sum_i J_i^T W_i J_i,   B = sum_i J_i^T W_i b_i           (Eq. 8)
 
 over its leaf tasks, then passes them to its parent through its edge map
 f (Jacobian J_f, velocity product Jdot_f xd) by the chain rule:
 
     A_parent += J_f^T A J_f,   B_parent += J_f^T (B - A Jdot_f xd_parent).
 
-This is exactly the flat sum of Eq. 5 over the composed root-to-leaf maps
+This is exactly the flat sum of Eq. 8 over the composed root-to-leaf maps
 (the composed b_i is the child's b_i minus J_leaf Jdot_f xd), so a tree of any
 depth gives the same root acceleration xdd = A^+ B as its flattened form.
 A node's own flowing DS is its subtree solved as if it were the root.
@@ -150,7 +150,7 @@ class PbdsTree:
 
     # -- evaluation ---------------------------------------------------------
     def evaluate(self, x, xd, chart=None, track=()) -> TreeResult:
-        """Root acceleration (Eq. 5 on the tree) and the tracked nodes' results."""
+        """Root acceleration (Eq. 8 on the tree) and the tracked nodes' results."""
         x = np.asarray(x, float)
         xd = np.asarray(xd, float)
         state = _node_state(self.root, x, xd, chart)
