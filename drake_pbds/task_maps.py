@@ -206,10 +206,14 @@ class HalfSquaredGeodesicDistance:
 
     def __init__(self, sphere: Sphere, goal):
         self.sphere = sphere
-        self.goal = _unit_directions(sphere, goal, "HalfSquaredGeodesicDistance", "goal")
-        self._g = tuple(float(v) for v in self.goal[0])
         self.domain = sphere
         self.codomain = Euclidean(1)
+        self.set_goal(goal)
+
+    def set_goal(self, goal) -> None:
+        """Move the goal (a point on the sphere)."""
+        self.goal = _unit_directions(self.sphere, goal, "HalfSquaredGeodesicDistance", "goal")
+        self._g = tuple(float(v) for v in self.goal[0])
 
     def evaluate(self, state, chart=None):
         r2 = self.sphere.radius ** 2

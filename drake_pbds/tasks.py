@@ -98,10 +98,19 @@ class PointAttractor:
         _positive(name, stiffness=stiffness, weight=weight)
         _non_negative(name, damping=damping)
         self.map = HalfSquaredGeodesicDistance(sphere, goal)
-        self.goal = sphere.center + sphere.radius * self.map.goal[0]
         self.name = name
         self.stiffness, self.damping = float(stiffness), float(damping)
         self._w = np.array([float(weight)])
+
+    @property
+    def goal(self) -> np.ndarray:
+        """The goal point in the world frame."""
+        return self.map.sphere.center + self.map.sphere.radius * self.map.goal[0]
+
+    def set_goal(self, point) -> None:
+        """Move the goal to ``point`` (on the sphere; ValueError otherwise).
+        Obstacles are not checked again: keep the new goal clear of them."""
+        self.map.set_goal(point)
 
     def terms(self, state):
         y, J, jdv, _ = self.map.evaluate(state)

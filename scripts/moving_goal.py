@@ -5,12 +5,9 @@ calls while the closed loop of a scenario file runs.
 The goal circles the file's goal on the sphere (a geodesic circle of radius
 --circle, one turn per --period seconds); the tool point follows it.
 
-There is no public setter for the goal yet: PointAttractor keeps it twice,
-as ``task.goal`` (the world point, used by the tree's goal checks) and as
-``task.map.goal`` (a (1, 3) array of the unit direction from the centre, the
-HalfSquaredGeodesicDistance map that the DS reads). ``set_goal`` below sets
-both; the obstacle-covers-goal check of PbdsTree.add_task is not run again,
-so the circle is checked against the obstacles here.
+``PointAttractor.set_goal`` moves the goal; the obstacle-covers-goal check
+of PbdsTree.add_task is not run again, so the circle is checked against the
+obstacles here.
 
     python scripts/moving_goal.py [DIAGRAM.yaml] [--duration S]
 """
@@ -27,14 +24,6 @@ from drake_pbds.tasks import PointAttractor
 
 DEFAULT = Path(__file__).resolve().parents[1] / "diagrams" / "iiwa_sphere_obstacles.yaml"
 STEP = 0.01  # s between goal updates
-
-
-def set_goal(task: PointAttractor, sphere, point) -> None:
-    """Move ``task``'s goal to ``point`` (projected onto the sphere)."""
-    u = np.asarray(point, float) - sphere.center
-    u /= np.linalg.norm(u)
-    task.map.goal = u[None, :]
-    task.goal = sphere.center + sphere.radius * u
 
 
 def circle_point(sphere, center_point, rho: float, angle: float):
@@ -71,7 +60,7 @@ def main() -> None:
     t, next_print = 0.0, 0.0
     while t < args.duration - 1e-9:
         goal = circle_point(sphere, centre, args.circle, 2 * np.pi * t / args.period)
-        set_goal(attractor, sphere, goal)
+        attractor.set_goal(goal)
         t = min(t + STEP, args.duration)
         simulator.AdvanceTo(t)
         if t >= next_print - 1e-9 or t >= args.duration - 1e-9:

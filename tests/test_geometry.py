@@ -886,3 +886,20 @@ def test_domain_mismatch_is_rejected(paper_sphere):
         tree.add_node("Y", "Q", FunctionMap(Euclidean(7), Euclidean(2), lambda s: None),
                       chart=NORTH)
     assert set(tree.nodes) == {"Q", "X", "S"}
+
+
+def test_set_goal_equals_a_fresh_attractor(paper_sphere):
+    """Moving the goal gives exactly the DS of an attractor built there."""
+    sphere = paper_sphere
+    c, r = sphere.center, sphere.radius
+    unit = lambda v: np.asarray(v, float) / np.linalg.norm(v)
+    moved = PointAttractor(sphere, c + r * unit([-1, -1, 1]), stiffness=10.0)
+    new_goal = c + r * unit([-1, 0.3, 0.2])
+    moved.set_goal(new_goal)
+    fresh = PointAttractor(sphere, new_goal, stiffness=10.0)
+    assert np.allclose(moved.goal, new_goal)
+    st = sphere.state(np.array([0.3, -0.2]), np.array([0.1, 0.4]), NORTH)
+    for a, b in zip(moved.terms(st), fresh.terms(st)):
+        assert np.array_equal(a, b)
+    with pytest.raises(ValueError, match="goal"):
+        moved.set_goal(c + 2 * r * unit([1, 0, 0]))
