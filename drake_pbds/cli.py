@@ -273,10 +273,6 @@ def cmd_simulate(args) -> int:
 
     try:
         simulator, logs = simulate(sim, duration, on_progress)
-    except RuntimeError as err:
-        if "solver option" in str(err):  # raised by OSQP's first solve
-            raise CliError(f"{path}: qp.osqp: {err}") from None
-        raise
     finally:
         for bar in bars:
             bar.close()

@@ -25,6 +25,7 @@ import numpy as np
 from pydrake.common.yaml import yaml_load_data, yaml_load_typed
 
 from drake_pbds.manifolds import Sphere
+from drake_pbds.qp import OSQP_OPTIONS
 
 REQUIRED = {"required": True}
 
@@ -293,5 +294,9 @@ def validate(c: ScenarioConfig, file: str = "<config>") -> None:
         positive(f"qp.acceleration_limit[{i}]", a)
     for key in ("braking_fraction", "torque_scale", "velocity_scale"):
         positive(f"qp.{key}", getattr(q, key))
+    for key in q.osqp:
+        if key not in OSQP_OPTIONS:
+            raise ConfigError(f"{file}: qp.osqp.{key}: not an OSQP option (known: "
+                              f"{', '.join(sorted(OSQP_OPTIONS))})")
     if q.braking_fraction > 1:
         raise ConfigError(f"{file}: qp.braking_fraction: must be at most 1, got {q.braking_fraction}")

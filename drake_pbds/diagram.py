@@ -151,9 +151,12 @@ def build(config: ScenarioConfig, meshcat=None, file: str = "<config>") -> Simul
     tree = build_tree(config, model, geo, limits.q_min, limits.q_max, posture=q0)
     pbds = builder.AddSystem(PbdsController(model, tree, config.qp.tracked_node))
     pbds.set_name("pbds")
-    qp = InverseDynamicsQp(model.nq, pbds.m, limits, config.control_period,
-                           config.qp.q_weight, config.qp.r_weight, config.qp.slack_weight,
-                           config.qp.osqp)
+    try:
+        qp = InverseDynamicsQp(model.nq, pbds.m, limits, config.control_period,
+                               config.qp.q_weight, config.qp.r_weight, config.qp.slack_weight,
+                               config.qp.osqp)
+    except ValueError as err:
+        raise ConfigError(f"{file}: qp.osqp: {err}") from None
     qpc = builder.AddSystem(QpInverseDynamicsController(model, qp, config.control_period))
     qpc.set_name("qp")
 

@@ -40,6 +40,16 @@ from pydrake.solvers import (
     SolverOptions,
 )
 
+# The OSQP 1.x settings drake 1.58's OsqpSolver accepts (others are rejected
+# at the first Solve, deep inside a simulation).
+OSQP_OPTIONS = frozenset((
+    "rho", "rho_is_vec", "sigma", "scaling", "adaptive_rho", "adaptive_rho_interval",
+    "adaptive_rho_tolerance", "adaptive_rho_fraction", "max_iter", "eps_abs", "eps_rel",
+    "eps_prim_inf", "eps_dual_inf", "alpha", "delta", "polishing", "polish_refine_iter",
+    "verbose", "scaled_termination", "check_termination", "check_dualgap", "warm_starting",
+    "time_limit", "cg_max_iter", "cg_tol_reduction", "cg_tol_fraction", "profiler_level",
+    "allocate_solution", "device"))
+
 DEFAULT_OSQP_OPTIONS = {
     "eps_abs": 1e-6,
     "eps_rel": 1e-6,
@@ -132,6 +142,9 @@ class InverseDynamicsQp:
                                                       self.tau).evaluator()
         self._solver = OsqpSolver()
         self._options = SolverOptions()
+        unknown = sorted(set(osqp_options or {}) - OSQP_OPTIONS)
+        if unknown:
+            raise ValueError(f"InverseDynamicsQp: unknown OSQP option(s) {unknown}")
         for key, value in {**DEFAULT_OSQP_OPTIONS, **(osqp_options or {})}.items():
             self._options.SetOption(OsqpSolver.id(), key, value)
         self._result = MathematicalProgramResult()
@@ -139,6 +152,23 @@ class InverseDynamicsQp:
         self.failures = 0
         self.update_us = self.solve_us = 0.0
         self._set_constants()
+        self._check_options(osqp_options)
+
+    def _check_options(self, osqp_options) -> None:
+        """Solve a trivial instance once, so that option values OSQP rejects
+        fail here rather than at every control step."""
+        n = self.n
+        self._Aeq[:n, :n] = np.eye(n)
+        try:
+            self._solver.Solve(self.prog, self._guess, self._options, self._result)
+        except RuntimeError as err:
+            raise ValueError(f"InverseDynamicsQp: OSQP rejected the options {osqp_options}: "
+                             f"{err}") from None
+        if not self._result.is_success():
+            raise ValueError(f"InverseDynamicsQp: OSQP cannot solve a trivial problem with "
+                             f"the options {osqp_options} "
+                             f"({self._result.get_solution_result()})")
+        self._guess[:] = 0.0
 
     def _set_constants(self):
         L = self.limits
