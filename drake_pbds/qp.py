@@ -28,7 +28,10 @@ qdd = clip(-v / dt, acceleration box), clipped to the torque limits.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import sys
 import time
 from dataclasses import dataclass, field
 
@@ -82,6 +85,20 @@ class QpLimits:
                 raise ValueError(f"QpLimits: {key} must be positive, got {getattr(self, key)}")
         if np.any(self.q_max <= self.q_min):
             raise ValueError(f"QpLimits: q_max {self.q_max} must exceed q_min {self.q_min}")
+
+
+@contextlib.contextmanager
+def _c_stdout_silenced():
+    """Send the C library's stdout (file descriptor 1) to /dev/null."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 # Indices of limit kinds in QpSolution.active (per joint booleans).
@@ -160,7 +177,8 @@ class InverseDynamicsQp:
         n = self.n
         self._Aeq[:n, :n] = np.eye(n)
         try:
-            self._solver.Solve(self.prog, self._guess, self._options, self._result)
+            with _c_stdout_silenced():  # OSQP prints its own errors; we raise ours
+                self._solver.Solve(self.prog, self._guess, self._options, self._result)
         except RuntimeError as err:
             raise ValueError(f"InverseDynamicsQp: OSQP rejected the options {osqp_options}: "
                              f"{err}") from None

@@ -245,6 +245,8 @@ BAD_FILES = {
     "yaml_syntax": ("start: [1, 2\n", ["not valid YAML"]),
     "tool_frame": (GOOD + "robot: {tool_frame: nope}\n", ["no Frame named 'nope'"]),
     "osqp_option": (GOOD + "qp: {osqp: {bogus_option: 1}}\n", ["qp.osqp", "bogus_option"]),
+    "osqp_value": (GOOD + "qp: {osqp: {adaptive_rho_tolerance: 0.5}}\n",
+                   ["qp.osqp", "OSQP cannot solve"]),
     "tracked_node": (GOOD + "qp: {tracked_node: s2}\n", ["tracked node 's2'"]),
 }
 
