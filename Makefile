@@ -11,6 +11,16 @@ endif
 VPY = $(VENV)/bin/python
 STAMP = $(VENV)/.installed
 
+# Offline models (as .ci/run does): DRAKE_PBDS_MODELS_DIR if set, else
+# ../shared/drake_models if it exists.
+ifeq ($(DRAKE_PBDS_MODELS_DIR),)
+SHARED_MODELS := $(wildcard $(abspath ..)/shared/drake_models)
+ifneq ($(SHARED_MODELS),)
+export DRAKE_PBDS_MODELS_DIR := $(SHARED_MODELS)
+endif
+endif
+export MPLBACKEND ?= Agg
+
 .PHONY: test venv demo bench clean
 
 venv: $(STAMP)
@@ -27,18 +37,19 @@ test: $(STAMP)
 
 # The paper's scenario end to end, everything in out/: the closed loop
 # (metrics.json, logs.npz, plots, meshcat.html), the pure S^2 DS (Fig. 4a)
-# and the diagram and PBDS tree graphs. Offline: DRAKE_PBDS_MODELS_DIR if
-# set, else ../shared/drake_models if it exists (as .ci/run does).
+# and the diagram and PBDS tree graphs.
 DEMO = diagrams/iiwa_sphere_obstacles.yaml
 demo: $(STAMP)
-	@models="$${DRAKE_PBDS_MODELS_DIR:-}"; shared="$$(cd .. && pwd)/shared/drake_models"; \
-	if [ -z "$$models" ] && [ -d "$$shared" ]; then models="$$shared"; fi; \
-	if [ -n "$$models" ]; then export DRAKE_PBDS_MODELS_DIR="$$models"; \
-	  echo "DRAKE_PBDS_MODELS_DIR=$$models"; fi; \
-	export MPLBACKEND=Agg; set -e; \
-	$(VENV)/bin/drake-pbds simulate $(DEMO) --out out; \
-	$(VENV)/bin/drake-pbds ds $(DEMO) --out out; \
+	@echo "DRAKE_PBDS_MODELS_DIR=$(DRAKE_PBDS_MODELS_DIR)"
+	$(VENV)/bin/drake-pbds simulate $(DEMO) --out out
+	$(VENV)/bin/drake-pbds ds $(DEMO) --out out
 	$(VENV)/bin/drake-pbds graph $(DEMO) --out out
+
+# Controller cost per step, real-time factor, the C++ baseline and obstacle
+# scaling, in one run (figures in out/benchmark.json; nothing is asserted).
+bench: $(STAMP)
+	@mkdir -p out
+	$(VENV)/bin/drake-pbds benchmark --json out/benchmark.json
 
 clean:
 	rm -rf $(VENV) out build *.egg-info
