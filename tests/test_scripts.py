@@ -90,10 +90,15 @@ def test_readme_quickstart_and_makefile_demo():
     readme = (ROOT / "README.md").read_text()
     assert "make demo" in readme and "make test" in readme
     assert "DRAKE_PBDS_MODELS_DIR" in readme
-    make = (ROOT / "Makefile").read_text()
-    demo = make[make.index("\ndemo:"):]
-    assert "MPLBACKEND=Agg" in demo and "DRAKE_PBDS_MODELS_DIR" in demo
-    assert "shared/drake_models" in demo and "$(STAMP)" in demo.splitlines()[1]
+    env = {k: v for k, v in os.environ.items() if k not in ("DRAKE_PBDS_MODELS_DIR", "MPLBACKEND")}
+    dry = subprocess.run(["make", "-n", "-p", "demo"], cwd=ROOT, env=env, capture_output=True,
+                         text=True, check=True).stdout
+    assert "drake-pbds simulate diagrams/iiwa_sphere_obstacles.yaml --out out" in dry
+    assert "drake-pbds ds " in dry and "drake-pbds graph " in dry
+    assert "MPLBACKEND ?= Agg" in dry or "MPLBACKEND = Agg" in dry
+    shared = ROOT.parent / "shared" / "drake_models"
+    if shared.is_dir():  # offline by default, as .ci/run
+        assert f"DRAKE_PBDS_MODELS_DIR := {shared}" in dry
 
 
 @pytest.mark.parametrize("image", ["docs/fig4a_ds.png", "docs/fig4c_tracking.png",
