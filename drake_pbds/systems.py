@@ -40,8 +40,8 @@ DIAGNOSTICS = (
     "iterations",         # OSQP iterations this step
     "slack_norm",         # |xi|, m/s^2
     "step_time_us",       # wall time of this update: PBDS (via its ports) + QP
-    "torque_active",      # number of joints at each kind of limit
-    "acceleration_active",
+    "torque_active",      # joints at each kind of limit, as a bit mask
+    "acceleration_active",  # (bit i set: joint i + 1 is at that limit)
     "velocity_active",
     "position_active",
     "invalid_state",      # 1 if the estimated state was not finite
@@ -154,6 +154,7 @@ class QpInverseDynamicsController(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
         self._gravity = np.zeros(n)
+        self._bits = 2.0 ** np.arange(n)
         self._invalid = 0
 
     def _update(self, context, discrete_state):
@@ -185,7 +186,7 @@ class QpInverseDynamicsController(LeafSystem):
             diag[_D["slack_norm"]] = sol.slack_norm
             diag[_D["qp_update_us"]] = self.qp.update_us
             diag[_D["qp_solve_us"]] = self.qp.solve_us
-            diag[_D["torque_active"]:_D["position_active"] + 1] = sol.active.sum(axis=1)
+            diag[_D["torque_active"]:_D["position_active"] + 1] = sol.active @ self._bits
         diag[_D["failures"]] = self.qp.failures
         diag[_D["invalid_states"]] = self._invalid
         self.updates += 1
