@@ -31,7 +31,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 from drake_pbds.kinematics import RobotModel
 from drake_pbds.manifolds import Sphere
 from drake_pbds.qp import LIMIT_KINDS, InverseDynamicsQp
-from drake_pbds.tree import PbdsTree
+from drake_pbds.tree import NodeResult, PbdsTree
 
 DIAGNOSTICS = (
     "success",            # 1 if OSQP solved this step
@@ -61,7 +61,8 @@ class PbdsController(LeafSystem):
     (qdd_d, Eq. 8 on the tree), ``task_acceleration`` (the tracked node's own
     DS xdd_d), ``task_jacobian`` (its J w.r.t. v, row-major), ``task_bias``
     (Jdot v) and ``task_state`` [x, xd] of the tracked node, for logging.
-    A non-finite state repeats the last valid outputs.
+    A non-finite state repeats the last valid outputs (zeros before the
+    first valid state).
     """
 
     def __init__(self, model: RobotModel, tree: PbdsTree, tracked_node: str):
@@ -75,7 +76,10 @@ class PbdsController(LeafSystem):
         self.n, self.m = n, m
         self.evaluations = 0
         self._state_port = self.DeclareVectorInputPort("estimated_state", 2 * n)
-        self._last = None
+        # outputs before the first valid state: zero accelerations, J = 0
+        zero = NodeResult(np.zeros(m), np.zeros(m), None, np.zeros(m), np.zeros((m, n)),
+                          np.zeros(m), np.zeros((m, m)), np.zeros(m))
+        self._last = (np.zeros(n), zero)
         self._cache = self.DeclareCacheEntry(
             "pbds_tree_result",
             ValueProducer(allocate=lambda: AbstractValue.Make(object()), calc=self._calc),
@@ -96,21 +100,13 @@ class PbdsController(LeafSystem):
 
     def _calc(self, context, value):
         x = self._state_port.Eval(context)
-        if not np.all(np.isfinite(x)):
-            if self._last is None:
-                raise RuntimeError("PbdsController: the first estimated state is not finite")
-            value.set_value(self._last)
-            return
-        if self._last is not None and np.array_equal(x, self._last_x):
-            # Drake may invalidate the cache between a logger's publish and
-            # the QP's update at the same state; don't evaluate twice.
+        if not math.isfinite(x.sum()):
             value.set_value(self._last)
             return
         n = self.n
         result = self.tree.evaluate(x[:n], x[n:], track=self._track)
         self.evaluations += 1
         self._last = (result.qdd, result.nodes[self.tracked])
-        self._last_x = x.copy()
         value.set_value(self._last)
 
 
