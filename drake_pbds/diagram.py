@@ -135,8 +135,19 @@ def initial_joints(plant: MultibodyPlant, config: ScenarioConfig, geo: Geometry)
     return result.GetSolution(ik.q())
 
 
-def build(config: ScenarioConfig, meshcat=None, file: str = "<config>") -> Simulation:
-    """Build the closed-loop diagram of one scenario."""
+def build(config: ScenarioConfig, meshcat=None, file: str = "<config>",
+          state_filter=None, applied_force=None) -> Simulation:
+    """Build the closed-loop diagram of one scenario.
+
+    Optional hooks for disturbance tests (:mod:`drake_pbds.disturbances`),
+    each a callable that takes the simulated plant and returns a System to
+    add: ``state_filter`` (one vector input, one vector output, both of the
+    state's size) is inserted between the plant's state output and the
+    controllers' ``estimated_state`` inputs (the loggers still log the true
+    state); ``applied_force``'s first output port (a list of
+    ``ExternallyAppliedSpatialForce``) drives the plant's applied spatial
+    force input.
+    """
     geo = geometry(config, file)
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=config.time_step)
@@ -161,8 +172,16 @@ def build(config: ScenarioConfig, meshcat=None, file: str = "<config>") -> Simul
     qpc.set_name("qp")
 
     state = plant.get_state_output_port(robot)
-    builder.Connect(state, pbds.GetInputPort("estimated_state"))
-    builder.Connect(state, qpc.GetInputPort("estimated_state"))
+    estimated = state
+    if state_filter is not None:
+        filt = builder.AddSystem(state_filter(plant))
+        builder.Connect(state, filt.get_input_port(0))
+        estimated = filt.get_output_port(0)
+    builder.Connect(estimated, pbds.GetInputPort("estimated_state"))
+    builder.Connect(estimated, qpc.GetInputPort("estimated_state"))
+    if applied_force is not None:
+        push = builder.AddSystem(applied_force(plant))
+        builder.Connect(push.get_output_port(0), plant.get_applied_spatial_force_input_port())
     for name in ("desired_acceleration", "task_acceleration", "task_jacobian", "task_bias"):
         builder.Connect(pbds.GetOutputPort(name), qpc.GetInputPort(name))
     builder.Connect(qpc.GetOutputPort("actuation"), plant.get_actuation_input_port(robot))
