@@ -54,8 +54,9 @@ OSQP_OPTIONS = frozenset((
     "allocate_solution", "device"))
 
 DEFAULT_OSQP_OPTIONS = {
-    "eps_abs": 1e-6,
-    "eps_rel": 1e-6,
+    # 1e-5: 25 iterations instead of 50; closed-loop metrics move by < 1e-8
+    "eps_abs": 1e-5,
+    "eps_rel": 1e-5,
     "max_iter": 4000,
     "polishing": 0,  # OSQP prints a line per solve when polishing is on
     "verbose": 0,

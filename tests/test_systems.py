@@ -73,7 +73,8 @@ def test_qp_torque_equals_drake_inverse_dynamics(paper_sim):
     lim = paper_sim.limits
     big = QpLimits(lim.tau_max * 1e3, lim.qdd_max * 1e3, lim.v_max * 1e3,
                    lim.q_min - 10, lim.q_max + 10, lim.a_brake * 1e3)
-    qp = InverseDynamicsQp(7, 3, big, 1e-3, q_weight=1.0, r_weight=0.0, slack_weight=1.0)
+    qp = InverseDynamicsQp(7, 3, big, 1e-3, q_weight=1.0, r_weight=0.0, slack_weight=1.0,
+                           osqp_options={"eps_abs": 1e-8, "eps_rel": 1e-8})
     for _ in range(5):
         q = paper_sim.q0 + rng.uniform(-0.3, 0.3, 7)
         v = rng.uniform(-0.5, 0.5, 7)
