@@ -348,12 +348,10 @@ def fan_velocities(start, center, n: int, speed: float):
     """n tangent velocities of magnitude ``speed`` at ``start``, evenly fanned."""
     import numpy as np
 
+    from drake_pbds.linalg import tangent_basis
+
     u = np.asarray(start, float) - np.asarray(center, float)
-    u /= np.linalg.norm(u)
-    ref = np.array([0.0, 0.0, 1.0]) if abs(u[2]) < 0.95 else np.array([1.0, 0.0, 0.0])
-    e1 = np.cross(u, ref)
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(u, e1)
+    e1, e2 = tangent_basis(u / np.linalg.norm(u))
     angles = 2.0 * np.pi * np.arange(n) / n
     return [speed * (np.cos(a) * e1 + np.sin(a) * e2) for a in angles]
 

@@ -18,3 +18,11 @@ def skew(a: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -a[2], a[1]],
                      [a[2], 0.0, -a[0]],
                      [-a[1], a[0], 0.0]])
+
+
+def tangent_basis(d: np.ndarray):
+    """An orthonormal pair (e1, e2) perpendicular to the unit vector d."""
+    helper = np.array([0.0, 0.0, 1.0]) if abs(d[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    e1 = cross3(d, helper)
+    e1 /= np.linalg.norm(e1)
+    return e1, cross3(d, e1)

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from drake_pbds.linalg import tangent_basis
+
 NORTH = 0
 """Stereographic chart projecting from the north pole (singular there)."""
 SOUTH = 1
@@ -203,6 +205,17 @@ class Sphere:
         a = np.asarray(p1, float) - self.center
         b = np.asarray(p2, float) - self.center
         return self.radius * float(np.arctan2(np.linalg.norm(np.cross(a, b)), a @ b))
+
+    def geodesic_circle(self, direction, rho: float, angles, lift: float = 1.0) -> np.ndarray:
+        """Points (k, 3) at geodesic distance ``rho`` (m) from the point in
+        ``direction``, at the given angles around it, drawn at ``lift * r``."""
+        d = np.asarray(direction, float)
+        d = d / np.linalg.norm(d)
+        e1, e2 = tangent_basis(d)
+        a = rho / self.radius
+        phi = np.asarray(angles, float)
+        ring = np.cos(a) * d + np.sin(a) * (np.outer(np.cos(phi), e1) + np.outer(np.sin(phi), e2))
+        return self.center + lift * self.radius * ring
 
     def __repr__(self) -> str:
         c = ", ".join(f"{v:g}" for v in self.center)

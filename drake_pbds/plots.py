@@ -25,6 +25,8 @@ from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: F401  (registers "3d")
 
+from drake_pbds.manifolds import Sphere
+
 AXES = ("x", "y", "z")
 DPI = 110
 EE_STYLE = dict(color="tab:orange", ls="--", lw=1.8)
@@ -177,16 +179,8 @@ def _sphere_grid(center, radius, n=60):
 
 
 def _cap_boundary(center, radius, direction, rho, n=80, lift=1.01):
-    d = np.asarray(direction, float)
-    d = d / np.linalg.norm(d)
-    helper = np.array([1.0, 0.0, 0.0]) if abs(d[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(d, helper)
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(d, e1)
-    a = rho / radius
     phi = np.linspace(0.0, 2.0 * np.pi, n)
-    ring = np.cos(a) * d + np.sin(a) * (np.outer(np.cos(phi), e1) + np.outer(np.sin(phi), e2))
-    return center + lift * radius * ring
+    return Sphere(center, radius).geodesic_circle(direction, rho, phi, lift)
 
 
 def ds_fan(center, radius, goal, start, stiffness, obstacle_centers, obstacle_radii,

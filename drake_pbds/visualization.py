@@ -25,6 +25,8 @@ from pydrake.geometry import (
 )
 from pydrake.math import RigidTransform
 
+from drake_pbds.manifolds import Sphere
+
 VISUALIZER_NAME = "meshcat_visualizer"
 PREFIX = "/drake_pbds"
 
@@ -77,20 +79,13 @@ def spherical_cap_mesh(center, radius: float, direction, geodesic_radius: float,
     """Triangle mesh (3xN vertices, 3xM faces) of the cap of the sphere
     (``center``, ``radius``) within ``geodesic_radius`` (arc length, m) of
     the point in ``direction``, drawn at ``lift * radius``."""
+    sphere = Sphere(center, radius)
     d = np.asarray(direction, float)
-    d = d / np.linalg.norm(d)
-    helper = np.array([1.0, 0.0, 0.0]) if abs(d[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(d, helper)
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(d, e1)
-    alpha = geodesic_radius / radius
     phi = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
-    verts = [d]
+    verts = [sphere.center + lift * radius * d / np.linalg.norm(d)]
     for i in range(1, rings + 1):
-        a = alpha * i / rings
-        ring = np.cos(a) * d + np.sin(a) * (np.outer(np.cos(phi), e1) + np.outer(np.sin(phi), e2))
-        verts.extend(ring)
-    V = np.asarray(center, float) + lift * radius * np.array(verts)
+        verts.extend(sphere.geodesic_circle(d, geodesic_radius * i / rings, phi, lift))
+    V = np.array(verts)
     faces = []
     for j in range(segments):  # the fan around the centre
         faces.append((0, 1 + j, 1 + (j + 1) % segments))

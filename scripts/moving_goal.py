@@ -28,13 +28,7 @@ STEP = 0.01  # s between goal updates
 
 def circle_point(sphere, center_point, rho: float, angle: float):
     """Point at geodesic distance ``rho`` from ``center_point``, at ``angle``."""
-    d = (np.asarray(center_point) - sphere.center) / sphere.radius
-    e1 = np.cross(d, [0.0, 0.0, 1.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(d, e1)
-    a = rho / sphere.radius
-    return sphere.center + sphere.radius * (np.cos(a) * d + np.sin(a) * (
-        np.cos(angle) * e1 + np.sin(angle) * e2))
+    return sphere.geodesic_circle(np.asarray(center_point) - sphere.center, rho, [angle])[0]
 
 
 def main() -> None:

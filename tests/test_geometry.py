@@ -903,3 +903,13 @@ def test_set_goal_equals_a_fresh_attractor(paper_sphere):
         assert np.array_equal(a, b)
     with pytest.raises(ValueError, match="goal"):
         moved.set_goal(c + 2 * r * unit([1, 0, 0]))
+
+
+def test_geodesic_circle_lies_at_its_radius(paper_sphere):
+    sphere = paper_sphere
+    d = np.array([-1.0, 0.3, 0.9])
+    pts = sphere.geodesic_circle(d, 0.05, np.linspace(0, 2 * np.pi, 17))
+    centre = sphere.center + sphere.radius * d / np.linalg.norm(d)
+    assert np.allclose(np.linalg.norm(pts - sphere.center, axis=1), sphere.radius)
+    assert np.allclose([sphere.geodesic_distance(p, centre) for p in pts], 0.05)
+    assert np.ptp(pts, axis=0).max() > 0.05  # a circle, not one point repeated
