@@ -291,6 +291,8 @@ def safety(sim, logs, metrics: dict) -> dict:
 
 def _diagnosis(sim, logs, metrics) -> str:
     """Why a run did not converge, as far as its logs tell."""
+    from drake_pbds.metrics import REFERENCE_DT
+
     n = sim.q0.size
     lim = sim.nominal_limits
     p, pd = logs["ee_p"], logs["ee_v"]
@@ -298,9 +300,16 @@ def _diagnosis(sim, logs, metrics) -> str:
     speed = float(np.linalg.norm(pd[-1]))
     parts = [f"final goal distance {dist[-1] * 1e3:.1f} mm (closest {dist.min() * 1e3:.1f} mm)"]
     ds = metrics["ds_goal_distance_final_m"]
+    fine = metrics.get("ds_fine_goal_distance_final_m")
     if ds >= CONVERGED_TOL_M:
         parts.append(f"the pure S^2 DS from the same start is itself {ds * 1e3:.1f} mm from the "
                      "goal at the end (the DS, not the robot, is too slow or stuck)")
+    elif fine is not None and fine >= CONVERGED_TOL_M:
+        parts.append(f"the pure S^2 DS reaches the goal when integrated at {REFERENCE_DT:g} s "
+                     f"but not at the control period {sim.config.control_period:g} s "
+                     f"({fine * 1e3:.1f} mm from it), as the robot: the DS itself is "
+                     "sensitive here (the obstacle weights switch with the sign of the "
+                     "approach speed)")
     else:
         parts.append(f"the pure S^2 DS gets within {ds * 1e3:.1f} mm; the robot ends "
                      f"{metrics['ds_deviation_final_m'] * 1e3:.1f} mm from it "
@@ -325,6 +334,23 @@ def _diagnosis(sim, logs, metrics) -> str:
     if metrics["qp_failures"]:
         parts.append(f"{metrics['qp_failures']} QP fallbacks")
     return "; ".join(parts)
+
+
+def _fine_ds_distance(sim, logs) -> float:
+    """Final goal distance of the pure S^2 DS integrated at the control period."""
+    from drake_pbds.ds_rollout import rollout_sphere_ds
+    from drake_pbds.scenario import S2, sphere_tree
+
+    tree = sphere_tree(sim.config, sim.geometry)
+    dt = sim.config.control_period
+    ref = rollout_sphere_ds(tree, S2, logs["ee_p"][0], np.zeros(3), dt, float(logs["t"][-1]))
+    return float(np.linalg.norm(ref.p[-1] - sim.geometry.goal))
+
+
+def _ds_converges(metrics) -> bool:
+    """Does the pure S^2 DS reach the goal (at both integration steps tried)?"""
+    return (metrics["ds_goal_distance_final_m"] < CONVERGED_TOL_M
+            and metrics.get("ds_fine_goal_distance_final_m", 0.0) < CONVERGED_TOL_M)
 
 
 def run_one(job: dict) -> dict:
@@ -367,6 +393,11 @@ def run_one(job: dict) -> dict:
         out["metrics"] = metrics
         out.update(safety(sim, logs, metrics))
         out["converged"] = bool(metrics["goal_distance_final_m"] < CONVERGED_TOL_M)
+        if not out["converged"] and metrics["ds_goal_distance_final_m"] < CONVERGED_TOL_M:
+            # the obstacle weights switch with the sign of the approach speed,
+            # so the DS can be sensitive to its integration step: integrate it
+            # again at the control period, as the robot does
+            metrics["ds_fine_goal_distance_final_m"] = _fine_ds_distance(sim, logs)
         if not out["converged"]:
             out["reason"] = "not converged: " + _diagnosis(sim, logs, metrics)
     except Exception as err:
@@ -474,8 +505,7 @@ def summarize(results: list[dict]) -> dict:
                                    "p90": float(np.percentile(goal, 90)),
                                    "max": float(goal.max())} if goal.size else None),
         "failures_where_ds_itself_does_not_converge": sum(
-            1 for r in ran if not r["converged"]
-            and r["metrics"]["ds_goal_distance_final_m"] >= CONVERGED_TOL_M),
+            1 for r in ran if not r["converged"] and not _ds_converges(r["metrics"])),
         "time_to_converge_s": ({"median": float(np.median(t_conv)), "max": float(max(t_conv))}
                                if t_conv else None),
         "obstacles_per_run": ({str(k): sum(1 for r in ran if len(r["scenario"]["obstacles"]) == k)
