@@ -51,7 +51,9 @@ import json
 import math
 import multiprocessing
 import os
+import signal
 import sys
+import threading
 import time
 import traceback
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -409,8 +411,13 @@ def run_one(job: dict) -> dict:
 
 
 # -- campaign ----------------------------------------------------------------
+def _ignore_sigint() -> None:
+    # Ctrl-C reaches the whole process group: the parent handles it
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _pool(workers: int) -> ProcessPoolExecutor:
-    return ProcessPoolExecutor(max_workers=workers,
+    return ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint,
                                mp_context=multiprocessing.get_context("spawn"))
 
 
@@ -440,11 +447,15 @@ def run_campaign(n: int, seed: int, base: str | os.PathLike = DEFAULT_SCENARIO,
     broken: list[dict] = []
     with _pool(min(workers, n) or 1) as ex:
         futures = {ex.submit(runner, job): job for job in jobs}
-        for f in as_completed(futures):
-            try:
-                done(f.result())
-            except BrokenProcessPool:
-                broken.append(futures[f])
+        try:
+            for f in as_completed(futures):
+                try:
+                    done(f.result())
+                except BrokenProcessPool:
+                    broken.append(futures[f])
+        except KeyboardInterrupt:  # Ctrl-C or SIGTERM: drop what has not started
+            ex.shutdown(wait=True, cancel_futures=True)
+            raise
     for job in sorted(broken, key=lambda j: j["index"]):  # each alone
         with _pool(1) as ex:
             try:
@@ -552,6 +563,10 @@ def _progress(res: dict, k: int, n: int) -> None:
           f"({res.get('wall_s', 0):.1f} s)", file=sys.stderr, flush=True)
 
 
+def _terminate(signum, frame):
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
 def run(args) -> int:
     """The ``campaign`` command. Exit code 0 if no run crashed, violated a
     limit, entered an obstacle or output NaN (and the converged fraction is
@@ -571,6 +586,8 @@ def run(args) -> int:
         print("error: --duration must be positive", file=sys.stderr)
         return 2
     duration = base_config.duration if args.duration is None else args.duration
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminate)
     t0 = time.perf_counter()
     on_result = None if args.quiet else _progress
     if args.replay is not None:
@@ -579,8 +596,12 @@ def run(args) -> int:
             on_result(res, 1, 1)
         results = [res]
     else:
-        results = run_campaign(args.n, args.seed, base, duration, args.workers,
-                               on_result=on_result)
+        try:
+            results = run_campaign(args.n, args.seed, base, duration, args.workers,
+                                   on_result=on_result)
+        except KeyboardInterrupt:
+            print("campaign: interrupted; no report written", file=sys.stderr)
+            return 130
     summary = {
         "command": " ".join([Path(sys.argv[0]).name if sys.argv else "campaign"] + sys.argv[1:]),
         "seed": args.seed if args.replay is None else None,

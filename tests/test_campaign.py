@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -188,3 +189,21 @@ def test_bad_arguments():
     assert campaign.run(parse("--n", "0")) == 2
     assert campaign.run(parse("--duration", "-1")) == 2
     assert campaign.run(parse("/no/such/file.yaml")) == 2
+
+
+def test_sigterm_stops_the_campaign_cleanly():
+    proc = subprocess.Popen([sys.executable, "-m", "drake_pbds.campaign", "--n", "8", "--seed",
+                             "1", "--duration", "1.0", "--workers", "2"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=Path(__file__).resolve().parents[1])
+    try:
+        line = proc.stderr.readline()  # the first finished run
+        assert line.startswith("[1/8] run"), line
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130
+    assert "interrupted; no report written" in err
+    assert "[8/8]" not in err  # the runs not started were dropped
