@@ -91,7 +91,7 @@ class TasksConfig:
     """Damping D = d I on S^2 (only ``damping`` and ``weight`` are used)."""
     obstacle: BarrierConfig = dc.field(default_factory=BarrierConfig)
     """Obstacle metric exp(a / (b y^b)), y in m."""
-    surface: GainConfig = dc.field(default_factory=lambda: GainConfig(400.0, 40.0, 1.0))
+    surface: GainConfig = dc.field(default_factory=lambda: GainConfig(400.0, 40.0, 100.0))
     """Holds the tool point on the sphere (distance to the surface)."""
     tool_axis: GainConfig = dc.field(default_factory=lambda: GainConfig(100.0, 20.0, 0.1))
     """Keeps the tool z-axis pointing at the centre; weight 0 disables it."""

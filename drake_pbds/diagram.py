@@ -27,6 +27,8 @@ from drake_pbds.qp import InverseDynamicsQp, QpLimits
 from drake_pbds.scenario import EE, Geometry, build_tree, geometry
 from drake_pbds.systems import PbdsController, QpInverseDynamicsController
 
+PAYLOAD_RADIUS = 0.03  # m, the unmodelled payload's extent at the tool point
+
 LOGGED = {
     # log name: (system, output port); the PBDS outputs are logged through the
     # QP's ``reference`` port so that a logger never evaluates the tree itself.
@@ -85,8 +87,9 @@ class Simulation:
 def make_plant(config: ScenarioConfig, plant: MultibodyPlant, payload: bool):
     robot = add_robot(plant, config.robot.model_url, config.robot.base_frame)
     if payload and config.robot.payload_kg > 0:
-        body = plant.AddRigidBody("payload", robot,
-                                  SpatialInertia.PointMass(config.robot.payload_kg, np.zeros(3)))
+        # a small solid sphere: pydrake 1.58 has no SpatialInertia.PointMass
+        body = plant.AddRigidBody("payload", robot, SpatialInertia.SolidSphereWithMass(
+            config.robot.payload_kg, PAYLOAD_RADIUS))
         plant.WeldFrames(plant.GetFrameByName(config.robot.tool_frame, robot), body.body_frame(),
                          RigidTransform(np.asarray(config.robot.tool_offset, float)))
     plant.Finalize()
@@ -182,7 +185,8 @@ def build(config: ScenarioConfig, meshcat=None, file: str = "<config>",
     if applied_force is not None:
         push = builder.AddSystem(applied_force(plant))
         builder.Connect(push.get_output_port(0), plant.get_applied_spatial_force_input_port())
-    for name in ("desired_acceleration", "task_acceleration", "task_jacobian", "task_bias"):
+    for name in ("desired_acceleration", "task_acceleration", "task_jacobian", "task_bias",
+                 "task_metric"):
         builder.Connect(pbds.GetOutputPort(name), qpc.GetInputPort(name))
     builder.Connect(qpc.GetOutputPort("actuation"), plant.get_actuation_input_port(robot))
 

@@ -2,13 +2,14 @@
 
 Unknown z = [qdd, tau, xi] (joint accelerations, torques, task slack):
 
-    min  1/2 qdd^T Q qdd - qdd_d^T Q qdd + 1/2 tau^T R tau + 1/2 w_xi |xi|^2
+    min  1/2 qdd^T Q qdd - qdd_d^T Q qdd + 1/2 tau^T R tau + 1/2 w_xi xi^T S xi
     s.t. M qdd - tau = -h                     (dynamics, Eq. 4; S = I)
          J qdd + xi = xdd_d - Jdot qd         (task tracking, Eq. 7)
          qdd_lo <= qdd <= qdd_hi,  |tau| <= tau_max
 
 The acceleration box merges, joint by joint, the acceleration limits, the
-velocity limits one step ahead ((+-v_max - v) / dt) and viable position
+velocity limits one step ahead ((+-v_max - v) / dt, v_max backed off by
+VELOCITY_MARGIN for the solver's tolerance) and viable position
 bounds: after this step the joint must still be able to stop before its
 limit braking at ``a_brake``. With the simulator's semi-implicit Euler
 (v' = v + dt qdd, q' = q + dt v'), v'^2 <= 2 a_brake (q_max - q') gives
@@ -19,6 +20,7 @@ which also implies q' <= q_max (and symmetrically at q_min). When the state
 is outside the viable set (after a push), acceleration limits win: the box is
 clamped into [-a_max, a_max], i.e. the joint brakes as hard as allowed.
 
+S is the tracked node's metric (its A in the PBDS tree) or the paper's I.
 The program is built once; each step only updates the cost's linear term,
 the equality coefficients and the acceleration bounds, and OSQP is
 warm-started from the previous solution. If OSQP fails, or returns
@@ -57,7 +59,9 @@ DEFAULT_OSQP_OPTIONS = {
     # 1e-5: 25 iterations instead of 50; closed-loop metrics move by < 1e-8
     "eps_abs": 1e-5,
     "eps_rel": 1e-5,
-    "max_iter": 4000,
+    # infeasible demands (tight limits) start from a stale active set and can
+    # take ~8000 iterations; nominal steps take 25 (set time_limit on hardware)
+    "max_iter": 20000,
     "polishing": 0,  # OSQP prints a line per solve when polishing is on
     "verbose": 0,
 }
@@ -102,6 +106,15 @@ def _c_stdout_silenced():
         os.close(saved)
 
 
+# OSQP meets the acceleration box only to its tolerance (~1e-3 rad/s^2 at
+# eps 1e-5): the velocity bound is backed off by this fraction so that the
+# solver's error never takes a joint past its velocity limit.
+VELOCITY_MARGIN = 1e-3
+
+# Keeps the slack metric positive definite when the tracked node's metric is
+# singular (relative to its mean eigenvalue).
+_SLACK_REGULARIZATION = 1e-6
+
 # Indices of limit kinds in QpSolution.active (per joint booleans).
 LIMIT_KINDS = ("torque", "acceleration", "velocity", "position")
 
@@ -143,8 +156,13 @@ class InverseDynamicsQp:
         self.tau = prog.NewContinuousVariables(n, "tau")
         self.xi = prog.NewContinuousVariables(task_dim, "xi")
         z = np.concatenate([self.qdd, self.tau, self.xi])
-        H = np.diag(np.concatenate([Q, R, np.full(task_dim, float(slack_weight))]))
-        prog.AddQuadraticCost(H, np.zeros(nz), z, is_convex=True)
+        prog.AddQuadraticCost(np.diag(np.concatenate([Q, R])), np.zeros(2 * n),
+                              np.concatenate([self.qdd, self.tau]), is_convex=True)
+        # slack cost w_xi/2 xi^T S xi, S the tracked node's metric (set per step)
+        self._slack_weight = float(slack_weight)
+        self._slack = prog.AddQuadraticCost(self._slack_weight * np.eye(task_dim),
+                                            np.zeros(task_dim), self.xi, is_convex=True).evaluator()
+        self._slack_zero = np.zeros(task_dim)
         # the only cost term that changes: -qdd_d^T Q qdd (a vector update is cheap)
         self._g = np.zeros(n)
         self._cost = prog.AddLinearCost(self._g, 0.0, self.qdd).evaluator()
@@ -169,6 +187,7 @@ class InverseDynamicsQp:
         self._guess = np.zeros(nz)
         self.failures = 0
         self.update_us = self.solve_us = 0.0
+        self._Im = np.eye(task_dim)
         self._set_constants()
         self._check_options(osqp_options)
 
@@ -191,6 +210,7 @@ class InverseDynamicsQp:
 
     def _set_constants(self):
         L = self.limits
+        self._v_max = L.v_max * (1.0 - VELOCITY_MARGIN)
         self._adt = L.a_brake * self.dt
         self._adt2 = self._adt * self._adt
         self._two_a = 2.0 * L.a_brake
@@ -211,8 +231,8 @@ class InverseDynamicsQp:
         adt, adt2, two_a = self._adt, self._adt2, self._two_a
         s_hi = np.sqrt(adt2 + two_a * np.maximum(L.q_max - q, 0.0)) - adt
         s_lo = np.sqrt(adt2 + two_a * np.maximum(q - L.q_min, 0.0)) - adt
-        vel_hi = (L.v_max - v) / dt
-        vel_lo = (-L.v_max - v) / dt
+        vel_hi = (self._v_max - v) / dt
+        vel_lo = (-self._v_max - v) / dt
         pos_hi = (s_hi - v) / dt
         pos_lo = (-s_lo - v) / dt
         amax = L.qdd_max
@@ -220,9 +240,18 @@ class InverseDynamicsQp:
         lo = np.minimum(np.maximum(np.maximum(-amax, vel_lo), pos_lo), hi)
         return lo, hi, (-amax, vel_lo, pos_lo), (amax, vel_hi, pos_hi)
 
-    def solve(self, M, h, J, Jdot_qd, qdd_d, xdd_d, q, v) -> QpSolution:
-        """One control step; ``update_us`` and ``solve_us`` time its phases."""
+    def solve(self, M, h, J, Jdot_qd, qdd_d, xdd_d, q, v, task_metric=None) -> QpSolution:
+        """One control step; ``update_us`` and ``solve_us`` time its phases.
+
+        ``task_metric`` (m x m, symmetric PSD; None: the last one given,
+        initially the identity) weights the slack: the tracked node's own metric, so that an infeasible task
+        demand is given up first in the directions the tree weights least
+        (e.g. along the sphere rather than off it).
+        """
         t0 = time.perf_counter()
+        if task_metric is not None:
+            S = task_metric + (_SLACK_REGULARIZATION * np.trace(task_metric) / self.m) * self._Im
+            self._slack.UpdateCoefficients(self._slack_weight * S, self._slack_zero, 0.0, True)
         n = self.n
         lo, hi, blo, bhi = self.acceleration_bounds(q, v)
         np.multiply(self._Q, qdd_d, out=self._g)
@@ -241,8 +270,10 @@ class InverseDynamicsQp:
         self.update_us, self.solve_us = (t1 - t0) * 1e6, (t2 - t1) * 1e6
         z = res.get_x_val()
         iterations = int(res.get_solver_details().iter)
-        if res.is_success() and math.isfinite(z.sum()):
+        finite = math.isfinite(z.sum())
+        if finite:  # even a failed solve's last iterate is the best warm start
             self._guess = z
+        if res.is_success() and finite:
             qdd, tau, xi = z[:n], z[n:2 * n], z[2 * n:]
             tmax = self.limits.tau_max  # OSQP meets bounds to its tolerance only
             tau = np.maximum(np.minimum(tau, tmax), -tmax)

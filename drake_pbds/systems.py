@@ -60,7 +60,9 @@ class PbdsController(LeafSystem):
     Input ``estimated_state`` [q, v]. Outputs ``desired_acceleration``
     (qdd_d, Eq. 8 on the tree), ``task_acceleration`` (the tracked node's own
     DS xdd_d), ``task_jacobian`` (its J w.r.t. v, row-major), ``task_bias``
-    (Jdot v) and ``task_state`` [x, xd] of the tracked node, for logging.
+    (Jdot v), ``task_metric`` (its accumulated A, row-major: the metric in
+    which the QP weighs the task slack) and ``task_state`` [x, xd] of the
+    tracked node, for logging.
     A non-finite state repeats the last valid outputs (zeros before the
     first valid state).
     """
@@ -96,6 +98,7 @@ class PbdsController(LeafSystem):
         port("task_acceleration", m, lambda r: r[1].xdd)
         port("task_jacobian", m * n, lambda r: r[1].J.reshape(-1))
         port("task_bias", m, lambda r: r[1].Jdot_qd)
+        port("task_metric", m * m, lambda r: r[1].A.reshape(-1))
         port("task_state", 2 * m, lambda r: np.concatenate([r[1].x, r[1].xd]))
 
     def _calc(self, context, value):
@@ -114,7 +117,8 @@ class QpInverseDynamicsController(LeafSystem):
     """The QP block (Eq. 5-7).
 
     Inputs ``estimated_state``, ``desired_acceleration``,
-    ``task_acceleration``, ``task_jacobian``, ``task_bias``. Outputs
+    ``task_acceleration``, ``task_jacobian``, ``task_bias`` and, optionally,
+    ``task_metric`` (unconnected: the paper's isotropic slack). Outputs
     ``actuation`` (tau, held between updates), ``qp_acceleration`` (the
     QP's qdd), ``reference`` ([qdd_d, xdd_d] it was given) and
     ``diagnostics`` (fields in :data:`DIAGNOSTICS`).
@@ -137,7 +141,7 @@ class QpInverseDynamicsController(LeafSystem):
             name: self.DeclareVectorInputPort(name, size)
             for name, size in (("estimated_state", 2 * n), ("desired_acceleration", n),
                                ("task_acceleration", m), ("task_jacobian", m * n),
-                               ("task_bias", m))
+                               ("task_bias", m), ("task_metric", m * m))
         }
         self._tau = self.DeclareDiscreteState(n)
         self._qdd = self.DeclareDiscreteState(n)
@@ -151,6 +155,7 @@ class QpInverseDynamicsController(LeafSystem):
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
         self._gravity = np.zeros(n)
         self._bits = 2.0 ** np.arange(n)
+        self._identity = np.eye(m)
         self._invalid = 0
 
     def _update(self, context, discrete_state):
@@ -161,10 +166,13 @@ class QpInverseDynamicsController(LeafSystem):
         xdd_d = self._in["task_acceleration"].Eval(context)
         J = self._in["task_jacobian"].Eval(context).reshape(self.qp.m, n)
         jdv = self._in["task_bias"].Eval(context)
+        metric_port = self._in["task_metric"]
+        S = (metric_port.Eval(context).reshape(self.qp.m, self.qp.m)
+             if metric_port.HasValue(context) else self._identity)
         diag = np.zeros(len(DIAGNOSTICS))
         diag[_D["pbds_us"]] = (time.perf_counter() - t0) * 1e6
         # a sum is finite iff every term is (one check instead of five)
-        if not math.isfinite(x.sum() + qdd_d.sum() + xdd_d.sum() + J.sum() + jdv.sum()):
+        if not math.isfinite(x.sum() + qdd_d.sum() + xdd_d.sum() + J.sum() + jdv.sum() + S.sum()):
             self._invalid += 1
             tau = np.clip(self._gravity, -self.qp.limits.tau_max, self.qp.limits.tau_max)
             qdd = np.zeros(n)
@@ -173,7 +181,7 @@ class QpInverseDynamicsController(LeafSystem):
             q, v = x[:n], x[n:]
             self.model.set_state(q, v)
             M, h = self.model.dynamics()
-            sol = self.qp.solve(M, h, J, jdv, qdd_d, xdd_d, q, v)
+            sol = self.qp.solve(M, h, J, jdv, qdd_d, xdd_d, q, v, S)
             tau, qdd = sol.tau, sol.qdd
             self._gravity = self.model.gravity_torque()
             diag[_D["success"]] = sol.success

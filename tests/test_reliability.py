@@ -3,7 +3,8 @@ singular and edge configurations, pushes and model error.
 
 Every case checks the safety bars on every control step of the run: finite
 torques and states, |tau| within the QP's (possibly scaled) effort limits,
-|v| within the velocity limits (relative tolerance V_RTOL, OSQP's), q
+|v| within the velocity limits (the QP backs its bound off by OSQP's
+tolerance, so no slack is granted here), q
 strictly inside the position limits, the tool point outside every obstacle;
 and, where the property allows it, that the robot still converges (final
 goal distance < 5 mm, the campaign's definition). Durations are as short as
@@ -15,6 +16,7 @@ Disturbances come from :mod:`drake_pbds.disturbances` through the
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +33,6 @@ DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
 PAPER = DIAGRAMS / "iiwa_sphere_obstacles.yaml"
 THREE = DIAGRAMS / "iiwa_sphere_three_obstacles.yaml"
 CONVERGED_M = 5e-3
-V_RTOL = 1e-6
 COL = {name: i for i, name in enumerate(DIAGNOSTICS)}
 
 
@@ -77,7 +78,7 @@ def run(config, duration, schedule=(), **hooks):
     return sim, logs, m
 
 
-def assert_safe(sim, logs, m, v_rtol=V_RTOL):
+def assert_safe(sim, logs, m):
     """The bars, checked on every logged control step."""
     n = sim.q0.size
     x, tau, diag = logs["state"], logs["tau"], logs["diagnostics"]
@@ -88,7 +89,7 @@ def assert_safe(sim, logs, m, v_rtol=V_RTOL):
     assert m["nan_outputs"] == 0
     assert np.all(np.abs(tau) <= sim.limits.tau_max), \
         f"torque ratio {np.max(np.abs(tau) / sim.limits.tau_max)} of the QP's limit"
-    assert np.max(np.abs(v) / nominal.v_max) <= 1.0 + v_rtol
+    assert np.all(np.abs(v) <= nominal.v_max), f"velocity ratio {m['velocity_ratio_max']}"
     assert np.all(q > nominal.q_min) and np.all(q < nominal.q_max), \
         f"joint margin {m['joint_limit_margin_min_rad']}"
     assert m["obstacle_clearance_min_m"] > 0.0
@@ -149,14 +150,13 @@ def test_tight_acceleration_limit_then_restored():
 
     def tighten(sim, simulator):
         L = sim.qp.qp.limits
-        saved.update(qdd_max=L.qdd_max.copy(), a_brake=L.a_brake.copy())
-        L.qdd_max[:] = tight
-        L.a_brake[:] = 0.5 * tight  # braking must stay within the limit
+        saved["limits"] = L
+        n = L.qdd_max.size  # braking must stay within the limit
+        sim.qp.qp.set_limits(dataclasses.replace(L, qdd_max=np.full(n, tight),
+                                                 a_brake=np.full(n, 0.5 * tight)))
 
     def restore(sim, simulator):
-        L = sim.qp.qp.limits
-        L.qdd_max[:] = saved["qdd_max"]
-        L.a_brake[:] = saved["a_brake"]
+        sim.qp.qp.set_limits(saved["limits"])
 
     sim, logs, m = run(scenario(), 5.0, schedule=[(0.0, tighten), (t_restore, restore)])
     assert_safe(sim, logs, m)
@@ -177,31 +177,20 @@ def stiff_attractor():
 
 def test_huge_attractor_stiffness_is_safe_and_converges(stiff_attractor):
     sim, logs, m = stiff_attractor
-    # the velocity bar to 1e-5 here: see the test below
-    assert_safe(sim, logs, m, v_rtol=1e-5)
+    assert_safe(sim, logs, m)
     assert np.any(logs["diagnostics"][:, COL["acceleration_active"]] > 0)
     assert m["goal_distance_final_m"] < CONVERGED_M
 
 
-@pytest.mark.xfail(strict=True, reason="qp.py: the velocity bound holds only to OSQP's tolerance; "
-                   "since eps 1e-5 (d6b422f) |v| reaches 1.0000012 x the limit here; reported to "
-                   "the lead (back the acceleration box off by the solver tolerance)")
-def test_huge_attractor_stiffness_keeps_velocity_within_1e6(stiff_attractor):
-    sim, logs, m = stiff_attractor
-    assert m["velocity_ratio_max"] <= 1.0 + V_RTOL
-
-
-@pytest.mark.xfail(strict=True, reason="controller: an infeasible attractor demand takes the tool "
-                   "~0.24 m off the sphere (the QP's isotropic task slack trades the surface "
-                   "task for the attractor); reported to the lead")
+@pytest.mark.xfail(strict=True, reason="an infeasible attractor demand (100x stiffness) takes "
+                   "the tool ~18 mm off the sphere: the slack is now weighed in the ee node's "
+                   "metric (surface weight 100; was ~240 mm with an isotropic slack), but with "
+                   "accelerations and velocities saturated the radial acceleration is not there")
 def test_huge_attractor_stiffness_stays_near_the_sphere(stiff_attractor):
     sim, logs, m = stiff_attractor
     assert m["sphere_deviation_max_m"] < 0.01
 
 
-@pytest.mark.xfail(strict=True, reason="qp.py: the tau bounding box is set once at construction; "
-                   "changing limits.tau_max later only clips the output, which then no longer "
-                   "satisfies M qdd + h = tau; reported to the lead (needs a set_limits method)")
 def test_qp_honours_a_tightened_torque_limit():
     sim = build(scenario())
     qp = sim.qp.qp
@@ -213,7 +202,8 @@ def test_qp_honours_a_tightened_torque_limit():
     sol = qp.solve(M, h, J, jdv, qdd_d, np.zeros(qp.m), q, v)
     assert sol.success and np.allclose(M @ sol.qdd + h, sol.tau, atol=1e-4)
     tight = 0.5 * np.abs(sol.tau) + 1e-3
-    qp.limits.tau_max[:] = np.minimum(qp.limits.tau_max, tight)
+    qp.set_limits(dataclasses.replace(qp.limits,
+                                      tau_max=np.minimum(qp.limits.tau_max, tight)))
     sol = qp.solve(M, h, J, jdv, qdd_d, np.zeros(qp.m), q, v)
     assert np.all(np.abs(sol.tau) <= qp.limits.tau_max)
     assert np.allclose(M @ sol.qdd + h, sol.tau, atol=1e-4)
@@ -411,9 +401,6 @@ def test_controller_mass_error(mass_scale):
     assert m["sphere_deviation_max_m"] < 5e-3
 
 
-@pytest.mark.xfail(strict=True, reason="diagram.make_plant: pydrake 1.58 has no "
-                   "SpatialInertia.PointMass, so any payload_kg > 0 raises AttributeError in "
-                   "build(); reported to the lead")
 def test_unmodelled_payload():
     sim, logs, m = run(scenario(robot__payload_kg=2.0), 4.0)
     assert_safe(sim, logs, m)

@@ -27,13 +27,13 @@ def test_ports_have_names_and_sizes(paper_sim):
     outs = {pbds.get_output_port(i).get_name(): pbds.get_output_port(i).size()
             for i in range(pbds.num_output_ports())}
     assert outs == {"desired_acceleration": 7, "task_acceleration": 3, "task_jacobian": 21,
-                    "task_bias": 3, "task_state": 6}
+                    "task_bias": 3, "task_metric": 9, "task_state": 6}
     assert pbds.get_input_port(0).get_name() == "estimated_state"
     assert pbds.get_input_port(0).size() == 14
     ins = {qp.get_input_port(i).get_name(): qp.get_input_port(i).size()
            for i in range(qp.num_input_ports())}
     assert ins == {"estimated_state": 14, "desired_acceleration": 7, "task_acceleration": 3,
-                   "task_jacobian": 21, "task_bias": 3}
+                   "task_jacobian": 21, "task_bias": 3, "task_metric": 9}
     outs = {qp.get_output_port(i).get_name(): qp.get_output_port(i).size()
             for i in range(qp.num_output_ports())}
     assert outs["actuation"] == 7 and outs["qp_acceleration"] == 7 and "diagnostics" in outs
