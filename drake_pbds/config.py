@@ -118,6 +118,8 @@ class QpConfig:
     """Fraction of the model's effort limits the QP may use."""
     velocity_scale: float = 1.0
     """Fraction of the model's velocity limits the QP may use."""
+    disturbance_time_constant: float = 0.02
+    """Time constant of the unmodelled-torque estimate, s; 0 disables it."""
     osqp: dict[str, float] = dc.field(default_factory=dict)
     """Extra OSQP 1.x options (eps_abs, eps_rel, max_iter, polishing, ...)."""
 
@@ -294,6 +296,7 @@ def validate(c: ScenarioConfig, file: str = "<config>") -> None:
         positive(f"qp.acceleration_limit[{i}]", a)
     for key in ("braking_fraction", "torque_scale", "velocity_scale"):
         positive(f"qp.{key}", getattr(q, key))
+    non_negative("qp.disturbance_time_constant", q.disturbance_time_constant)
     for key in q.osqp:
         if key not in OSQP_OPTIONS:
             raise ConfigError(f"{file}: qp.osqp.{key}: not an OSQP option (known: "

@@ -23,6 +23,7 @@ from pydrake.systems.primitives import LogVectorOutput
 
 from drake_pbds.config import ConfigError, ScenarioConfig
 from drake_pbds.kinematics import RobotModel, add_robot
+from drake_pbds.observer import DisturbanceObserver
 from drake_pbds.qp import InverseDynamicsQp, QpLimits
 from drake_pbds.scenario import EE, Geometry, build_tree, geometry
 from drake_pbds.systems import PbdsController, QpInverseDynamicsController
@@ -171,7 +172,10 @@ def build(config: ScenarioConfig, meshcat=None, file: str = "<config>",
                                config.qp.osqp)
     except ValueError as err:
         raise ConfigError(f"{file}: qp.osqp: {err}") from None
-    qpc = builder.AddSystem(QpInverseDynamicsController(model, qp, config.control_period))
+    tc = config.qp.disturbance_time_constant
+    observer = DisturbanceObserver(model.nq, config.control_period, tc) if tc > 0 else None
+    qpc = builder.AddSystem(QpInverseDynamicsController(model, qp, config.control_period,
+                                                        observer))
     qpc.set_name("qp")
 
     state = plant.get_state_output_port(robot)

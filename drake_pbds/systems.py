@@ -30,6 +30,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from drake_pbds.kinematics import RobotModel
 from drake_pbds.manifolds import Sphere
+from drake_pbds.observer import DisturbanceObserver
 from drake_pbds.qp import LIMIT_KINDS, InverseDynamicsQp
 from drake_pbds.tree import NodeResult, PbdsTree
 
@@ -123,17 +124,22 @@ class QpInverseDynamicsController(LeafSystem):
     QP's qdd), ``reference`` ([qdd_d, xdd_d] it was given) and
     ``diagnostics`` (fields in :data:`DIAGNOSTICS`).
 
+    With a :class:`~drake_pbds.observer.DisturbanceObserver`, the QP's
+    dynamics use h minus the estimated unmodelled torque.
+
     A non-finite state or PBDS input: the torque is the last valid gravity
     compensation tau = -h(q, 0) (clipped to the limits), flagged as
     ``invalid_state``; the QP resumes as soon as the inputs are finite.
     """
 
-    def __init__(self, model: RobotModel, qp: InverseDynamicsQp, control_period: float):
+    def __init__(self, model: RobotModel, qp: InverseDynamicsQp, control_period: float,
+                 observer: DisturbanceObserver | None = None):
         super().__init__()
         if not control_period > 0:
             raise ValueError(f"QpInverseDynamicsController: control_period must be positive, "
                              f"got {control_period!r}")
         self.model, self.qp, self.period = model, qp, float(control_period)
+        self.observer = observer
         n, m = qp.n, qp.m
         self.n = n
         self.updates = 0
@@ -174,6 +180,8 @@ class QpInverseDynamicsController(LeafSystem):
         # a sum is finite iff every term is (one check instead of five)
         if not math.isfinite(x.sum() + qdd_d.sum() + xdd_d.sum() + J.sum() + jdv.sum() + S.sum()):
             self._invalid += 1
+            if self.observer is not None:
+                self.observer.reset()
             tau = np.clip(self._gravity, -self.qp.limits.tau_max, self.qp.limits.tau_max)
             qdd = np.zeros(n)
             diag[_D["invalid_state"]] = 1.0
@@ -181,8 +189,12 @@ class QpInverseDynamicsController(LeafSystem):
             q, v = x[:n], x[n:]
             self.model.set_state(q, v)
             M, h = self.model.dynamics()
+            if self.observer is not None:
+                h = h - self.observer.update(v, M, h)
             sol = self.qp.solve(M, h, J, jdv, qdd_d, xdd_d, q, v, S)
             tau, qdd = sol.tau, sol.qdd
+            if self.observer is not None:
+                self.observer.applied(tau)
             self._gravity = self.model.gravity_torque()
             diag[_D["success"]] = sol.success
             diag[_D["fallback"]] = sol.fallback

@@ -337,10 +337,13 @@ PUSH_DIRECTIONS = {"+x": [1, 0, 0], "-x": [-1, 0, 0], "+y": [0, 1, 0], "-y": [0,
                    "+z": [0, 0, 1], "-z": [0, 0, -1]}
 
 
+# The push cases test the DS's own reaction: the disturbance observer (which
+# would compensate most of a push within ~20 ms) is off; see
+# test_observer_rejects_a_push for what it adds.
 @pytest.mark.parametrize("direction", list(PUSH_DIRECTIONS))
 def test_push_mid_run(direction):
     t0, width, force = 0.5, 0.2, 40.0
-    config = scenario()
+    config = scenario(qp__disturbance_time_constant=0.0)
     f = force * np.asarray(PUSH_DIRECTIONS[direction], float)
     sim, logs, m = run(config, 4.5, applied_force=lambda plant: EndEffectorPush.on_tool(
         plant, config, [Push(t0, width, f)]))
@@ -354,7 +357,7 @@ def test_push_mid_run(direction):
 def test_push_towards_an_obstacle():
     # three-obstacle scene (the path passes ~17 mm from obstacle 0 at 1.14 s):
     # 100 N for 0.2 s from 0.89 s, towards obstacle 0's centre
-    config = scenario(THREE)
+    config = scenario(THREE, qp__disturbance_time_constant=0.0)
     holder = {}
 
     def make(plant):
@@ -382,7 +385,8 @@ def test_push_towards_an_obstacle():
 def test_push_at_rest_at_the_goal_returns_to_it():
     # (a tangential push of this size takes the tool ~0.15 m away, and the
     # S^2 DS itself takes ~5 s to bring it back: too slow for this suite)
-    config = scenario(goal=SpherePoint(direction=[-1.0, 1.0, 1.0]))
+    config = scenario(goal=SpherePoint(direction=[-1.0, 1.0, 1.0]),
+                      qp__disturbance_time_constant=0.0)
     sim, logs, m = run(config, 3.0, applied_force=lambda plant: EndEffectorPush.on_tool(
         plant, config, [Push(0.2, 0.2, [40.0, 0.0, 0.0])]))
     assert_safe(sim, logs, m)
@@ -391,17 +395,34 @@ def test_push_at_rest_at_the_goal_returns_to_it():
     assert dist[-1] < CONVERGED_M
 
 
+def test_observer_rejects_a_push():
+    """The same 40 N push, with and without the disturbance observer."""
+    peak = {}
+    for tc in (0.0, 0.02):
+        config = scenario(qp__disturbance_time_constant=tc)
+        sim, logs, m = run(config, 1.2, applied_force=lambda plant: EndEffectorPush.on_tool(
+            plant, config, [Push(0.5, 0.2, [40.0, 0.0, 0.0])]))
+        assert_safe(sim, logs, m)
+        peak[tc] = np.max(sphere_deviation(sim, logs))
+    assert peak[0.02] < 0.5 * peak[0.0], peak
+
+
 # -- 5. model error ---------------------------------------------------------------
 @pytest.mark.parametrize("mass_scale", [0.8, 1.2])
 def test_controller_mass_error(mass_scale):
-    # the steady-state goal error is large (~70-90 mm at 10 s, see the
-    # report): only the bars and the sphere are asserted here
+    # with the disturbance observer the goal is reached (without it the
+    # steady-state error was ~70-90 mm)
     sim, logs, m = run(scenario(robot__controller_mass_scale=mass_scale), 4.0)
     assert_safe(sim, logs, m)
     assert m["sphere_deviation_max_m"] < 5e-3
+    assert m["goal_distance_final_m"] < CONVERGED_M
 
 
 def test_unmodelled_payload():
     sim, logs, m = run(scenario(robot__payload_kg=2.0), 4.0)
     assert_safe(sim, logs, m)
     assert m["sphere_deviation_max_m"] < 5e-3
+    assert m["goal_distance_final_m"] < CONVERGED_M
+    # without the observer the payload's weight holds the tool far off
+    _, _, m0 = run(scenario(robot__payload_kg=2.0, qp__disturbance_time_constant=0.0), 4.0)
+    assert m0["goal_distance_final_m"] > 10 * CONVERGED_M

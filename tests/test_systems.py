@@ -180,3 +180,21 @@ def test_speedups_leave_the_closed_loop_unchanged(closed_loop):
     now = dict(_numbers(m))
     for key, value in _numbers(reference):
         assert abs(now[key] - value) <= 1e-6, (key, now[key], value)
+
+
+def test_disturbance_observer_converges_to_a_constant_torque():
+    from drake_pbds.observer import DisturbanceObserver
+
+    rng = np.random.default_rng(1)
+    n, dt = 3, 1e-3
+    d = np.array([2.0, -1.0, 0.5])  # unmodelled torque
+    obs = DisturbanceObserver(n, dt, time_constant=0.02)
+    v = np.zeros(n)
+    for _ in range(300):  # 15 time constants
+        X = rng.normal(size=(n, n))
+        M, h = X @ X.T + n * np.eye(n), rng.normal(size=n)
+        obs.update(v, M, h)
+        tau = rng.normal(size=n)
+        obs.applied(tau)
+        v = v + dt * np.linalg.solve(M, tau + d - h)  # the true (disturbed) step
+    assert np.allclose(obs.update(v, M, h), d, atol=1e-6)
