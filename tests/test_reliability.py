@@ -169,6 +169,28 @@ def test_tight_acceleration_limit_then_restored():
     assert m["goal_distance_final_m"] < CONVERGED_M
 
 
+def test_effort_limits_cut_mid_run_then_restored():
+    # 14 % of the effort limits (gravity needs 13.2 %) for 1.5 s, then 100 %
+    frac, t_restore = 0.14, 1.5
+    saved = {}
+
+    def cut(sim, simulator):
+        saved["limits"] = L = sim.qp.qp.limits
+        sim.qp.qp.set_limits(dataclasses.replace(L, tau_max=frac * L.tau_max))
+
+    def restore(sim, simulator):
+        sim.qp.qp.set_limits(saved["limits"])
+
+    sim, logs, m = run(scenario(), 5.0, schedule=[(0.0, cut), (t_restore, restore)])
+    assert_safe(sim, logs, m)
+    t = logs["t"]
+    ratio = np.max(np.abs(logs["tau"]) / sim.nominal_limits.tau_max, axis=1)
+    # (the sample at t = 0 is the initialization update, before the cut)
+    assert np.max(ratio[(t > 1.5e-3) & (t <= t_restore)]) <= frac
+    assert np.max(ratio[t > t_restore + 2e-3]) > frac  # the restored limits are used
+    assert m["goal_distance_final_m"] < CONVERGED_M
+
+
 @pytest.fixture(scope="module")
 def stiff_attractor():
     # attractor stiffness 1000 (100x): accelerations far above the limits
