@@ -85,8 +85,16 @@ class Simulation:
         return out
 
 
-def make_plant(config: ScenarioConfig, plant: MultibodyPlant, payload: bool):
-    robot = add_robot(plant, config.robot.model_url, config.robot.base_frame)
+def make_plant(config: ScenarioConfig, plant: MultibodyPlant, payload: bool,
+               file: str = "<config>"):
+    """Add and weld the robot (and the payload, if asked) and finalize."""
+    try:
+        robot = add_robot(plant, config.robot.model_url, config.robot.base_frame)
+    except ValueError as err:
+        raise ConfigError(f"{file}: robot.base_frame: {err}") from None
+    if not plant.HasFrameNamed(config.robot.tool_frame, robot):
+        raise ConfigError(f"{file}: robot.tool_frame: no frame named "
+                          f"{config.robot.tool_frame!r} in {config.robot.model_url}")
     if payload and config.robot.payload_kg > 0:
         # a small solid sphere: pydrake 1.58 has no SpatialInertia.PointMass
         body = plant.AddRigidBody("payload", robot, SpatialInertia.SolidSphereWithMass(
@@ -155,16 +163,19 @@ def build(config: ScenarioConfig, meshcat=None, file: str = "<config>",
     geo = geometry(config, file)
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=config.time_step)
-    robot = make_plant(config, plant, payload=True)
+    robot = make_plant(config, plant, payload=True, file=file)
 
     controller_plant = MultibodyPlant(0.0)
-    make_plant(config, controller_plant, payload=False)
+    make_plant(config, controller_plant, payload=False, file=file)
     model = RobotModel(controller_plant, config.robot.tool_frame, config.robot.tool_offset,
                        config.robot.controller_mass_scale)
     q0 = initial_joints(controller_plant, config, geo)
     limits = plant_limits(controller_plant, config, scaled=True)
     tree = build_tree(config, model, geo, limits.q_min, limits.q_max, posture=q0)
-    pbds = builder.AddSystem(PbdsController(model, tree, config.qp.tracked_node))
+    try:
+        pbds = builder.AddSystem(PbdsController(model, tree, config.qp.tracked_node))
+    except ValueError as err:
+        raise ConfigError(f"{file}: qp.tracked_node: {err}") from None
     pbds.set_name("pbds")
     try:
         qp = InverseDynamicsQp(model.nq, pbds.m, limits, config.control_period,
@@ -199,6 +210,7 @@ def build(config: ScenarioConfig, meshcat=None, file: str = "<config>",
     for name, (owner, port) in LOGGED.items():
         out = state if port is None else systems[owner].GetOutputPort(port)
         loggers[name] = LogVectorOutput(out, builder, config.control_period)
+        loggers[name].set_name(f"log_{name}")
     if meshcat is not None:
         from drake_pbds.visualization import add_meshcat
         add_meshcat(builder, scene_graph, meshcat, geo)

@@ -51,7 +51,8 @@ def make_parser(plant: MultibodyPlant) -> Parser:
 
 
 def add_robot(plant: MultibodyPlant, url: str, base_frame: str) -> ModelInstanceIndex:
-    """Add the robot model at ``url`` and weld ``base_frame`` to the world."""
+    """Add the robot model at ``url`` and weld ``base_frame`` to the world
+    (ValueError if the model has no such frame)."""
     parser = make_parser(plant)
     try:
         (model,) = parser.AddModels(url=url)
@@ -60,6 +61,8 @@ def add_robot(plant: MultibodyPlant, url: str, base_frame: str) -> ModelInstance
             f"cannot load robot model {url!r}: {err}. Without internet, set {MODELS_ENV} "
             "to a local copy of the drake_models package."
         ) from None
+    if not plant.HasFrameNamed(base_frame, model):
+        raise ValueError(f"no frame named {base_frame!r} in {url}")
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(base_frame, model))
     return model
 

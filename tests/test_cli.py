@@ -243,11 +243,14 @@ BAD_FILES = {
     "ik_unreachable": ("sphere: {center: [2.5, 0.0, 0.5], radius: 0.3}\n" + GOOD,
                        ["start", "inverse kinematics cannot reach"]),
     "yaml_syntax": ("start: [1, 2\n", ["not valid YAML"]),
-    "tool_frame": (GOOD + "robot: {tool_frame: nope}\n", ["no Frame named 'nope'"]),
+    "tool_frame": (GOOD + "robot: {tool_frame: nope}\n", ["robot.tool_frame", "'nope'"]),
+    "base_frame": (GOOD + "robot: {base_frame: nope}\n", ["robot.base_frame", "'nope'"]),
     "osqp_option": (GOOD + "qp: {osqp: {bogus_option: 1}}\n", ["qp.osqp", "bogus_option"]),
     "osqp_value": (GOOD + "qp: {osqp: {adaptive_rho_tolerance: 0.5}}\n",
                    ["qp.osqp", "OSQP cannot solve"]),
-    "tracked_node": (GOOD + "qp: {tracked_node: s2}\n", ["tracked node 's2'"]),
+    "tracked_node": (GOOD + "qp: {tracked_node: s2}\n", ["qp.tracked_node", "'s2'"]),
+    "tracked_node_unknown": (GOOD + "qp: {tracked_node: nowhere}\n",
+                             ["qp.tracked_node", "'nowhere'"]),
 }
 
 
