@@ -34,7 +34,7 @@ seed only, not on the number of workers or their scheduling, and
 Converged: the tool point's final distance to the goal (at t = duration)
 is below :data:`CONVERGED_TOL_M` (5 mm). Limit violations are checked at
 every control step against the robot's nominal limits (effort, velocity,
-position; a relative tolerance of :data:`LIMIT_RTOL`), an obstacle
+position, relative tolerance :data:`LIMIT_RTOL`), an obstacle
 penetration is a negative minimum clearance (tool point inside an
 obstacle's geodesic disc), a crash is any exception while building or
 simulating an accepted draw (or a worker process that died).
@@ -64,7 +64,9 @@ import numpy as np
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[1] / "diagrams" / "iiwa_sphere_obstacles.yaml"
 CONVERGED_TOL_M = 5e-3
-LIMIT_RTOL = 1e-6
+LIMIT_RTOL = 0.0
+"""Relative tolerance of the limit checks: none (the QP backs its velocity bound
+off by the solver's tolerance)."""
 CONVERGED_DEFINITION = (f"final tool-point distance to the goal < {CONVERGED_TOL_M * 1e3:g} mm "
                         "at t = duration")
 
