@@ -21,7 +21,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
-from drake_pbds.config import ConfigError, ScenarioConfig
+from drake_pbds.config import ConfigError, ScenarioConfig, validate
 from drake_pbds.kinematics import RobotModel, add_robot
 from drake_pbds.observer import DisturbanceObserver
 from drake_pbds.qp import InverseDynamicsQp, QpLimits
@@ -149,7 +149,7 @@ def initial_joints(plant: MultibodyPlant, config: ScenarioConfig, geo: Geometry)
 
 def build(config: ScenarioConfig, meshcat=None, file: str = "<config>",
           state_filter=None, applied_force=None) -> Simulation:
-    """Build the closed-loop diagram of one scenario.
+    """Build the closed-loop diagram of one scenario (validated first).
 
     Optional hooks for disturbance tests (:mod:`drake_pbds.disturbances`),
     each a callable that takes the simulated plant and returns a System to
@@ -160,6 +160,7 @@ def build(config: ScenarioConfig, meshcat=None, file: str = "<config>",
     ``ExternallyAppliedSpatialForce``) drives the plant's applied spatial
     force input.
     """
+    validate(config, file)
     geo = geometry(config, file)
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=config.time_step)
@@ -171,6 +172,15 @@ def build(config: ScenarioConfig, meshcat=None, file: str = "<config>",
                        config.robot.controller_mass_scale)
     q0 = initial_joints(controller_plant, config, geo)
     limits = plant_limits(controller_plant, config, scaled=True)
+    model.set_state(q0, np.zeros_like(q0))
+    need = np.abs(model.gravity_torque())
+    if np.any(need > limits.tau_max):
+        j = int(np.argmax(need / limits.tau_max))
+        nominal = controller_plant.GetEffortUpperLimits()[j]
+        raise ConfigError(f"{file}: qp.torque_scale: {config.qp.torque_scale:g} leaves joint "
+                          f"{j + 1} {limits.tau_max[j]:.3g} N m, but holding the arm at its "
+                          f"start against gravity takes {need[j]:.3g} N m "
+                          f"({need[j] / nominal:.1%} of its limit)")
     tree = build_tree(config, model, geo, limits.q_min, limits.q_max, posture=q0)
     try:
         pbds = builder.AddSystem(PbdsController(model, tree, config.qp.tracked_node))
@@ -186,7 +196,7 @@ def build(config: ScenarioConfig, meshcat=None, file: str = "<config>",
     tc = config.qp.disturbance_time_constant
     observer = DisturbanceObserver(model.nq, config.control_period, tc) if tc > 0 else None
     qpc = builder.AddSystem(QpInverseDynamicsController(model, qp, config.control_period,
-                                                        observer))
+                                                        observer, initial_q=q0))
     qpc.set_name("qp")
 
     state = plant.get_state_output_port(robot)

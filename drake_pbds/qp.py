@@ -88,6 +88,9 @@ class QpLimits:
         for key in ("tau_max", "qdd_max", "v_max", "a_brake"):
             if np.any(getattr(self, key) <= 0):
                 raise ValueError(f"QpLimits: {key} must be positive, got {getattr(self, key)}")
+        if np.any(self.a_brake > self.qdd_max):
+            raise ValueError(f"QpLimits: a_brake {self.a_brake} must not exceed qdd_max "
+                             f"{self.qdd_max} (the position bounds assume that braking)")
         if np.any(self.q_max <= self.q_min):
             raise ValueError(f"QpLimits: q_max {self.q_max} must exceed q_min {self.q_min}")
 

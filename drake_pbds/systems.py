@@ -128,12 +128,13 @@ class QpInverseDynamicsController(LeafSystem):
     dynamics use h minus the estimated unmodelled torque.
 
     A non-finite state or PBDS input: the torque is the last valid gravity
-    compensation tau = -h(q, 0) (clipped to the limits), flagged as
-    ``invalid_state``; the QP resumes as soon as the inputs are finite.
+    compensation tau = -h(q, 0) (clipped to the limits; before any valid
+    state, that of ``initial_q``, or zero), flagged as ``invalid_state``;
+    the QP resumes as soon as the inputs are finite.
     """
 
     def __init__(self, model: RobotModel, qp: InverseDynamicsQp, control_period: float,
-                 observer: DisturbanceObserver | None = None):
+                 observer: DisturbanceObserver | None = None, initial_q=None):
         super().__init__()
         if not control_period > 0:
             raise ValueError(f"QpInverseDynamicsController: control_period must be positive, "
@@ -159,7 +160,11 @@ class QpInverseDynamicsController(LeafSystem):
         self.DeclareStateOutputPort("diagnostics", self._diag)
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
+        # the safe torque until the first valid state: hold the arm where it starts
         self._gravity = np.zeros(n)
+        if initial_q is not None:
+            model.set_state(np.asarray(initial_q, float), np.zeros(n))
+            self._gravity = model.gravity_torque().copy()
         self._bits = 2.0 ** np.arange(n)
         self._identity = np.eye(m)
         self._invalid = 0

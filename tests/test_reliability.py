@@ -278,8 +278,8 @@ def test_invalid_state_gives_safe_torque_is_flagged_and_resumes(name):
 
 
 def test_invalid_first_states_do_not_crash_and_the_loop_starts_when_valid():
-    # no valid state yet, so no gravity compensation to hold: zero torque
-    # (systems.QpInverseDynamicsController) until the first valid state
+    # no valid state yet: the torque holds the arm at its initial joints
+    # against gravity (systems.QpInverseDynamicsController) until then
     holder = {}
 
     def corrupt(plant):
@@ -291,11 +291,14 @@ def test_invalid_first_states_do_not_crash_and_the_loop_starts_when_valid():
     diag, tau = logs["diagnostics"], logs["tau"]
     flagged = np.flatnonzero(diag[:-1, COL["invalid_state"]] > 0.5)
     assert m["invalid_states"] == holder["s"].corrupted >= 10
-    assert np.all(tau[flagged] == 0.0)
+    sim.model.set_state(sim.q0, np.zeros_like(sim.q0))
+    hold = sim.model.gravity_torque()
+    assert np.linalg.norm(hold) > 1.0
+    assert np.allclose(tau[flagged], hold, rtol=1e-12, atol=1e-12)
     after = flagged[-1] + 1
     assert diag[after, COL["success"]] == 1
     assert np.all(diag[after:, COL["invalid_state"]] == 0)
-    assert m["sphere_deviation_max_m"] < 5e-3  # 10 ms unpowered: a small sag
+    assert m["sphere_deviation_max_m"] < 1e-3  # held, not dropped
 
 
 # -- 3. singular and edge configurations ----------------------------------------

@@ -198,3 +198,9 @@ def test_disturbance_observer_converges_to_a_constant_torque():
         obs.applied(tau)
         v = v + dt * np.linalg.solve(M, tau + d - h)  # the true (disturbed) step
     assert np.allclose(obs.update(v, M, h), d, atol=1e-6)
+
+
+def test_limits_reject_braking_beyond_the_acceleration_limit():
+    n = 2
+    with pytest.raises(ValueError, match="a_brake"):
+        QpLimits(np.ones(n), np.ones(n), np.ones(n), -np.ones(n), np.ones(n), 2 * np.ones(n))
