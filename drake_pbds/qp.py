@@ -247,9 +247,9 @@ class InverseDynamicsQp:
         """One control step; ``update_us`` and ``solve_us`` time its phases.
 
         ``task_metric`` (m x m, symmetric PSD; None: the last one given,
-        initially the identity) weights the slack: the tracked node's own metric, so that an infeasible task
-        demand is given up first in the directions the tree weights least
-        (e.g. along the sphere rather than off it).
+        initially the identity) weights the slack. It is the tracked node's
+        own metric, so that an infeasible task demand is given up first in
+        the directions the tree weights least (along the sphere, not off it).
         """
         t0 = time.perf_counter()
         if task_metric is not None:
