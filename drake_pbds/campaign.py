@@ -328,9 +328,7 @@ def _diagnosis(sim, logs, metrics) -> str:
         parts.append(", ".join(near))
     geo = sim.geometry
     if len(geo.obstacle_radii):
-        u = _unit(p[-1] - geo.sphere.center)
-        dirs = (geo.obstacle_centers - geo.sphere.center) / geo.sphere.radius
-        gap = geo.sphere.radius * np.arccos(np.clip(dirs @ u, -1, 1)) - geo.obstacle_radii
+        gap = geo.obstacle_gaps(p[-1])[0]
         j = int(np.argmin(gap))
         parts.append(f"nearest obstacle {j} {gap[j] * 1e3:.1f} mm away")
     if metrics["sphere_deviation_max_m"] > 0.01:

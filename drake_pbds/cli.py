@@ -387,16 +387,8 @@ def cmd_ds(args) -> int:
         trajs.append(rollout_sphere_ds(tree, S2, geo.start, v0, args.dt, duration))
     nominal = rollout_sphere_ds(tree, S2, geo.start, np.zeros(3), args.dt, duration)
 
-    def clearance(p):
-        if not len(geo.obstacle_radii):
-            return float("inf")
-        u = (p - geo.sphere.center) / np.linalg.norm(p - geo.sphere.center, axis=1)[:, None]
-        dirs = (geo.obstacle_centers - geo.sphere.center) / geo.sphere.radius
-        ang = np.arccos(np.clip(u @ dirs.T, -1, 1))
-        return float(np.min(geo.sphere.radius * ang - geo.obstacle_radii))
-
     finals = [float(np.linalg.norm(tr.p[-1] - geo.goal)) for tr in trajs]
-    clear = [clearance(tr.p) for tr in trajs]
+    clear = [geo.clearance(tr.p) for tr in trajs]
     stage = out.stage()
     try:
         plots.ds_fan(geo.sphere.center, geo.sphere.radius, geo.goal, geo.start,

@@ -38,13 +38,7 @@ def compute_metrics(sim: Simulation, logs: dict, reference: SphereTrajectory | N
 
     w = p - sphere.center
     radial = np.linalg.norm(w, axis=1)
-    if len(geo.obstacle_radii):
-        u = w / radial[:, None]
-        dirs = (geo.obstacle_centers - sphere.center) / sphere.radius
-        cosang = np.clip(u @ dirs.T, -1.0, 1.0)
-        clearance = float(np.min(sphere.radius * np.arccos(cosang) - geo.obstacle_radii))
-    else:
-        clearance = float("inf")
+    clearance = geo.clearance(p)
 
     ref = ds_reference(sim, logs) if reference is None else reference
     idx = np.minimum(np.searchsorted(t, ref.t - 1e-9), len(t) - 1)

@@ -42,6 +42,21 @@ class Geometry:
     obstacle_centers: np.ndarray  # (k, 3)
     obstacle_radii: np.ndarray    # (k,)
 
+    def obstacle_gaps(self, points) -> np.ndarray:
+        """(N, k) geodesic distances from points (N, 3), radially projected
+        onto the sphere, to each obstacle's boundary (< 0: inside)."""
+        w = np.atleast_2d(np.asarray(points, float)) - self.sphere.center
+        u = w / np.linalg.norm(w, axis=1)[:, None]
+        dirs = (self.obstacle_centers - self.sphere.center) / self.sphere.radius
+        angle = np.arccos(np.clip(u @ dirs.T, -1.0, 1.0))
+        return self.sphere.radius * angle - self.obstacle_radii
+
+    def clearance(self, points) -> float:
+        """Smallest obstacle gap over the points (inf without obstacles)."""
+        if not len(self.obstacle_radii):
+            return float("inf")
+        return float(np.min(self.obstacle_gaps(points)))
+
 
 def geometry(config: ScenarioConfig, file: str = "<config>") -> Geometry:
     c = np.asarray(config.sphere.center, float)

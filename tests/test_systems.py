@@ -204,3 +204,15 @@ def test_limits_reject_braking_beyond_the_acceleration_limit():
     n = 2
     with pytest.raises(ValueError, match="a_brake"):
         QpLimits(np.ones(n), np.ones(n), np.ones(n), -np.ones(n), np.ones(n), 2 * np.ones(n))
+
+
+def test_obstacle_gaps_are_geodesic_distances_to_the_boundaries(paper_sim):
+    geo = paper_sim.geometry
+    rng = np.random.default_rng(2)
+    pts = geo.sphere.center + rng.normal(size=(20, 3)) * 0.4  # off the sphere too
+    gaps = geo.obstacle_gaps(pts)
+    for p, row in zip(pts, gaps):
+        for c, rho, g in zip(geo.obstacle_centers, geo.obstacle_radii, row):
+            assert g == pytest.approx(geo.sphere.geodesic_distance(p, c) - rho, abs=1e-12)
+    assert geo.clearance(pts) == pytest.approx(gaps.min())
+    assert geo.clearance(geo.obstacle_centers) == pytest.approx(-geo.obstacle_radii.max())
