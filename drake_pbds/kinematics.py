@@ -22,11 +22,9 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable, ModelInstanceIndex
 
-from drake_pbds.linalg import cross3, skew
 from drake_pbds.manifolds import Euclidean, Sphere
 
 MODELS_ENV = "DRAKE_PBDS_MODELS_DIR"
-_I3 = np.eye(3)
 
 
 class ModelError(RuntimeError):
@@ -112,9 +110,10 @@ class RobotModel:
             X = self.frame.CalcPoseInWorld(ctx)
             self.R = X.rotation().matrix()
             self.p = X.translation() + self.R @ self.offset
-            J = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, self.frame,
-                                                  self.offset, W, W)
-            self.Jw, self.Jv = J[:3], J[3:]
+            # rows [angular; translational], as one block for products with both
+            self.J6 = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, self.frame,
+                                                        self.offset, W, W)
+            self.Jw, self.Jv = self.J6[:3], self.J6[3:]
             bias = plant.CalcBiasSpatialAcceleration(ctx, JacobianWrtVariable.kV, self.frame,
                                                      self.offset, W, W)
             self.aw = bias.rotational()
@@ -182,17 +181,30 @@ class ToolAxisAlignment:
     def evaluate(self, state, chart=None):
         self.model.set_state(state.x, state.xd)
         k = self.model.tool()
-        v = state.xd
-        z = k.R[:, 2]
-        w = k.p - self.sphere.center
-        n = math.sqrt(w @ w)
-        u = w / n
-        P = (_I3 - np.outer(u, u)) / n
-        J = skew(z).T @ k.Jw + P @ k.Jv  # omega x z = -[z]x omega
-        omega = k.Jw @ v
-        pd = k.Jv @ v
-        Ppd = P @ pd  # = udot
-        wz = cross3(omega, z)
-        zdd = cross3(k.aw, z) + cross3(omega, wz)
-        udd = P @ k.av - (2.0 * (u @ pd) / n) * Ppd - ((Ppd @ pd) / n) * u
-        return z + u, J, zdd + udd, None
+        # scalar arithmetic on the 3-vectors: numpy's per-call overhead would
+        # dominate (this runs every control step)
+        z0, z1, z2 = k.R[:, 2].tolist()
+        c0, c1, c2 = self.sphere.center.tolist()
+        p0, p1, p2 = k.p.tolist()
+        w0, w1, w2 = p0 - c0, p1 - c1, p2 - c2
+        n = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+        u0, u1, u2 = w0 / n, w1 / n, w2 / n
+        o0, o1, o2, d0, d1, d2 = (k.J6 @ state.xd).tolist()  # omega, pd
+        a0, a1, a2 = k.aw.tolist()
+        b0, b1, b2 = k.av.tolist()
+        # J = [-[z]x | P] [Jw; Jv] with P = (I - u u^T) / n
+        J = np.array([[0.0, z2, -z1, (1.0 - u0 * u0) / n, -u0 * u1 / n, -u0 * u2 / n],
+                      [-z2, 0.0, z0, -u1 * u0 / n, (1.0 - u1 * u1) / n, -u1 * u2 / n],
+                      [z1, -z0, 0.0, -u2 * u0 / n, -u2 * u1 / n, (1.0 - u2 * u2) / n]]) @ k.J6
+        up = u0 * d0 + u1 * d1 + u2 * d2
+        e0, e1, e2 = (d0 - u0 * up) / n, (d1 - u1 * up) / n, (d2 - u2 * up) / n  # udot = P pd
+        ua = u0 * b0 + u1 * b1 + u2 * b2
+        f = 2.0 * up / n
+        g = (e0 * d0 + e1 * d1 + e2 * d2) / n
+        wz0, wz1, wz2 = o1 * z2 - o2 * z1, o2 * z0 - o0 * z2, o0 * z1 - o1 * z0  # omega x z
+        jdv = np.array([
+            a1 * z2 - a2 * z1 + o1 * wz2 - o2 * wz1 + (b0 - u0 * ua) / n - f * e0 - g * u0,
+            a2 * z0 - a0 * z2 + o2 * wz0 - o0 * wz2 + (b1 - u1 * ua) / n - f * e1 - g * u1,
+            a0 * z1 - a1 * z0 + o0 * wz1 - o1 * wz0 + (b2 - u2 * ua) / n - f * e2 - g * u2,
+        ])
+        return np.array([z0 + u0, z1 + u1, z2 + u2]), J, jdv, None

@@ -64,10 +64,16 @@ class SphereState:
     Attributes: ``x``, ``xd`` chart coordinates and velocity; ``chart``;
     ``u`` unit vector from the centre (p = c + r u); ``E`` = du/dx (3x2);
     ``ud`` = E xd; ``udd0`` = Edot xd (the second derivative of u when
-    xdd = 0); ``p`` the embedded point.
+    xdd = 0); ``p`` the embedded point. ``vectors`` (5x3) holds the rows
+    u, ud, udd0, E[:, 0], E[:, 1] (the others are views of it), so that a
+    map takes all its dot products with a direction g in one product.
     """
 
-    __slots__ = ("x", "xd", "chart", "u", "E", "ud", "udd0", "p")
+    __slots__ = ("x", "xd", "chart", "vectors", "u", "ud", "udd0", "E", "_sphere")
+
+    @property
+    def p(self) -> np.ndarray:
+        return self._sphere.center + self._sphere.radius * self.u
 
 
 class Sphere:
@@ -147,8 +153,8 @@ class Sphere:
         # Scalar arithmetic: on 2- and 3-vectors it is several times faster
         # than numpy's per-call overhead (this runs every control step).
         sign = 1.0 if chart == NORTH else -1.0
-        x0, x1 = float(x[0]), float(x[1])
-        v0, v1 = float(xd[0]), float(xd[1])
+        x0, x1 = x.tolist()
+        v0, v1 = xd.tolist()
         q = 1.0 / (1.0 + x0 * x0 + x1 * x1)
         sd = 2.0 * (x0 * v0 + x1 * v1)
         qq = q * q
@@ -159,14 +165,15 @@ class Sphere:
         e00, e01, e11 = 2.0 * q - f * x0 * x0, -f * x0 * x1, 2.0 * q - f * x1 * x1
         e20, e21 = sign * f * x0, sign * f * x1
         st = SphereState()
-        st.x, st.xd, st.chart = x, xd, chart
-        u = np.array([2.0 * x0 * q, 2.0 * x1 * q, sign * (1.0 - 2.0 * q)])
-        st.u = u
-        st.E = np.array([[e00, e01], [e01, e11], [e20, e21]])
-        st.ud = np.array([e00 * v0 + e01 * v1, e01 * v0 + e11 * v1, e20 * v0 + e21 * v1])
-        st.udd0 = np.array([4.0 * v0 * qd + 2.0 * x0 * qdd, 4.0 * v1 * qd + 2.0 * x1 * qdd,
-                            -2.0 * sign * qdd])
-        st.p = self.center + self.radius * u
+        st.x, st.xd, st.chart, st._sphere = x, xd, chart, self
+        st.vectors = F = np.array([
+            [2.0 * x0 * q, 2.0 * x1 * q, sign * (1.0 - 2.0 * q)],
+            [e00 * v0 + e01 * v1, e01 * v0 + e11 * v1, e20 * v0 + e21 * v1],
+            [4.0 * v0 * qd + 2.0 * x0 * qdd, 4.0 * v1 * qd + 2.0 * x1 * qdd, -2.0 * sign * qdd],
+            [e00, e01, e20],
+            [e01, e11, e21],
+        ])
+        st.u, st.ud, st.udd0, st.E = F[0], F[1], F[2], F[3:].T
         return st
 
     # -- Riemannian structure -----------------------------------------------
@@ -176,13 +183,15 @@ class Sphere:
 
     def metric_scale(self, x: np.ndarray) -> float:
         """lambda^2, the conformal factor of G = lambda^2 I."""
-        lam = 2.0 * self.radius / (1.0 + x[0] * x[0] + x[1] * x[1])
+        x0, x1 = x.tolist()
+        lam = 2.0 * self.radius / (1.0 + x0 * x0 + x1 * x1)
         return lam * lam
 
     @staticmethod
     def christoffel(x: np.ndarray, xd: np.ndarray) -> np.ndarray:
         """Gamma(x)(xd, xd) of the round metric (independent of the radius)."""
-        x0, x1, v0, v1 = x[0], x[1], xd[0], xd[1]
+        x0, x1 = x.tolist()
+        v0, v1 = xd.tolist()
         k = -2.0 / (1.0 + x0 * x0 + x1 * x1)  # d sigma = k x
         vs = k * (v0 * x0 + v1 * x1)
         vv = k * (v0 * v0 + v1 * v1)

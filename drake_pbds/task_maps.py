@@ -154,8 +154,9 @@ class SphereSurfaceDistance:
 
 
 def _cosines(state, points: np.ndarray):
-    """c = g.u, its rate and its second derivative (xdd = 0) for unit g's."""
-    return points @ state.u, points @ state.ud, points @ state.udd0, points @ state.E
+    """c = g.u, its rate, its second derivative (xdd = 0) and dc/dx for unit g's."""
+    D = points @ state.vectors.T
+    return D[:, 0], D[:, 1], D[:, 2], D[:, 3:]
 
 
 class GeodesicDistances:
@@ -218,10 +219,9 @@ class HalfSquaredGeodesicDistance:
     def evaluate(self, state, chart=None):
         r2 = self.sphere.radius ** 2
         g0, g1, g2 = self._g
-        u0, u1, u2 = state.u
-        c = g0 * u0 + g1 * u1 + g2 * u2
-        cd = self.goal[0] @ state.ud
-        cdd = self.goal[0] @ state.udd0
+        # one product for all the dot products with g (u, ud, udd0, E's columns)
+        c, cd, cdd, dc0, dc1 = (state.vectors @ self.goal[0]).tolist()
+        u0, u1, u2 = state.u.tolist()
         x0, x1, x2 = g1 * u2 - g2 * u1, g2 * u0 - g0 * u2, g0 * u1 - g1 * u0  # g x u
         sn = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
         theta = math.atan2(sn, c)
@@ -233,7 +233,8 @@ class HalfSquaredGeodesicDistance:
             kappa = 1.0 / 3.0 + 2.0 * theta * theta / 15.0
         else:
             kappa = (1.0 - theta * c / sn) / (sn * sn)
-        J = (-r2 * ratio) * (self.goal @ state.E)
+        k = -r2 * ratio
+        J = np.array([[k * dc0, k * dc1]])
         jdv = np.array([r2 * (-ratio * cdd + kappa * cd * cd)])
         return y, J, jdv, None
 

@@ -139,8 +139,8 @@ class SphereDamping:
 
     def terms(self, state):
         x, xd = state.x, state.xd
-        w = np.full(2, self.weight * self.sphere.metric_scale(x))
-        return self.map.jacobian, w, -self.damping * xd - Sphere.christoffel(x, xd)
+        w = self.weight * self.sphere.metric_scale(x)
+        return self.map.jacobian, np.array([w, w]), -self.damping * xd - Sphere.christoffel(x, xd)
 
     def energy(self, state):
         return self.weight * 0.5 * self.sphere.metric_scale(state.x) * (state.xd @ state.xd)
