@@ -107,9 +107,9 @@ class RobotModel:
     def tool(self) -> "RobotModel":
         if not self._tool_ok:
             plant, ctx, W = self.plant, self.context, self._world
-            X = self.frame.CalcPoseInWorld(ctx)
-            self.R = X.rotation().matrix()
-            self.p = X.translation() + self.R @ self.offset
+            X = self.frame.CalcPoseInWorld(ctx).GetAsMatrix34()
+            self.R = X[:, :3]
+            self.p = X[:, 3] + self.R @ self.offset
             # rows [angular; translational], as one block for products with both
             self.J6 = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, self.frame,
                                                         self.offset, W, W)

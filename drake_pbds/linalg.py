@@ -1,7 +1,4 @@
-"""Small dense 3-vector helpers for the per-step path.
-
-``np.cross`` costs ~20 us per call (axis normalisation); these cost ~2 us.
-"""
+"""Small dense 3-vector helpers (``np.cross`` costs ~20 us per call)."""
 
 import numpy as np
 
@@ -11,13 +8,6 @@ def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([a[1] * b[2] - a[2] * b[1],
                      a[2] * b[0] - a[0] * b[2],
                      a[0] * b[1] - a[1] * b[0]])
-
-
-def skew(a: np.ndarray) -> np.ndarray:
-    """[a]x, the matrix with [a]x b = a x b."""
-    return np.array([[0.0, -a[2], a[1]],
-                     [a[2], 0.0, -a[0]],
-                     [-a[1], a[0], 0.0]])
 
 
 def tangent_basis(d: np.ndarray):

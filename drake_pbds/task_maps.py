@@ -20,12 +20,9 @@ import math
 
 import numpy as np
 
-from drake_pbds.linalg import cross3
 from drake_pbds.manifolds import NORTH, SOUTH, Euclidean, Sphere
 
 _TINY = 1e-9  # |sin(theta)| below which a distance's gradient is undefined
-_I120 = np.array([1, 2, 0])  # index permutations of a cross product
-_I201 = np.array([2, 0, 1])
 
 
 class TaskMap(Protocol):
@@ -80,11 +77,11 @@ class JointLimitDistances:
         self.domain = Euclidean(n)
         self.codomain = Euclidean(2 * n)
         self.jacobian = np.vstack([np.eye(n), -np.eye(n)])
+        self._offset = np.concatenate([-lower, upper])
         self._zero = np.zeros(2 * n)
 
     def evaluate(self, state, chart=None):
-        q = state.x
-        return np.concatenate([q - self.lower, self.upper - q]), self.jacobian, self._zero, None
+        return self.jacobian @ state.x + self._offset, self.jacobian, self._zero, None
 
 
 class SphereRetraction:
@@ -101,9 +98,8 @@ class SphereRetraction:
         self.codomain = sphere
 
     def evaluate(self, state, chart=None):
-        c = self.sphere.center
-        w0, w1, w2 = state.x[0] - c[0], state.x[1] - c[1], state.x[2] - c[2]
-        p0, p1, p2 = state.xd[0], state.xd[1], state.xd[2]
+        w0, w1, w2 = (state.x - self.sphere.center).tolist()
+        p0, p1, p2 = state.xd.tolist()
         n = max(math.sqrt(w0 * w0 + w1 * w1 + w2 * w2), _TINY)
         u0, u1, u2 = w0 / n, w1 / n, w2 / n
         up = u0 * p0 + u1 * p1 + u2 * p2
@@ -140,23 +136,17 @@ class SphereSurfaceDistance:
         self.codomain = Euclidean(1)
 
     def evaluate(self, state, chart=None):
-        w = state.x - self.sphere.center
-        pd = state.xd
-        n = max(math.sqrt(w @ w), _TINY)
-        u = w / n
-        up = u @ pd
+        w0, w1, w2 = (state.x - self.sphere.center).tolist()
+        p0, p1, p2 = state.xd.tolist()
+        n = max(math.sqrt(w0 * w0 + w1 * w1 + w2 * w2), _TINY)
+        u0, u1, u2 = w0 / n, w1 / n, w2 / n
+        up = u0 * p0 + u1 * p1 + u2 * p2
         return (
             np.array([n - self.sphere.radius]),
-            u.reshape(1, 3),
-            np.array([(pd @ pd - up * up) / n]),
+            np.array([[u0, u1, u2]]),
+            np.array([(p0 * p0 + p1 * p1 + p2 * p2 - up * up) / n]),
             None,
         )
-
-
-def _cosines(state, points: np.ndarray):
-    """c = g.u, its rate, its second derivative (xdd = 0) and dc/dx for unit g's."""
-    D = points @ state.vectors.T
-    return D[:, 0], D[:, 1], D[:, 2], D[:, 3:]
 
 
 class GeodesicDistances:
@@ -173,22 +163,20 @@ class GeodesicDistances:
         self.points = _unit_directions(sphere, points, "GeodesicDistances")
         k = len(self.points)
         self.offsets = np.zeros(k) if offsets is None else np.asarray(offsets, float).reshape(k)
-        self._p120 = self.points[:, _I120].copy()
-        self._p201 = self.points[:, _I201].copy()
         self.domain = sphere
         self.codomain = Euclidean(k)
 
     def evaluate(self, state, chart=None):
         r = self.sphere.radius
-        c, cd, cdd, gE = _cosines(state, self.points)
-        u = state.u
-        cr = self._p120 * u[_I201] - self._p201 * u[_I120]  # g_i x u
-        sn = np.sqrt(np.einsum("ij,ij->i", cr, cr))
+        D = self.points @ state.vectors.T  # per row: c, cdot, cdd, dc/dx
+        c, cd, cdd = D[:, 0], D[:, 1], D[:, 2]
+        perp = self.points - c[:, None] * state.u  # g - (g.u) u, of norm sin(theta)
+        sn = np.sqrt(np.einsum("ij,ij->i", perp, perp))
         theta = np.arctan2(sn, c)
-        ok = sn > _TINY
-        inv = np.where(ok, 1.0 / np.where(ok, sn, 1.0), 0.0)
-        J = (-r * inv)[:, None] * gE
-        jdv = r * (-cdd * inv - c * cd * cd * inv**3)
+        k = np.divide(-r, sn, out=np.zeros(len(sn)), where=sn > _TINY)  # dy/dc = -r / sin
+        rate = cd * k  # = r thetadot
+        J = k[:, None] * D[:, 3:]
+        jdv = k * (cdd + c * (rate * rate) / (r * r))
         return r * theta - self.offsets, J, jdv, None
 
 

@@ -200,11 +200,9 @@ class JointLimitBarrier:
         self.a, self.b, self.weight = float(a), float(b), float(weight)
 
     def terms(self, state):
-        q, qd = state.x, state.xd
-        L = self.map
-        # the map is linear (J = [I; -I], Jdot = 0): no products needed
-        y = np.maximum(np.concatenate([q - L.lower, L.upper - q]), 1e-6)
-        yd = np.concatenate([qd, -qd])
+        y, J, _, _ = self.map.evaluate(state)  # linear: Jdot = 0
+        y = np.maximum(y, 1e-6)
+        yd = J @ state.xd
         excess = np.expm1(np.minimum(self.a / self.b * y ** -self.b, 20.0))
         w = np.where(yd < 0.0, self.weight * excess, 0.0)
-        return L.jacobian, w, barrier_acceleration(y, yd, self.a, self.b)
+        return J, w, barrier_acceleration(y, yd, self.a, self.b)

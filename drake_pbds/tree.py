@@ -45,9 +45,8 @@ def solve_psd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
         L = np.linalg.cholesky(A)
     except np.linalg.LinAlgError:
         return pinv_solve(A, B)
-    d = np.diagonal(L)
     # the smallest squared pivot bounds the smallest eigenvalue from above
-    if d.min() ** 2 <= _RCOND * np.diagonal(A).max():
+    if L.diagonal().min() ** 2 <= _RCOND * A.diagonal().max():
         return pinv_solve(A, B)
     return np.linalg.solve(A, B)
 
@@ -107,6 +106,8 @@ class PbdsTree:
         self.root = Node(root_name, root_manifold)
         self._nodes = {root_name: self.root}
         self._paths: dict = {}
+        n = root_manifold.dim
+        self._root_J, self._root_jdv = np.eye(n), np.zeros(n)  # the root w.r.t. itself
 
     # -- construction -------------------------------------------------------
     def node(self, name: str) -> Node:
@@ -154,9 +155,9 @@ class PbdsTree:
         x = np.asarray(x, float)
         xd = np.asarray(xd, float)
         state = _node_state(self.root, x, xd, chart)
-        n = self.root.manifold.dim
         out: dict = {}
-        A, B = self._accumulate(self.root, state, np.eye(n), np.zeros(n), frozenset(track), out)
+        A, B = self._accumulate(self.root, state, self._root_J, self._root_jdv,
+                                self._tracking(track), out)
         qdd = solve_psd(A, B)
         if self.root.name in out:
             out[self.root.name].xdd = qdd
@@ -167,7 +168,7 @@ class PbdsTree:
         node = self.node(name)
         state = _node_state(node, np.asarray(x, float), np.asarray(xd, float), chart)
         m = node.manifold.dim
-        A, B = self._accumulate(node, state, None, None, frozenset(), {})
+        A, B = self._accumulate(node, state, None, None, self._tracking(()), {})
         return solve_psd(A, B), state.chart
 
     def energy(self, name: str, x, xd, chart=None) -> float:
@@ -179,7 +180,8 @@ class PbdsTree:
         """Normal equations (A, B) of ``node``'s subtree in its coordinates.
 
         ``J_root, jdv_root`` (the node's J and Jdot*qd w.r.t. the root) are
-        only composed along paths to tracked nodes (``None`` elsewhere).
+        only composed along paths to tracked nodes (``None`` elsewhere);
+        ``track`` is (tracked names, names on their paths from the root).
         """
         terms = [task.terms(state) for task in node.tasks]
         diagonal = [t for t in terms if t[1].ndim == 1]
@@ -203,22 +205,25 @@ class PbdsTree:
         for child in node.children:
             y, J, jdv, chart = child.map.evaluate(state, child.chart)
             cstate = child.manifold.state(y, J @ state.xd, chart)
-            if J_root is not None and child.name in self._tracked_paths(track):
-                cJ, cjdv = J @ J_root, J @ jdv_root + jdv
-            else:
+            if J_root is None or child.name not in track[1]:
                 cJ = cjdv = None
+            elif node is self.root:
+                cJ, cjdv = J, jdv
+            else:
+                cJ, cjdv = J @ J_root, J @ jdv_root + jdv
             Ac, Bc = self._accumulate(child, cstate, cJ, cjdv, track, out)
             JtA = J.T @ Ac
             A = A + JtA @ J
             B = B + J.T @ Bc - JtA @ jdv
-        if node.name in track:
+        if node.name in track[0]:
             xdd = solve_psd(A, B) if node is not self.root else None
             out[node.name] = NodeResult(state.x, state.xd, state.chart, xdd, J_root, jdv_root, A, B)
         return A, B
 
-    def _tracked_paths(self, track) -> frozenset:
-        """Names of the tracked nodes and of all their ancestors."""
-        key = frozenset(track)
+    def _tracking(self, track) -> tuple:
+        """(tracked names, names of the tracked nodes and all their
+        ancestors), cached per ``track``."""
+        key = tuple(track)
         paths = self._paths.get(key)
         if paths is None:
             names = set()
@@ -227,7 +232,7 @@ class PbdsTree:
                 while n is not None:
                     names.add(n.name)
                     n = n.parent
-            paths = self._paths[key] = frozenset(names)
+            paths = self._paths[key] = (frozenset(key), frozenset(names))
         return paths
 
 
