@@ -16,9 +16,9 @@ This is exactly the flat sum of Eq. 8 over the composed root-to-leaf maps
 depth gives the same root acceleration xdd = A^+ B as its flattened form.
 A node's own flowing DS is its subtree solved as if it were the root.
 
-Rank deficiency: a well-conditioned A is solved directly (Cholesky says so:
-its smallest squared pivot, an upper bound of the smallest eigenvalue, is
-above 1e-10 of A's largest diagonal entry). Otherwise ``A^+`` is the
+Rank deficiency: a well-conditioned A is solved directly (its condition
+number is certified below 1e10 by the bound tr(A) tr(A^-1), which lies
+between cond(A) and n^2 cond(A)). Otherwise ``A^+`` is the
 pseudo-inverse through the eigen-decomposition of A, with eigenvalues below
 1e-10 * max dropped: the minimum-norm least-squares acceleration, i.e.
 directions no task constrains get zero coordinate acceleration (for the
@@ -31,6 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from pydrake.math import inv as drake_inv
 
 from drake_pbds.manifolds import Sphere
 from drake_pbds.tasks import ObstacleAvoidance, PointAttractor
@@ -41,14 +42,14 @@ _RCOND = 1e-10
 def solve_psd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """Least-squares solution of A x = B for symmetric PSD A (minimum norm
     when A is singular)."""
-    try:
-        L = np.linalg.cholesky(A)
-    except np.linalg.LinAlgError:
-        return pinv_solve(A, B)
-    # the smallest squared pivot bounds the smallest eigenvalue from above
-    if L.diagonal().min() ** 2 <= _RCOND * A.diagonal().max():
-        return pinv_solve(A, B)
-    return np.linalg.solve(A, B)
+    # A is symmetric: its transpose is a Fortran-ordered view, which Drake's
+    # binding takes without a copy (numpy.linalg's wrappers cost ~2x more)
+    Ainv = drake_inv(A.T)
+    # for SPD A: cond(A) <= tr(A) tr(A^-1) <= n^2 cond(A); a singular A gives
+    # inf, nan or a negative trace
+    if 0.0 < A.trace() * Ainv.trace() < 1.0 / _RCOND:
+        return Ainv @ B
+    return pinv_solve(A, B)
 
 
 def pinv_solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:

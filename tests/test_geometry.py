@@ -30,7 +30,7 @@ from drake_pbds.tasks import (
     SpringDamper,
     barrier_acceleration,
 )
-from drake_pbds.tree import PbdsTree
+from drake_pbds.tree import PbdsTree, solve_psd
 
 FD_RTOL = 1e-6      # derivatives against finite differences
 CHART_RTOL = 1e-9   # the same geometric quantity computed in both charts
@@ -913,3 +913,27 @@ def test_geodesic_circle_lies_at_its_radius(paper_sphere):
     assert np.allclose(np.linalg.norm(pts - sphere.center, axis=1), sphere.radius)
     assert np.allclose([sphere.geodesic_distance(p, centre) for p in pts], 0.05)
     assert np.ptp(pts, axis=0).max() > 0.05  # a circle, not one point repeated
+
+
+def test_solve_psd_is_the_minimum_norm_least_squares_solution():
+    """Full rank: A^-1 B; rank deficient or numerically so (cond > 1e10):
+    the pseudo-inverse solution, by eigenvalues, for any symmetric PSD A."""
+    rng = np.random.default_rng(3)
+    for n in (2, 3, 7):
+        B = rng.normal(size=n)
+        X = rng.normal(size=(n, n))
+        A = X @ X.T + 0.1 * np.eye(n)
+        assert np.allclose(solve_psd(A, B), np.linalg.solve(A, B), rtol=1e-10, atol=0)
+        for rank in range(n):
+            Y = rng.normal(size=(n, rank))
+            A = Y @ Y.T
+            x = solve_psd(A, B)
+            assert np.allclose(x, np.linalg.pinv(A, rcond=1e-10, hermitian=True) @ B,
+                               rtol=1e-8, atol=1e-12), (n, rank)
+        # one eigenvalue 1e-14 of the others: dropped, as in an exact rank n - 1
+        V, _ = np.linalg.qr(rng.normal(size=(n, n)))
+        w = np.ones(n)
+        w[0] = 1e-14
+        x = solve_psd((V * w) @ V.T, B)
+        assert abs(V[:, 0] @ x) < 1e-8
+        assert np.allclose(V[:, 1:].T @ x, V[:, 1:].T @ B, rtol=1e-8)
