@@ -190,7 +190,6 @@ class InverseDynamicsQp:
         self._guess = np.zeros(nz)
         self.failures = 0
         self.update_us = self.solve_us = 0.0
-        self._Im = np.eye(task_dim)
         self._set_constants()
         self._check_options(osqp_options)
 
@@ -228,20 +227,25 @@ class InverseDynamicsQp:
         self._set_constants()
 
     def acceleration_bounds(self, q: np.ndarray, v: np.ndarray):
-        """The merged acceleration box and, per side, the bounds of the three
-        kinds (acceleration, velocity, position) it was merged from."""
+        """The merged acceleration box (lo, hi) and, per side, the (3, n)
+        bounds of the three kinds it was merged from (acceleration,
+        velocity, position)."""
         L, dt = self.limits, self.dt
         adt, adt2, two_a = self._adt, self._adt2, self._two_a
-        s_hi = np.sqrt(adt2 + two_a * np.maximum(L.q_max - q, 0.0)) - adt
-        s_lo = np.sqrt(adt2 + two_a * np.maximum(q - L.q_min, 0.0)) - adt
-        vel_hi = (self._v_max - v) / dt
-        vel_lo = (-self._v_max - v) / dt
-        pos_hi = (s_hi - v) / dt
-        pos_lo = (-s_lo - v) / dt
         amax = L.qdd_max
-        hi = np.maximum(np.minimum(np.minimum(amax, vel_hi), pos_hi), -amax)
-        lo = np.minimum(np.maximum(np.maximum(-amax, vel_lo), pos_lo), hi)
-        return lo, hi, (-amax, vel_lo, pos_lo), (amax, vel_hi, pos_hi)
+        hi_k = np.empty((3, self.n))
+        lo_k = np.empty((3, self.n))
+        hi_k[0] = amax
+        lo_k[0] = -amax
+        hi_k[1] = self._v_max - v
+        lo_k[1] = -self._v_max - v
+        hi_k[2] = np.sqrt(adt2 + two_a * np.maximum(L.q_max - q, 0.0)) - adt - v
+        lo_k[2] = -np.sqrt(adt2 + two_a * np.maximum(q - L.q_min, 0.0)) + adt - v
+        hi_k[1:] /= dt
+        lo_k[1:] /= dt
+        hi = np.maximum(hi_k.min(axis=0), -amax)
+        lo = np.minimum(lo_k.max(axis=0), hi)
+        return lo, hi, lo_k, hi_k
 
     def solve(self, M, h, J, Jdot_qd, qdd_d, xdd_d, q, v, task_metric=None) -> QpSolution:
         """One control step; ``update_us`` and ``solve_us`` time its phases.
@@ -253,8 +257,10 @@ class InverseDynamicsQp:
         """
         t0 = time.perf_counter()
         if task_metric is not None:
-            S = task_metric + (_SLACK_REGULARIZATION * np.trace(task_metric) / self.m) * self._Im
-            self._slack.UpdateCoefficients(self._slack_weight * S, self._slack_zero, 0.0, True)
+            w, m = self._slack_weight, self.m
+            S = w * task_metric
+            S.flat[::m + 1] += (w * _SLACK_REGULARIZATION / m) * task_metric.trace()
+            self._slack.UpdateCoefficients(S, self._slack_zero, 0.0, True)
         n = self.n
         lo, hi, blo, bhi = self.acceleration_bounds(q, v)
         np.multiply(self._Q, qdd_d, out=self._g)
@@ -302,5 +308,5 @@ class InverseDynamicsQp:
         at_hi = qdd >= hi - tol * (1.0 + np.abs(hi))
         at_lo = qdd <= lo + tol * (1.0 + np.abs(lo))
         # which kind of limit sets the bound the solution sits on
-        act[1:] = (at_hi & (np.array(bhi) <= hi)) | (at_lo & (np.array(blo) >= lo))
+        act[1:] = (at_hi & (bhi <= hi)) | (at_lo & (blo >= lo))
         return act

@@ -171,7 +171,7 @@ class GeodesicDistances:
         D = self.points @ state.vectors.T  # per row: c, cdot, cdd, dc/dx
         c, cd, cdd = D[:, 0], D[:, 1], D[:, 2]
         perp = self.points - c[:, None] * state.u  # g - (g.u) u, of norm sin(theta)
-        sn = np.sqrt(np.einsum("ij,ij->i", perp, perp))
+        sn = np.sqrt((perp * perp).sum(axis=1))
         theta = np.arctan2(sn, c)
         k = np.divide(-r, sn, out=np.zeros(len(sn)), where=sn > _TINY)  # dy/dc = -r / sin
         rate = cd * k  # = r thetadot
