@@ -118,6 +118,9 @@ VELOCITY_MARGIN = 1e-3
 # singular (relative to its mean eigenvalue).
 _SLACK_REGULARIZATION = 1e-6
 
+# Relative tolerance of "at a limit" in QpSolution.active.
+_ACTIVE_TOL = 1e-6
+
 # Indices of limit kinds in QpSolution.active (per joint booleans).
 LIMIT_KINDS = ("torque", "acceleration", "velocity", "position")
 
@@ -212,10 +215,16 @@ class InverseDynamicsQp:
 
     def _set_constants(self):
         L = self.limits
-        self._v_max = L.v_max * (1.0 - VELOCITY_MARGIN)
-        self._adt = L.a_brake * self.dt
+        # per side (rows: upper, lower limit), in coordinates side * q
+        self._sides = np.array([[1.0], [-1.0]])
+        self._limit = np.vstack([L.q_max, -L.q_min])
+        self._v_max = np.tile(L.v_max * (1.0 - VELOCITY_MARGIN), (2, 1))
+        self._a_max = np.tile(L.qdd_max, (2, 1))
+        self._adt = np.tile(L.a_brake * self.dt, (2, 1))
         self._adt2 = self._adt * self._adt
-        self._two_a = 2.0 * L.a_brake
+        self._two_a = np.tile(2.0 * L.a_brake, (2, 1))
+        self._tau_active = L.tau_max * (1.0 - _ACTIVE_TOL)
+        self._box_tol = _ACTIVE_TOL * (1.0 + L.qdd_max)
 
     def set_limits(self, limits: QpLimits) -> None:
         """Replace the limits (e.g. a torque cut at run time)."""
@@ -227,25 +236,22 @@ class InverseDynamicsQp:
         self._set_constants()
 
     def acceleration_bounds(self, q: np.ndarray, v: np.ndarray):
-        """The merged acceleration box (lo, hi) and, per side, the (3, n)
-        bounds of the three kinds it was merged from (acceleration,
-        velocity, position)."""
-        L, dt = self.limits, self.dt
-        adt, adt2, two_a = self._adt, self._adt2, self._two_a
-        amax = L.qdd_max
-        hi_k = np.empty((3, self.n))
-        lo_k = np.empty((3, self.n))
-        hi_k[0] = amax
-        lo_k[0] = -amax
-        hi_k[1] = self._v_max - v
-        lo_k[1] = -self._v_max - v
-        hi_k[2] = np.sqrt(adt2 + two_a * np.maximum(L.q_max - q, 0.0)) - adt - v
-        lo_k[2] = -np.sqrt(adt2 + two_a * np.maximum(q - L.q_min, 0.0)) + adt - v
-        hi_k[1:] /= dt
-        lo_k[1:] /= dt
-        hi = np.maximum(hi_k.min(axis=0), -amax)
-        lo = np.minimum(lo_k.max(axis=0), hi)
-        return lo, hi, lo_k, hi_k
+        """The merged acceleration box (lo, hi) and the bounds it was merged
+        from: ``kinds[k, s]`` bounds the acceleration towards the upper
+        (s = 0) or lower (s = 1) limit, i.e. side * qdd, for the kinds
+        k = acceleration, velocity, position."""
+        towards = self._sides * v  # velocity towards each side's limit
+        kinds = np.empty((3, 2, self.n))
+        kinds[0] = self._a_max
+        np.subtract(self._v_max, towards, out=kinds[1])
+        room = np.maximum(self._limit - self._sides * q, 0.0)
+        kinds[2] = np.sqrt(self._adt2 + self._two_a * room) - self._adt - towards
+        kinds[1:] /= self.dt
+        bound = kinds.min(axis=0)
+        amax = self.limits.qdd_max
+        hi = np.maximum(bound[0], -amax)  # outside the viable set: brake at most amax
+        lo = np.minimum(-bound[1], hi)
+        return lo, hi, kinds
 
     def solve(self, M, h, J, Jdot_qd, qdd_d, xdd_d, q, v, task_metric=None) -> QpSolution:
         """One control step; ``update_us`` and ``solve_us`` time its phases.
@@ -262,7 +268,7 @@ class InverseDynamicsQp:
             S.flat[::m + 1] += (w * _SLACK_REGULARIZATION / m) * task_metric.trace()
             self._slack.UpdateCoefficients(S, self._slack_zero, 0.0, True)
         n = self.n
-        lo, hi, blo, bhi = self.acceleration_bounds(q, v)
+        lo, hi, kinds = self.acceleration_bounds(q, v)
         np.multiply(self._Q, qdd_d, out=self._g)
         np.negative(self._g, out=self._g)
         self._cost.UpdateCoefficients(self._g, 0.0)
@@ -287,7 +293,7 @@ class InverseDynamicsQp:
             tmax = self.limits.tau_max  # OSQP meets bounds to its tolerance only
             tau = np.maximum(np.minimum(tau, tmax), -tmax)
             return QpSolution(qdd, tau, xi, True, False, iterations,
-                              self._active(qdd, tau, lo, hi, blo, bhi))
+                              self._active(qdd, tau, lo, hi, kinds))
         self.failures += 1
         return self.fallback(M, h, v, lo, hi, iterations)
 
@@ -301,12 +307,11 @@ class InverseDynamicsQp:
         return QpSolution(qdd, tau, np.zeros(self.m), False, True, iterations,
                           np.zeros((4, n), bool))
 
-    def _active(self, qdd, tau, lo, hi, blo, bhi) -> np.ndarray:
-        tol = 1e-6
+    def _active(self, qdd, tau, lo, hi, kinds) -> np.ndarray:
         act = np.empty((4, self.n), bool)
-        act[0] = np.abs(tau) >= self.limits.tau_max * (1.0 - tol)
-        at_hi = qdd >= hi - tol * (1.0 + np.abs(hi))
-        at_lo = qdd <= lo + tol * (1.0 + np.abs(lo))
+        np.greater_equal(np.abs(tau), self._tau_active, out=act[0])
+        at_hi = qdd >= hi - self._box_tol
+        at_lo = qdd <= lo + self._box_tol
         # which kind of limit sets the bound the solution sits on
-        act[1:] = (at_hi & (bhi <= hi)) | (at_lo & (blo >= lo))
+        act[1:] = (at_hi & (kinds[:, 0] <= hi)) | (at_lo & (kinds[:, 1] <= -lo))
         return act

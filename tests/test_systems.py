@@ -124,7 +124,7 @@ def test_viable_position_bounds_stop_before_the_limit():
     qp = InverseDynamicsQp(n, 1, lim, 1e-3)
     q, v, dt = np.array([0.0]), np.array([1.9]), 1e-3
     for _ in range(3000):  # push towards q_max as hard as allowed
-        lo, hi, _, _ = qp.acceleration_bounds(q, v)
+        lo, hi, _ = qp.acceleration_bounds(q, v)
         assert lo[0] <= hi[0]
         v = v + dt * hi
         q = q + dt * v
