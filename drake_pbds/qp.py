@@ -193,6 +193,7 @@ class InverseDynamicsQp:
         self._guess = np.zeros(nz)
         self.failures = 0
         self.update_us = self.solve_us = 0.0
+        self._Im = np.eye(task_dim)
         self._set_constants()
         self._check_options(osqp_options)
 
@@ -263,10 +264,10 @@ class InverseDynamicsQp:
         """
         t0 = time.perf_counter()
         if task_metric is not None:
-            w, m = self._slack_weight, self.m
-            S = w * task_metric
-            S.flat[::m + 1] += (w * _SLACK_REGULARIZATION / m) * task_metric.trace()
-            self._slack.UpdateCoefficients(S, self._slack_zero, 0.0, True)
+            w = self._slack_weight
+            reg = (w * _SLACK_REGULARIZATION / self.m) * task_metric.trace()
+            self._slack.UpdateCoefficients(w * task_metric + reg * self._Im, self._slack_zero,
+                                           0.0, True)
         n = self.n
         lo, hi, kinds = self.acceleration_bounds(q, v)
         np.multiply(self._Q, qdd_d, out=self._g)
