@@ -132,6 +132,27 @@ def test_viable_position_bounds_stop_before_the_limit():
     assert q[0] > 0.99  # it does get close: the bound is not needlessly conservative
 
 
+@pytest.mark.parametrize("kind, q, v", [
+    ("acceleration", [0.0, 0.0], [0.0, 0.0]),
+    ("velocity", [0.0, 0.0], [1.999, -1.999]),    # 1 mm/s under v_max (backed off 0.1 %)
+    ("position", [0.999, -0.999], [0.1, -0.1]),   # must brake now to stop at the limit
+])
+def test_active_limit_kind_is_the_one_that_binds(kind, q, v):
+    """Joint 1 is pushed up, joint 2 down: each sits on the bound of ``kind``
+    on its side, and exactly that kind is flagged."""
+    lim = QpLimits([1e3, 1e3], [10.0, 10.0], [2.0, 2.0], [-1.0, -1.0], [1.0, 1.0], [5.0, 5.0])
+    qp = InverseDynamicsQp(2, 1, lim, 1e-3, r_weight=0.0,
+                           osqp_options={"eps_abs": 1e-9, "eps_rel": 1e-9})
+    q, v = np.array(q), np.array(v)
+    sol = qp.solve(np.eye(2), np.zeros(2), np.zeros((1, 2)), np.zeros(1),
+                   np.array([100.0, -100.0]), np.zeros(1), q, v)
+    lo, hi, _ = qp.acceleration_bounds(q, v)
+    assert sol.success and np.allclose(sol.qdd, [hi[0], lo[1]], atol=1e-6)
+    expected = np.zeros((4, 2), bool)
+    expected[1 + ("acceleration", "velocity", "position").index(kind)] = True
+    assert np.array_equal(sol.active, expected), sol.active
+
+
 CLOSED_LOOP = ["iiwa_sphere_obstacles.yaml", "iiwa_sphere_three_obstacles.yaml"]
 
 
