@@ -73,7 +73,8 @@ class RobotModel:
     state, so the PBDS and QP controllers share one Drake query per step);
     ``tool()`` then gives, in the world frame, ``p`` the tool point, ``R`` the
     tool frame's rotation, ``Jw, Jv`` the angular and translational Jacobians
-    (w.r.t. v) and ``aw, av`` the bias accelerations Jdot*v; ``dynamics()``
+    (w.r.t. v; the rows of the spatial Jacobian ``J6``) and ``aw, av`` the
+    bias accelerations Jdot*v; ``dynamics()``
     gives ``M`` and ``h`` of M qdd + h = tau.
     """
 
