@@ -168,7 +168,6 @@ class PbdsTree:
         """The node's own flowing DS at (x, xd): its subtree solved as root."""
         node = self.node(name)
         state = _node_state(node, np.asarray(x, float), np.asarray(xd, float), chart)
-        m = node.manifold.dim
         A, B = self._accumulate(node, state, None, None, self._tracking(()), {})
         return solve_psd(A, B), state.chart
 
