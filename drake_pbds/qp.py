@@ -1,11 +1,17 @@
 """The inverse-dynamics QP of the paper (Eq. 4-7), built once, updated per step.
 
-Unknown z = [qdd, tau, xi] (joint accelerations, torques, task slack):
+Unknown z = [qdd, xi] (joint accelerations, task slack); the torque is
+eliminated through the dynamics (Eq. 4), tau = M qdd + h:
 
     min  1/2 qdd^T Q qdd - qdd_d^T Q qdd + 1/2 tau^T R tau + 1/2 w_xi xi^T S xi
-    s.t. M qdd - tau = -h                     (dynamics, Eq. 4; S = I)
-         J qdd + xi = xdd_d - Jdot qd         (task tracking, Eq. 7)
-         qdd_lo <= qdd <= qdd_hi,  |tau| <= tau_max
+    s.t. -tau_max - h <= M qdd <= tau_max - h     (torque limits through Eq. 4)
+         J qdd + xi = xdd_d - Jdot qd             (task tracking, Eq. 7)
+         qdd_lo <= qdd <= qdd_hi
+
+with tau^T R tau = qdd^T (M R M) qdd + 2 (M R h)^T qdd + const. This is the
+paper's QP over [qdd, tau, xi] with its equality solved exactly: 10 unknowns
+and 17 rows instead of 17 and 24, which makes OSQP's setup, rebuilt by
+Drake at every Solve, cheaper.
 
 The acceleration box merges, joint by joint, the acceleration limits, the
 velocity limits one step ahead ((+-v_max - v) / dt, v_max backed off by
@@ -21,8 +27,8 @@ is outside the viable set (after a push), acceleration limits win: the box is
 clamped into [-a_max, a_max], i.e. the joint brakes as hard as allowed.
 
 S is the tracked node's metric (its A in the PBDS tree) or the paper's I.
-The program is built once; each step only updates the cost's linear term,
-the equality coefficients and the acceleration bounds, and OSQP is
+The program is built once; each step only updates the qdd cost, the torque
+and task rows and the acceleration bounds, and OSQP is
 warm-started from the previous solution. If OSQP fails, or returns
 non-finite numbers, the fallback torque is the inverse dynamics of a brake
 qdd = clip(-v / dt, acceleration box), clipped to the torque limits.
@@ -155,33 +161,30 @@ class InverseDynamicsQp:
             raise ValueError(f"InverseDynamicsQp: q_weight must be > 0 and r_weight >= 0, "
                              f"got {q_weight!r}, {r_weight!r}")
         self.n, self.m, self.dt, self.limits = n, task_dim, float(dt), limits
-        self._Q = Q
-        nz = 2 * n + task_dim
+        self._Q, self._R = Q, R
         self.prog = prog = MathematicalProgram()
         self.qdd = prog.NewContinuousVariables(n, "qdd")
-        self.tau = prog.NewContinuousVariables(n, "tau")
         self.xi = prog.NewContinuousVariables(task_dim, "xi")
-        z = np.concatenate([self.qdd, self.tau, self.xi])
-        prog.AddQuadraticCost(np.diag(np.concatenate([Q, R])), np.zeros(2 * n),
-                              np.concatenate([self.qdd, self.tau]), is_convex=True)
+        # qdd cost 1/2 qdd^T (Q + M R M) qdd + (M R h - Q qdd_d)^T qdd (set per step)
+        self._H = np.diag(Q)
+        self._qdd_cost = prog.AddQuadraticCost(self._H, np.zeros(n), self.qdd,
+                                               is_convex=True).evaluator()
         # slack cost w_xi/2 xi^T S xi, S the tracked node's metric (set per step)
         self._slack_weight = float(slack_weight)
         self._slack = prog.AddQuadraticCost(self._slack_weight * np.eye(task_dim),
                                             np.zeros(task_dim), self.xi, is_convex=True).evaluator()
         self._slack_zero = np.zeros(task_dim)
-        # the only cost term that changes: -qdd_d^T Q qdd (a vector update is cheap)
-        self._g = np.zeros(n)
-        self._cost = prog.AddLinearCost(self._g, 0.0, self.qdd).evaluator()
-        # Fortran order: Drake copies a C-ordered matrix on every update (~40 us).
-        self._Aeq = np.zeros((n + task_dim, nz), order="F")
-        self._Aeq[:n, n:2 * n] = -np.eye(n)
-        self._Aeq[n:, 2 * n:] = np.eye(task_dim)
-        self._beq = np.zeros(n + task_dim)
-        self._eq = prog.AddLinearEqualityConstraint(self._Aeq, self._beq, z).evaluator()
+        # torque rows M qdd (Drake's M is Fortran-ordered: updated without a copy)
+        self._torque = prog.AddLinearConstraint(np.zeros((n, n)), -limits.tau_max,
+                                                limits.tau_max, self.qdd).evaluator()
+        # task rows [J I]; Fortran order: Drake converts a C-ordered matrix on
+        # every update (~40 us)
+        self._Atask = np.zeros((task_dim, n + task_dim), order="F")
+        self._Atask[:, n:] = np.eye(task_dim)
+        self._task = prog.AddLinearEqualityConstraint(
+            self._Atask, np.zeros(task_dim), np.concatenate([self.qdd, self.xi])).evaluator()
         self._qdd_box = prog.AddBoundingBoxConstraint(-limits.qdd_max, limits.qdd_max,
                                                       self.qdd).evaluator()
-        self._tau_box = prog.AddBoundingBoxConstraint(-limits.tau_max, limits.tau_max,
-                                                      self.tau).evaluator()
         self._solver = OsqpSolver()
         self._options = SolverOptions()
         unknown = sorted(set(osqp_options or {}) - OSQP_OPTIONS)
@@ -190,7 +193,7 @@ class InverseDynamicsQp:
         for key, value in {**DEFAULT_OSQP_OPTIONS, **(osqp_options or {})}.items():
             self._options.SetOption(OsqpSolver.id(), key, value)
         self._result = MathematicalProgramResult()
-        self._guess = np.zeros(nz)
+        self._guess = np.zeros(n + task_dim)
         self.failures = 0
         self.update_us = self.solve_us = 0.0
         self._Im = np.eye(task_dim)
@@ -200,8 +203,6 @@ class InverseDynamicsQp:
     def _check_options(self, osqp_options) -> None:
         """Solve a trivial instance once, so that option values OSQP rejects
         fail here rather than at every control step."""
-        n = self.n
-        self._Aeq[:n, :n] = np.eye(n)
         try:
             with _c_stdout_silenced():  # OSQP prints its own errors; we raise ours
                 self._solver.Solve(self.prog, self._guess, self._options, self._result)
@@ -233,7 +234,6 @@ class InverseDynamicsQp:
             raise ValueError(f"InverseDynamicsQp: limits for {limits.tau_max.size} joints, "
                              f"expected {self.n}")
         self.limits = limits
-        self._tau_box.set_bounds(-limits.tau_max, limits.tau_max)
         self._set_constants()
 
     def acceleration_bounds(self, q: np.ndarray, v: np.ndarray):
@@ -268,18 +268,16 @@ class InverseDynamicsQp:
             reg = (w * _SLACK_REGULARIZATION / self.m) * task_metric.trace()
             self._slack.UpdateCoefficients(w * task_metric + reg * self._Im, self._slack_zero,
                                            0.0, True)
-        n = self.n
         lo, hi, kinds = self.acceleration_bounds(q, v)
-        np.multiply(self._Q, qdd_d, out=self._g)
-        np.negative(self._g, out=self._g)
-        self._cost.UpdateCoefficients(self._g, 0.0)
-        self._Aeq[:n, :n] = M
-        self._Aeq[n:, :n] = J
-        self._beq[:n] = -h
-        self._beq[n:] = xdd_d - Jdot_qd
-        self._eq.UpdateCoefficients(self._Aeq, self._beq)
+        MR = M * self._R  # M R (R diagonal)
+        self._qdd_cost.UpdateCoefficients(np.add(MR @ M, self._H), MR @ h - self._Q * qdd_d,
+                                          0.0, True)
+        tmax = self.limits.tau_max
+        self._torque.UpdateCoefficients(M, -tmax - h, tmax - h)
+        self._Atask[:, :self.n] = J
+        self._task.UpdateCoefficients(self._Atask, xdd_d - Jdot_qd)
         self._qdd_box.set_bounds(lo, hi)
-        res = self._result
+        n, res = self.n, self._result
         t1 = time.perf_counter()
         self._solver.Solve(self.prog, self._guess, self._options, res)
         t2 = time.perf_counter()
@@ -290,9 +288,9 @@ class InverseDynamicsQp:
         if finite:  # even a failed solve's last iterate is the best warm start
             self._guess = z
         if res.is_success() and finite:
-            qdd, tau, xi = z[:n], z[n:2 * n], z[2 * n:]
-            tmax = self.limits.tau_max  # OSQP meets bounds to its tolerance only
-            tau = np.maximum(np.minimum(tau, tmax), -tmax)
+            qdd, xi = z[:n], z[n:]
+            # OSQP meets the torque rows to its tolerance only
+            tau = np.maximum(np.minimum(M @ qdd + h, tmax), -tmax)
             return QpSolution(qdd, tau, xi, True, False, iterations,
                               self._active(qdd, tau, lo, hi, kinds))
         self.failures += 1
