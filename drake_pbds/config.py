@@ -25,7 +25,7 @@ import numpy as np
 from pydrake.common.yaml import yaml_load_data, yaml_load_typed
 
 from drake_pbds.manifolds import Sphere
-from drake_pbds.qp import OSQP_OPTIONS
+from drake_pbds.qp import OSQP_OPTIONS, osqp_value
 
 REQUIRED = {"required": True}
 
@@ -297,9 +297,13 @@ def validate(c: ScenarioConfig, file: str = "<config>") -> None:
     for key in ("braking_fraction", "torque_scale", "velocity_scale"):
         positive(f"qp.{key}", getattr(q, key))
     non_negative("qp.disturbance_time_constant", q.disturbance_time_constant)
-    for key in q.osqp:
+    for key, value in q.osqp.items():
         if key not in OSQP_OPTIONS:
             raise ConfigError(f"{file}: qp.osqp.{key}: not an OSQP option (known: "
                               f"{', '.join(sorted(OSQP_OPTIONS))})")
+        try:
+            osqp_value(key, value)
+        except ValueError as err:
+            raise ConfigError(f"{file}: qp.osqp.{key}: {err}") from None
     if q.braking_fraction > 1:
         raise ConfigError(f"{file}: qp.braking_fraction: must be at most 1, got {q.braking_fraction}")

@@ -52,14 +52,28 @@ from pydrake.solvers import (
 )
 
 # The OSQP 1.x settings drake 1.58's OsqpSolver accepts (others are rejected
-# at the first Solve, deep inside a simulation).
-OSQP_OPTIONS = frozenset((
-    "rho", "rho_is_vec", "sigma", "scaling", "adaptive_rho", "adaptive_rho_interval",
-    "adaptive_rho_tolerance", "adaptive_rho_fraction", "max_iter", "eps_abs", "eps_rel",
-    "eps_prim_inf", "eps_dual_inf", "alpha", "delta", "polishing", "polish_refine_iter",
-    "verbose", "scaled_termination", "check_termination", "check_dualgap", "warm_starting",
-    "time_limit", "cg_max_iter", "cg_tol_reduction", "cg_tol_fraction", "profiler_level",
+# at the first Solve, deep inside a simulation), by the type it insists on:
+# it rejects 10.0 for an integer setting, which is how YAML configs (typed
+# dict[str, float]) give every value.
+OSQP_INTEGER_OPTIONS = frozenset((
+    "rho_is_vec", "scaling", "adaptive_rho", "adaptive_rho_interval", "max_iter",
+    "polishing", "polish_refine_iter", "verbose", "scaled_termination", "check_termination",
+    "check_dualgap", "warm_starting", "cg_max_iter", "cg_tol_reduction", "profiler_level",
     "allocate_solution", "device"))
+OSQP_OPTIONS = OSQP_INTEGER_OPTIONS | frozenset((
+    "rho", "sigma", "adaptive_rho_tolerance", "adaptive_rho_fraction", "eps_abs", "eps_rel",
+    "eps_prim_inf", "eps_dual_inf", "alpha", "delta", "time_limit", "cg_tol_fraction"))
+
+
+def osqp_value(key: str, value):
+    """``value`` as the type OSQP wants for setting ``key`` (ValueError if
+    an integer setting is given a fraction)."""
+    if key not in OSQP_INTEGER_OPTIONS:
+        return float(value)
+    if value != int(value):
+        raise ValueError(f"OSQP option {key} must be an integer, got {value!r}")
+    return int(value)
+
 
 DEFAULT_OSQP_OPTIONS = {
     # 1e-5: 25 iterations instead of 50; closed-loop metrics move by < 1e-8
@@ -69,6 +83,10 @@ DEFAULT_OSQP_OPTIONS = {
     # take ~8000 iterations; nominal steps take 25 (set time_limit on hardware)
     "max_iter": 20000,
     "polishing": 0,  # OSQP prints a line per solve when polishing is on
+    # no Ruiz equilibration: Drake sets OSQP up at every Solve, so its 10
+    # passes cost ~6 us per step, and with tau eliminated it changed neither
+    # the iteration counts (25, p99 25-50) nor, beyond 2e-6, a 12-run campaign
+    "scaling": 0,
     "verbose": 0,
 }
 
@@ -166,8 +184,8 @@ class InverseDynamicsQp:
         self.qdd = prog.NewContinuousVariables(n, "qdd")
         self.xi = prog.NewContinuousVariables(task_dim, "xi")
         # qdd cost 1/2 qdd^T (Q + M R M) qdd + (M R h - Q qdd_d)^T qdd (set per step)
-        self._H = np.diag(Q)
-        self._qdd_cost = prog.AddQuadraticCost(self._H, np.zeros(n), self.qdd,
+        self._Qm = np.diag(Q)
+        self._qdd_cost = prog.AddQuadraticCost(self._Qm, np.zeros(n), self.qdd,
                                                is_convex=True).evaluator()
         # slack cost w_xi/2 xi^T S xi, S the tracked node's metric (set per step)
         self._slack_weight = float(slack_weight)
@@ -191,12 +209,16 @@ class InverseDynamicsQp:
         if unknown:
             raise ValueError(f"InverseDynamicsQp: unknown OSQP option(s) {unknown}")
         for key, value in {**DEFAULT_OSQP_OPTIONS, **(osqp_options or {})}.items():
-            self._options.SetOption(OsqpSolver.id(), key, value)
+            self._options.SetOption(OsqpSolver.id(), key, osqp_value(key, value))
         self._result = MathematicalProgramResult()
         self._guess = np.zeros(n + task_dim)
         self.failures = 0
         self.update_us = self.solve_us = 0.0
         self._Im = np.eye(task_dim)
+        # this step's cost matrices, Fortran-ordered: Drake converts C-ordered
+        # ones on every update (~3x slower)
+        self._H = np.zeros((n, n), order="F")
+        self._S = np.zeros((task_dim, task_dim), order="F")
         self._set_constants()
         self._check_options(osqp_options)
 
@@ -266,12 +288,12 @@ class InverseDynamicsQp:
         if task_metric is not None:
             w = self._slack_weight
             reg = (w * _SLACK_REGULARIZATION / self.m) * task_metric.trace()
-            self._slack.UpdateCoefficients(w * task_metric + reg * self._Im, self._slack_zero,
-                                           0.0, True)
+            np.add(w * task_metric, reg * self._Im, out=self._S)
+            self._slack.UpdateCoefficients(self._S, self._slack_zero, 0.0, True)
         lo, hi, kinds = self.acceleration_bounds(q, v)
         MR = M * self._R  # M R (R diagonal)
-        self._qdd_cost.UpdateCoefficients(np.add(MR @ M, self._H), MR @ h - self._Q * qdd_d,
-                                          0.0, True)
+        np.add(MR @ M, self._Qm, out=self._H)
+        self._qdd_cost.UpdateCoefficients(self._H, MR @ h - self._Q * qdd_d, 0.0, True)
         tmax = self.limits.tau_max
         self._torque.UpdateCoefficients(M, -tmax - h, tmax - h)
         self._Atask[:, :self.n] = J
@@ -284,7 +306,7 @@ class InverseDynamicsQp:
         self.update_us, self.solve_us = (t1 - t0) * 1e6, (t2 - t1) * 1e6
         z = res.get_x_val()
         iterations = int(res.get_solver_details().iter)
-        finite = math.isfinite(z.sum())
+        finite = math.isfinite(np.add.reduce(z))  # z.sum() without its Python wrapper
         if finite:  # even a failed solve's last iterate is the best warm start
             self._guess = z
         if res.is_success() and finite:

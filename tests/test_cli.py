@@ -248,6 +248,8 @@ BAD_FILES = {
     "osqp_option": (GOOD + "qp: {osqp: {bogus_option: 1}}\n", ["qp.osqp", "bogus_option"]),
     "osqp_value": (GOOD + "qp: {osqp: {adaptive_rho_tolerance: 0.5}}\n",
                    ["qp.osqp", "OSQP cannot solve"]),
+    "osqp_integer": (GOOD + "qp: {osqp: {max_iter: 2.5}}\n",
+                     ["qp.osqp.max_iter", "must be an integer", "2.5"]),
     "torque_too_low": (GOOD + "qp: {torque_scale: 0.1}\n", ["qp.torque_scale", "gravity"]),
     "tracked_node": (GOOD + "qp: {tracked_node: s2}\n", ["qp.tracked_node", "'s2'"]),
     "tracked_node_unknown": (GOOD + "qp: {tracked_node: nowhere}\n",

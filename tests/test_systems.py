@@ -22,6 +22,21 @@ def paper_sim():
     return build(load_scenario(PAPER))
 
 
+def test_yaml_osqp_settings_reach_the_solver_with_their_types(tmp_path):
+    """YAML configs give every qp.osqp value as a float; OSQP rejects 4000.0
+    for an integer setting, so those must reach it as integers."""
+    f = tmp_path / "osqp.yaml"
+    f.write_text(PAPER.read_text() + "qp:\n  osqp: {max_iter: 4000, scaling: 5, rho: 1}\n")
+    sim = build(load_scenario(f))
+    options = sim.qp.qp._options.options["OSQP"]
+    assert options["max_iter"] == 4000 and type(options["max_iter"]) is int
+    assert options["scaling"] == 5 and type(options["scaling"]) is int
+    assert options["rho"] == 1.0 and type(options["rho"]) is float
+    simulator = sim.simulator()
+    simulator.AdvanceTo(0.01)
+    assert sim.qp.qp.failures == 0
+
+
 def test_ports_have_names_and_sizes(paper_sim):
     pbds, qp = paper_sim.pbds, paper_sim.qp
     outs = {pbds.get_output_port(i).get_name(): pbds.get_output_port(i).size()
