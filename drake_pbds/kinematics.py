@@ -116,9 +116,8 @@ class RobotModel:
                                                         self.offset, W, W)
             self.Jw, self.Jv = self.J6[:3], self.J6[3:]
             bias = plant.CalcBiasSpatialAcceleration(ctx, JacobianWrtVariable.kV, self.frame,
-                                                     self.offset, W, W)
-            self.aw = bias.rotational()
-            self.av = bias.translational()
+                                                     self.offset, W, W).get_coeffs()
+            self.aw, self.av = bias[:3], bias[3:]  # [angular; translational]
             self._tool_ok = True
         return self
 

@@ -67,9 +67,10 @@ class SphereState:
     xdd = 0); ``p`` the embedded point. ``vectors`` (5x3) holds the rows
     u, ud, udd0, E[:, 0], E[:, 1] (the others are views of it), so that a
     map takes all its dot products with a direction g in one product.
+    ``scale`` = 2 / (1 + |x|^2): the charts are conformal, E^T E = scale^2 I.
     """
 
-    __slots__ = ("x", "xd", "chart", "vectors", "u", "ud", "udd0", "E", "_sphere")
+    __slots__ = ("x", "xd", "chart", "vectors", "u", "ud", "udd0", "E", "scale", "_sphere")
 
     @property
     def p(self) -> np.ndarray:
@@ -166,6 +167,7 @@ class Sphere:
         e20, e21 = sign * f * x0, sign * f * x1
         st = SphereState()
         st.x, st.xd, st.chart, st._sphere = x, xd, chart, self
+        st.scale = 2.0 * q
         st.vectors = F = np.array([
             [2.0 * x0 * q, 2.0 * x1 * q, sign * (1.0 - 2.0 * q)],
             [e00 * v0 + e01 * v1, e01 * v0 + e11 * v1, e20 * v0 + e21 * v1],

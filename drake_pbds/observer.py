@@ -26,20 +26,22 @@ class DisturbanceObserver:
         self.dt = float(dt)
         self.gain = self.dt / (time_constant + self.dt)
         self.estimate = np.zeros(n)
-        self._prev = None  # (v, M, h, tau) of the last step
+        self._prev = None  # (v, M / dt, h - tau) of the last step
 
     def update(self, v: np.ndarray, M: np.ndarray, h: np.ndarray) -> np.ndarray:
         """The estimate after measuring velocity ``v`` (M, h at the new state)."""
         if self._prev is not None:
-            v0, M0, h0, tau0 = self._prev
-            residual = M0 @ ((v - v0) / self.dt) + h0 - tau0
+            v0, M0_dt, bias0 = self._prev
+            residual = M0_dt @ (v - v0) + bias0  # M0 (v - v0) / dt + h0 - tau0
             self.estimate += self.gain * (residual - self.estimate)
-        self._pending = (v.copy(), M.copy(), h.copy())
+        self._pending = (v.copy(), M / self.dt, h)
         return self.estimate
 
     def applied(self, tau: np.ndarray) -> None:
-        """Record the torque sent for the step that starts now."""
-        self._prev = (*self._pending, tau.copy())
+        """Record the torque sent for the step that starts now (after
+        ``update``, in the same step)."""
+        v, M_dt, h = self._pending
+        self._prev = (v, M_dt, h - tau)
 
     def reset(self) -> None:
         """Forget the last step (its state was not valid)."""

@@ -52,6 +52,7 @@ DIAGNOSTICS = (
     "qp_solve_us",        # wall time of OSQP's Solve (Drake's setup included)
 )
 _D = {name: i for i, name in enumerate(DIAGNOSTICS)}
+_sum = np.add.reduce  # ndarray.sum without its Python wrapper (~1 us per call in the loop)
 assert list(DIAGNOSTICS[6:10]) == [f"{k}_active" for k in LIMIT_KINDS]
 
 
@@ -104,7 +105,7 @@ class PbdsController(LeafSystem):
 
     def _calc(self, context, value):
         x = self._state_port.Eval(context)
-        if not math.isfinite(x.sum()):
+        if not math.isfinite(_sum(x)):
             value.set_value(self._last)
             return
         n = self.n
@@ -182,8 +183,9 @@ class QpInverseDynamicsController(LeafSystem):
              if metric_port.HasValue(context) else self._identity)
         diag = np.zeros(len(DIAGNOSTICS))
         diag[_D["pbds_us"]] = (time.perf_counter() - t0) * 1e6
-        # a sum is finite iff every term is (one check instead of five)
-        if not math.isfinite(x.sum() + qdd_d.sum() + xdd_d.sum() + J.sum() + jdv.sum() + S.sum()):
+        # a sum is finite iff every term is (one check instead of six)
+        if not math.isfinite(_sum(x) + _sum(qdd_d) + _sum(xdd_d) + _sum(J, None) + _sum(jdv)
+                             + _sum(S, None)):
             self._invalid += 1
             if self.observer is not None:
                 self.observer.reset()

@@ -169,13 +169,15 @@ class GeodesicDistances:
     def evaluate(self, state, chart=None):
         r = self.sphere.radius
         D = self.points @ state.vectors.T  # per row: c, cdot, cdd, dc/dx
-        c, cd, cdd = D[:, 0], D[:, 1], D[:, 2]
-        perp = self.points - c[:, None] * state.u  # g - (g.u) u, of norm sin(theta)
-        sn = np.sqrt((perp * perp).sum(axis=1))
+        c, cd, cdd, dc = D[:, 0], D[:, 1], D[:, 2], D[:, 3:]
+        # sin(theta) = |g - (g.u) u| = |E^T g| / scale (E's columns are
+        # orthogonal, of norm scale): exact to the last digit near g and -g,
+        # where sqrt(1 - c^2) would not vanish
+        sn = np.sqrt(np.add.reduce(dc * dc, axis=1)) / state.scale
         theta = np.arctan2(sn, c)
         k = np.divide(-r, sn, out=np.zeros(len(sn)), where=sn > _TINY)  # dy/dc = -r / sin
         rate = cd * k  # = r thetadot
-        J = k[:, None] * D[:, 3:]
+        J = k[:, None] * dc
         jdv = k * (cdd + c * (rate * rate) / (r * r))
         return r * theta - self.offsets, J, jdv, None
 

@@ -18,7 +18,8 @@ A node's own flowing DS is its subtree solved as if it were the root.
 
 Rank deficiency: a well-conditioned A is solved directly (its condition
 number is certified below 1e10 by the bound tr(A) tr(A^-1), which lies
-between cond(A) and n^2 cond(A)). Otherwise ``A^+`` is the
+between cond(A) and n^2 cond(A); 3x3 by cofactors, larger through
+``pydrake.math.inv``). Otherwise ``A^+`` is the
 pseudo-inverse through the eigen-decomposition of A, with eigenvalues below
 1e-10 * max dropped: the minimum-norm least-squares acceleration, i.e.
 directions no task constrains get zero coordinate acceleration (for the
@@ -42,6 +43,8 @@ _RCOND = 1e-10
 def solve_psd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """Least-squares solution of A x = B for symmetric PSD A (minimum norm
     when A is singular)."""
+    if len(A) == 3:
+        return _solve_psd3(A, B)
     # A is symmetric: its transpose is a Fortran-ordered view, which Drake's
     # binding takes without a copy (numpy.linalg's wrappers cost ~2x more)
     Ainv = drake_inv(A.T)
@@ -49,6 +52,23 @@ def solve_psd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     # inf, nan or a negative trace
     if 0.0 < A.trace() * Ainv.trace() < 1.0 / _RCOND:
         return Ainv @ B
+    return pinv_solve(A, B)
+
+
+def _solve_psd3(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """solve_psd for 3x3 A (the tracked R^3 node, every step) by cofactors,
+    in scalars: numpy's per-call overhead would be most of the cost."""
+    (a, b, c), (_, d, e), (_, _, f) = A.tolist()
+    c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
+    c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
+    det = a * c00 + b * c01 + c * c02
+    # the trace bound of solve_psd, tr(A) tr(A^-1) < 1e10, times det > 0
+    if det > 0.0 and 0.0 < (a + d + f) * (c00 + c11 + c22) < det / _RCOND:
+        b0, b1, b2 = B.tolist()
+        r = 1.0 / det
+        return np.array([(c00 * b0 + c01 * b1 + c02 * b2) * r,
+                         (c01 * b0 + c11 * b1 + c12 * b2) * r,
+                         (c02 * b0 + c12 * b1 + c22 * b2) * r])
     return pinv_solve(A, B)
 
 
@@ -186,10 +206,11 @@ class PbdsTree:
         terms = [task.terms(state) for task in node.tasks]
         diagonal = [t for t in terms if t[1].ndim == 1]
         if len(diagonal) > 1:  # one product for all diagonal-weight tasks
-            J = np.concatenate([t[0] for t in diagonal])
-            JW = J.T * np.concatenate([t[1] for t in diagonal])
+            Js, Ws, bs = zip(*diagonal)
+            J = np.concatenate(Js)
+            JW = J.T * np.concatenate(Ws)
             A = JW @ J
-            B = JW @ np.concatenate([t[2] for t in diagonal])
+            B = JW @ np.concatenate(bs)
         elif diagonal:
             J, W, b = diagonal[0]
             JW = J.T * W
@@ -200,8 +221,8 @@ class PbdsTree:
         for J, W, b in terms:
             if W.ndim == 2:
                 JW = J.T @ W
-                A = A + JW @ J
-                B = B + JW @ b
+                A += JW @ J
+                B += JW @ b
         for child in node.children:
             y, J, jdv, chart = child.map.evaluate(state, child.chart)
             cstate = child.manifold.state(y, J @ state.xd, chart)
@@ -212,9 +233,10 @@ class PbdsTree:
             else:
                 cJ, cjdv = J @ J_root, J @ jdv_root + jdv
             Ac, Bc = self._accumulate(child, cstate, cJ, cjdv, track, out)
-            JtA = J.T @ Ac
-            A = A + JtA @ J
-            B = B + J.T @ Bc - JtA @ jdv
+            # A and B are this call's own arrays: accumulate in place
+            Jt = J.T
+            A += Jt @ Ac @ J
+            B += Jt @ (Bc - Ac @ jdv)
         if node.name in track[0]:
             xdd = solve_psd(A, B) if node is not self.root else None
             out[node.name] = NodeResult(state.x, state.xd, state.chart, xdd, J_root, jdv_root, A, B)
