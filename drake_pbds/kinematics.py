@@ -96,13 +96,13 @@ class RobotModel:
     def set_state(self, q: np.ndarray, v: np.ndarray) -> None:
         if q is self._q and v is self._v:
             return
-        key = q.tobytes() + v.tobytes()  # cheaper than comparing arrays
+        x = np.concatenate((q, v))
+        key = x.tobytes()  # cheaper than comparing arrays
         self._q, self._v = q, v
         if key == self._key:
             return
         self._key = key
-        self.plant.SetPositions(self.context, q)
-        self.plant.SetVelocities(self.context, v)
+        self.plant.SetPositionsAndVelocities(self.context, x)
         self._tool_ok = self._dyn_ok = False
 
     def tool(self) -> "RobotModel":

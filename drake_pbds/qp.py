@@ -247,6 +247,7 @@ class InverseDynamicsQp:
         self._adt = np.tile(L.a_brake * self.dt, (2, 1))
         self._adt2 = self._adt * self._adt
         self._two_a = np.tile(2.0 * L.a_brake, (2, 1))
+        self._neg_tau_max = -L.tau_max
         self._tau_active = L.tau_max * (1.0 - _ACTIVE_TOL)
         self._box_tol = _ACTIVE_TOL * (1.0 + L.qdd_max)
 
@@ -270,7 +271,7 @@ class InverseDynamicsQp:
         room = np.maximum(self._limit - self._sides * q, 0.0)
         kinds[2] = np.sqrt(self._adt2 + self._two_a * room) - self._adt - towards
         kinds[1:] /= self.dt
-        bound = kinds.min(axis=0)
+        bound = np.minimum.reduce(kinds)  # kinds.min(axis=0) without its Python wrapper
         amax = self.limits.qdd_max
         hi = np.maximum(bound[0], -amax)  # outside the viable set: brake at most amax
         lo = np.minimum(-bound[1], hi)
@@ -295,7 +296,7 @@ class InverseDynamicsQp:
         np.add(MR @ M, self._Qm, out=self._H)
         self._qdd_cost.UpdateCoefficients(self._H, MR @ h - self._Q * qdd_d, 0.0, True)
         tmax = self.limits.tau_max
-        self._torque.UpdateCoefficients(M, -tmax - h, tmax - h)
+        self._torque.UpdateCoefficients(M, self._neg_tau_max - h, tmax - h)
         self._Atask[:, :self.n] = J
         self._task.UpdateCoefficients(self._Atask, xdd_d - Jdot_qd)
         self._qdd_box.set_bounds(lo, hi)
