@@ -70,7 +70,7 @@ def osqp_value(key: str, value):
     an integer setting is given a fraction)."""
     if key not in OSQP_INTEGER_OPTIONS:
         return float(value)
-    if value != int(value):
+    if not math.isfinite(value) or value != int(value):
         raise ValueError(f"OSQP option {key} must be an integer, got {value!r}")
     return int(value)
 

@@ -250,6 +250,8 @@ BAD_FILES = {
                    ["qp.osqp", "OSQP cannot solve"]),
     "osqp_integer": (GOOD + "qp: {osqp: {max_iter: 2.5}}\n",
                      ["qp.osqp.max_iter", "must be an integer", "2.5"]),
+    "osqp_integer_inf": (GOOD + "qp: {osqp: {scaling: .inf}}\n",
+                         ["qp.osqp.scaling", "must be an integer", "inf"]),
     "torque_too_low": (GOOD + "qp: {torque_scale: 0.1}\n", ["qp.torque_scale", "gravity"]),
     "tracked_node": (GOOD + "qp: {tracked_node: s2}\n", ["qp.tracked_node", "'s2'"]),
     "tracked_node_unknown": (GOOD + "qp: {tracked_node: nowhere}\n",
