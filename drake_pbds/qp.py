@@ -214,11 +214,12 @@ class InverseDynamicsQp:
         self._guess = np.zeros(n + task_dim)
         self.failures = 0
         self.update_us = self.solve_us = 0.0
-        self._Im = np.eye(task_dim)
         # this step's cost matrices, Fortran-ordered: Drake converts C-ordered
         # ones on every update (~3x slower)
         self._H = np.zeros((n, n), order="F")
         self._S = np.zeros((task_dim, task_dim), order="F")
+        self._S_diagonal = self._S.reshape(-1, order="F")[::task_dim + 1]  # a view
+        self._slack_reg = self._slack_weight * _SLACK_REGULARIZATION / task_dim
         self._set_constants()
         self._check_options(osqp_options)
 
@@ -242,11 +243,15 @@ class InverseDynamicsQp:
         # per side (rows: upper, lower limit), in coordinates side * q
         self._sides = np.array([[1.0], [-1.0]])
         self._limit = np.vstack([L.q_max, -L.q_min])
-        self._v_max = np.tile(L.v_max * (1.0 - VELOCITY_MARGIN), (2, 1))
+        # the velocity and position bounds divided by dt, as accelerations
+        dt = self.dt
+        self._sides_dt = self._sides / dt
+        self._v_max_dt = np.tile(L.v_max * (1.0 - VELOCITY_MARGIN) / dt, (2, 1))
         self._a_max = np.tile(L.qdd_max, (2, 1))
-        self._adt = np.tile(L.a_brake * self.dt, (2, 1))
-        self._adt2 = self._adt * self._adt
-        self._two_a = np.tile(2.0 * L.a_brake, (2, 1))
+        self._neg_a_max = -L.qdd_max
+        self._a_brake = np.tile(L.a_brake, (2, 1))
+        self._a_brake2 = self._a_brake * self._a_brake
+        self._two_a_dt2 = 2.0 * self._a_brake / (dt * dt)
         self._neg_tau_max = -L.tau_max
         self._tau_active = L.tau_max * (1.0 - _ACTIVE_TOL)
         self._box_tol = _ACTIVE_TOL * (1.0 + L.qdd_max)
@@ -264,16 +269,20 @@ class InverseDynamicsQp:
         from: ``kinds[k, s]`` bounds the acceleration towards the upper
         (s = 0) or lower (s = 1) limit, i.e. side * qdd, for the kinds
         k = acceleration, velocity, position."""
-        towards = self._sides * v  # velocity towards each side's limit
+        towards = self._sides_dt * v  # velocity towards each side's limit, / dt
         kinds = np.empty((3, 2, self.n))
         kinds[0] = self._a_max
-        np.subtract(self._v_max, towards, out=kinds[1])
-        room = np.maximum(self._limit - self._sides * q, 0.0)
-        kinds[2] = np.sqrt(self._adt2 + self._two_a * room) - self._adt - towards
-        kinds[1:] /= self.dt
+        np.subtract(self._v_max_dt, towards, out=kinds[1])
+        # (sqrt(a^2 dt^2 + 2 a room) - a dt - side v) / dt, in place
+        room = self._limit - self._sides * q
+        np.maximum(room, 0.0, out=room)
+        room *= self._two_a_dt2
+        room += self._a_brake2
+        np.sqrt(room, out=room)
+        np.subtract(room, self._a_brake, out=kinds[2])
+        kinds[2] -= towards
         bound = np.minimum.reduce(kinds)  # kinds.min(axis=0) without its Python wrapper
-        amax = self.limits.qdd_max
-        hi = np.maximum(bound[0], -amax)  # outside the viable set: brake at most amax
+        hi = np.maximum(bound[0], self._neg_a_max)  # outside the viable set: brake at most amax
         lo = np.minimum(-bound[1], hi)
         return lo, hi, kinds
 
@@ -287,9 +296,8 @@ class InverseDynamicsQp:
         """
         t0 = time.perf_counter()
         if task_metric is not None:
-            w = self._slack_weight
-            reg = (w * _SLACK_REGULARIZATION / self.m) * task_metric.trace()
-            np.add(w * task_metric, reg * self._Im, out=self._S)
+            np.multiply(task_metric, self._slack_weight, out=self._S)
+            self._S_diagonal += self._slack_reg * task_metric.trace()
             self._slack.UpdateCoefficients(self._S, self._slack_zero, 0.0, True)
         lo, hi, kinds = self.acceleration_bounds(q, v)
         MR = M * self._R  # M R (R diagonal)
@@ -330,10 +338,12 @@ class InverseDynamicsQp:
                           np.zeros((4, n), bool))
 
     def _active(self, qdd, tau, lo, hi, kinds) -> np.ndarray:
-        act = np.empty((4, self.n), bool)
+        act = np.zeros((4, self.n), bool)
         np.greater_equal(np.abs(tau), self._tau_active, out=act[0])
-        at_hi = qdd >= hi - self._box_tol
-        at_lo = qdd <= lo + self._box_tol
-        # which kind of limit sets the bound the solution sits on
-        act[1:] = (at_hi & (kinds[:, 0] <= hi)) | (at_lo & (kinds[:, 1] <= -lo))
+        # per side, as in kinds: the merged bound side * qdd <= bound, whether
+        # the solution sits on it and, if it does (rarely), which kinds set it
+        bound = np.array((hi, -lo))
+        on_bound = self._sides * qdd + self._box_tol >= bound
+        if on_bound.any():
+            np.logical_or.reduce((kinds <= bound) & on_bound, axis=1, out=act[1:])
         return act

@@ -104,7 +104,8 @@ class PbdsController(LeafSystem):
         port("task_state", 2 * m, lambda r: np.concatenate([r[1].x, r[1].xd]))
 
     def _calc(self, context, value):
-        x = self._state_port.Eval(context)
+        # a copy: tasks and tracked results may keep the state they were given
+        x = np.array(self._state_port.EvalBasicVector(context).get_value())
         if not math.isfinite(_sum(x)):
             value.set_value(self._last)
             return
@@ -167,25 +168,27 @@ class QpInverseDynamicsController(LeafSystem):
             model.set_state(np.asarray(initial_q, float), np.zeros(n))
             self._gravity = model.gravity_torque().copy()
         self._bits = 2.0 ** np.arange(n)
-        self._identity = np.eye(m)
+        self._identity = np.eye(m).reshape(-1)  # the metric when task_metric is unconnected
         self._invalid = 0
 
     def _update(self, context, discrete_state):
         t0 = time.perf_counter()
-        n = self.n
-        x = self._in["estimated_state"].Eval(context)
-        qdd_d = self._in["desired_acceleration"].Eval(context)
-        xdd_d = self._in["task_acceleration"].Eval(context)
-        J = self._in["task_jacobian"].Eval(context).reshape(self.qp.m, n)
-        jdv = self._in["task_bias"].Eval(context)
-        metric_port = self._in["task_metric"]
-        S = (metric_port.Eval(context).reshape(self.qp.m, self.qp.m)
+        n, m, ports = self.n, self.qp.m, self._in
+        # read-only views of the port values (Port.Eval would copy each through
+        # numpy.copy's Python wrapper), valid during this update only: the
+        # QP, the model and the observer copy what they read later
+        x = ports["estimated_state"].EvalBasicVector(context).get_value()
+        qdd_d = ports["desired_acceleration"].EvalBasicVector(context).get_value()
+        xdd_d = ports["task_acceleration"].EvalBasicVector(context).get_value()
+        J = ports["task_jacobian"].EvalBasicVector(context).get_value()
+        jdv = ports["task_bias"].EvalBasicVector(context).get_value()
+        metric_port = ports["task_metric"]
+        S = (metric_port.EvalBasicVector(context).get_value()
              if metric_port.HasValue(context) else self._identity)
         diag = np.zeros(len(DIAGNOSTICS))
         diag[_D["pbds_us"]] = (time.perf_counter() - t0) * 1e6
-        # a sum is finite iff every term is (one check instead of six)
-        if not math.isfinite(_sum(x) + _sum(qdd_d) + _sum(xdd_d) + _sum(J, None) + _sum(jdv)
-                             + _sum(S, None)):
+        # a sum is finite iff every term is (one check for all the inputs)
+        if not math.isfinite(_sum(np.concatenate((x, qdd_d, xdd_d, J, jdv, S)))):
             self._invalid += 1
             if self.observer is not None:
                 self.observer.reset()
@@ -198,7 +201,7 @@ class QpInverseDynamicsController(LeafSystem):
             M, h = self.model.dynamics()
             if self.observer is not None:
                 h = h - self.observer.update(v, M, h)
-            sol = self.qp.solve(M, h, J, jdv, qdd_d, xdd_d, q, v, S)
+            sol = self.qp.solve(M, h, J.reshape(m, n), jdv, qdd_d, xdd_d, q, v, S.reshape(m, m))
             tau, qdd = sol.tau, sol.qdd
             if self.observer is not None:
                 self.observer.applied(tau)

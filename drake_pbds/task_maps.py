@@ -165,21 +165,23 @@ class GeodesicDistances:
         self.offsets = np.zeros(k) if offsets is None else np.asarray(offsets, float).reshape(k)
         self.domain = sphere
         self.codomain = Euclidean(k)
+        self._points_T = np.ascontiguousarray(self.points.T)
 
     def evaluate(self, state, chart=None):
         r = self.sphere.radius
-        D = self.points @ state.vectors.T  # per row: c, cdot, cdd, dc/dx
-        c, cd, cdd, dc = D[:, 0], D[:, 1], D[:, 2], D[:, 3:]
+        # rows of D, one column per point: c, cdot, cdd and the two of dc/dx
+        D = state.vectors @ self._points_T
+        c, cd, cdd = D[0], D[1], D[2]
+        dc = D[3:]
         # sin(theta) = |g - (g.u) u| = |E^T g| / scale (E's columns are
         # orthogonal, of norm scale): exact to the last digit near g and -g,
         # where sqrt(1 - c^2) would not vanish
-        sn = np.sqrt(np.add.reduce(dc * dc, axis=1)) / state.scale
+        sn = np.hypot(D[3], D[4]) * (1.0 / state.scale)
         theta = np.arctan2(sn, c)
         k = np.divide(-r, sn, out=np.zeros(len(sn)), where=sn > _TINY)  # dy/dc = -r / sin
         rate = cd * k  # = r thetadot
-        J = k[:, None] * dc
-        jdv = k * (cdd + c * (rate * rate) / (r * r))
-        return r * theta - self.offsets, J, jdv, None
+        jdv = k * (cdd + c * (rate * rate) * (1.0 / (r * r)))
+        return r * theta - self.offsets, (dc * k).T, jdv, None
 
 
 class HalfSquaredGeodesicDistance:

@@ -176,7 +176,7 @@ class ObstacleAvoidance:
     def terms(self, state):
         y, J, jdv, _ = self.map.evaluate(state)
         yd = J @ state.xd
-        w = np.where(yd < 0.0, self.weight, 0.0)
+        w = (yd < 0.0) * self.weight  # np.where's Python wrapper costs more
         return J, w, barrier_acceleration(y, yd, self.a, self.b) - jdv
 
 
@@ -204,5 +204,5 @@ class JointLimitBarrier:
         y = np.maximum(y, 1e-6)
         yd = J @ state.xd
         excess = np.expm1(np.minimum(self.a / self.b * y ** -self.b, 20.0))
-        w = np.where(yd < 0.0, self.weight * excess, 0.0)
+        w = (yd < 0.0) * (self.weight * excess)
         return J, w, barrier_acceleration(y, yd, self.a, self.b)
