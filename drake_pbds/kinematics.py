@@ -74,8 +74,9 @@ class RobotModel:
     ``tool()`` then gives, in the world frame, ``p`` the tool point, ``R`` the
     tool frame's rotation, ``Jw, Jv`` the angular and translational Jacobians
     (w.r.t. v; the rows of the spatial Jacobian ``J6``) and ``aw, av`` the
-    bias accelerations Jdot*v; ``dynamics()``
-    gives ``M`` and ``h`` of M qdd + h = tau.
+    bias accelerations Jdot*v (the parts of ``a6``); ``dynamics()``
+    gives ``M`` and ``h`` of M qdd + h = tau (and keeps ``tau_g``, the
+    generalized gravity force, a new array at each state).
     """
 
     def __init__(self, plant: MultibodyPlant, tool_frame: str, tool_offset, mass_scale=1.0):
@@ -115,9 +116,9 @@ class RobotModel:
             self.J6 = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, self.frame,
                                                         self.offset, W, W)
             self.Jw, self.Jv = self.J6[:3], self.J6[3:]
-            bias = plant.CalcBiasSpatialAcceleration(ctx, JacobianWrtVariable.kV, self.frame,
-                                                     self.offset, W, W).get_coeffs()
-            self.aw, self.av = bias[:3], bias[3:]  # [angular; translational]
+            self.a6 = plant.CalcBiasSpatialAcceleration(ctx, JacobianWrtVariable.kV, self.frame,
+                                                        self.offset, W, W).get_coeffs()
+            self.aw, self.av = self.a6[:3], self.a6[3:]  # [angular; translational]
             self._tool_ok = True
         return self
 
@@ -190,8 +191,7 @@ class ToolAxisAlignment:
         n = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
         u0, u1, u2 = w0 / n, w1 / n, w2 / n
         o0, o1, o2, d0, d1, d2 = (k.J6 @ state.xd).tolist()  # omega, pd
-        a0, a1, a2 = k.aw.tolist()
-        b0, b1, b2 = k.av.tolist()
+        a0, a1, a2, b0, b1, b2 = k.a6.tolist()  # aw, av
         # J = [-[z]x | P] [Jw; Jv] with P = (I - u u^T) / n
         J = np.array([[0.0, z2, -z1, (1.0 - u0 * u0) / n, -u0 * u1 / n, -u0 * u2 / n],
                       [-z2, 0.0, z0, -u1 * u0 / n, (1.0 - u1 * u1) / n, -u1 * u2 / n],

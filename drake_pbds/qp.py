@@ -321,7 +321,7 @@ class InverseDynamicsQp:
         if res.is_success() and finite:
             qdd, xi = z[:n], z[n:]
             # OSQP meets the torque rows to its tolerance only
-            tau = np.maximum(np.minimum(M @ qdd + h, tmax), -tmax)
+            tau = np.maximum(np.minimum(M @ qdd + h, tmax), self._neg_tau_max)
             return QpSolution(qdd, tau, xi, True, False, iterations,
                               self._active(qdd, tau, lo, hi, kinds))
         self.failures += 1

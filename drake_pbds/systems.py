@@ -163,10 +163,11 @@ class QpInverseDynamicsController(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
         # the safe torque until the first valid state: hold the arm where it starts
-        self._gravity = np.zeros(n)
+        self._gravity_force = np.zeros(n)  # tau_g; the hold torque is -tau_g
         if initial_q is not None:
             model.set_state(np.asarray(initial_q, float), np.zeros(n))
-            self._gravity = model.gravity_torque().copy()
+            model.dynamics()
+            self._gravity_force = model.tau_g
         self._bits = 2.0 ** np.arange(n)
         self._identity = np.eye(m).reshape(-1)  # the metric when task_metric is unconnected
         self._invalid = 0
@@ -192,7 +193,7 @@ class QpInverseDynamicsController(LeafSystem):
             self._invalid += 1
             if self.observer is not None:
                 self.observer.reset()
-            tau = np.clip(self._gravity, -self.qp.limits.tau_max, self.qp.limits.tau_max)
+            tau = np.clip(-self._gravity_force, -self.qp.limits.tau_max, self.qp.limits.tau_max)
             qdd = np.zeros(n)
             diag[_D["invalid_state"]] = 1.0
         else:
@@ -205,7 +206,7 @@ class QpInverseDynamicsController(LeafSystem):
             tau, qdd = sol.tau, sol.qdd
             if self.observer is not None:
                 self.observer.applied(tau)
-            self._gravity = self.model.gravity_torque()
+            self._gravity_force = self.model.tau_g  # of this step's dynamics()
             diag[_D["success"]] = sol.success
             diag[_D["fallback"]] = sol.fallback
             diag[_D["iterations"]] = sol.iterations
