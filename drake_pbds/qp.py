@@ -273,7 +273,8 @@ class InverseDynamicsQp:
         kinds = np.empty((3, 2, self.n))
         kinds[0] = self._a_max
         np.subtract(self._v_max_dt, towards, out=kinds[1])
-        # (sqrt(a^2 dt^2 + 2 a room) - a dt - side v) / dt, in place
+        # (sqrt(a^2 dt^2 + 2 a room) - a dt - side v) / dt
+        #   = sqrt(a^2 + 2 a room / dt^2) - a - side v / dt, in place
         room = self._limit - self._sides * q
         np.maximum(room, 0.0, out=room)
         room *= self._two_a_dt2
