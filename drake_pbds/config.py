@@ -44,7 +44,8 @@ class RobotConfig:
     controller_mass_scale: float = 1.0
     """Model error: the controller plant's link masses are scaled by this."""
     payload_kg: float = 0.0
-    """Model error: an unmodelled point mass on the simulated flange, kg."""
+    """Model error: an unmodelled mass at the tool point of the simulated
+    robot (a 3 cm solid sphere), kg."""
 
 
 @dc.dataclass
@@ -252,6 +253,8 @@ def validate(c: ScenarioConfig, file: str = "<config>") -> None:
     def vector(where, value, n):
         if len(value) != n:
             raise ConfigError(f"{file}: {where}: must have {n} numbers, got {len(value)}")
+        if not np.all(np.isfinite(value)):
+            raise ConfigError(f"{file}: {where}: must be finite numbers, got {list(value)}")
 
     positive("time_step", c.time_step)
     positive("control_period", c.control_period)

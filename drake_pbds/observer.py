@@ -27,6 +27,7 @@ class DisturbanceObserver:
         self.gain = self.dt / (time_constant + self.dt)
         self.estimate = np.zeros(n)
         self._prev = None  # (v, M / dt, h - tau) of the last step
+        self._pending = None  # (v, M / dt, h) of this step, until applied()
 
     def update(self, v: np.ndarray, M: np.ndarray, h: np.ndarray) -> np.ndarray:
         """The estimate after measuring velocity ``v`` (M, h at the new state)."""
@@ -40,9 +41,12 @@ class DisturbanceObserver:
     def applied(self, tau: np.ndarray) -> None:
         """Record the torque sent for the step that starts now (after
         ``update``, in the same step)."""
+        if self._pending is None:
+            raise RuntimeError("DisturbanceObserver.applied() before update() in this step")
         v, M_dt, h = self._pending
+        self._pending = None
         self._prev = (v, M_dt, h - tau)
 
     def reset(self) -> None:
         """Forget the last step (its state was not valid)."""
-        self._prev = None
+        self._prev = self._pending = None

@@ -129,18 +129,24 @@ def test_simulate_meshcat_html_has_the_scene(simulate_run):
     assert any(p.startswith("/drake/visualizer/iiwa14/iiwa_link_7") for p in paths)
 
 
-def test_simulate_meshcat_prints_url_and_runs_in_real_time(tmp_path):
-    import time
+def test_pacing_sleeps_until_simulated_time_is_wall_time():
+    from drake_pbds.cli import pace_to_real_time
 
-    t0 = time.perf_counter()
+    slept = []
+    pace_to_real_time(0.5, 10.0, clock=lambda: 10.2, sleep=slept.append)
+    assert slept == [pytest.approx(0.3)]  # 0.2 s of wall time passed: wait 0.3 s more
+    pace_to_real_time(0.5, 10.0, clock=lambda: 10.7, sleep=slept.append)
+    assert len(slept) == 1  # behind real time: no wait
+
+
+def test_simulate_meshcat_prints_url(tmp_path):
     res = subprocess.run([sys.executable, "-m", "drake_pbds.cli", "simulate", str(PAPER),
                           "--duration", "0.3", "--meshcat", "--out", str(tmp_path / "o")],
                          capture_output=True, text=True, env=cli_env(), timeout=120,
                          stdin=subprocess.DEVNULL)
     assert res.returncode == 0, res.stderr
-    assert re.search(r"^Meshcat: http://localhost:\d+", res.stdout, re.M), res.stdout
-    assert time.perf_counter() - t0 >= 0.3
-    assert json.loads((tmp_path / "o" / "metrics.json").read_text())["realtime_factor"] <= 1.05
+    assert re.search(r"^Meshcat: http://localhost:\d+.*paced to real time", res.stdout,
+                     re.M), res.stdout
     assert (tmp_path / "o" / "meshcat.html").stat().st_size > 1_000_000
 
 
@@ -229,6 +235,8 @@ BAD_FILES = {
     "wrong_type": (GOOD + "sphere: {radius: big}\n", ["sphere.radius", "expected a number"]),
     "missing_required": ("start: {direction: [-1, 1, 1]}\n", ["goal", "missing required"]),
     "sphere_radius": (GOOD + "sphere: {radius: 0}\n", ["sphere.radius", "must be positive"]),
+    "sphere_center_nan": (GOOD + "sphere: {center: [.nan, 0.0, 0.5]}\n",
+                          ["sphere.center", "must be finite"]),
     "obstacle_radius": (GOOD + "obstacles:\n  - center: {direction: [-1, 0, 1.1]}\n"
                         "    radius: -0.05\n", ["obstacles[0].radius", "must be positive"]),
     "gain": (GOOD + "tasks:\n  attractor: {stiffness: 0}\n",
