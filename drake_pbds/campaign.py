@@ -23,7 +23,7 @@ unreachable:
 - inverse kinematics (tool point on the point, tool z-axis at the centre)
   fails for the start or for the goal (the goal seeded from the start's
   joints), or its solution lies within ``joint_margin`` of a joint limit;
-- ``ConfigError`` from :func:`drake_pbds.diagram.build`.
+- ``ConfigError`` from :func:`drake_pbds.config.validate`.
 
 Determinism: run ``i`` of a campaign with seed ``S`` draws from
 ``numpy.random.default_rng(run_seed)``, ``run_seed`` derived from
@@ -39,8 +39,8 @@ penetration is a negative minimum clearance (tool point inside an
 obstacle's geodesic disc), a crash is any exception while building or
 simulating an accepted draw (or a worker process that died).
 
-Run with ``python -m drake_pbds.campaign --n 4 --seed 1`` or, once wired,
-``drake-pbds campaign``.
+Run with ``drake-pbds campaign --n 4 --seed 1`` or
+``python -m drake_pbds.campaign --n 4 --seed 1``.
 """
 
 from __future__ import annotations
@@ -61,6 +61,8 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 import numpy as np
+
+from drake_pbds.manifolds import angle_between
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[1] / "diagrams" / "iiwa_sphere_obstacles.yaml"
 CONVERGED_TOL_M = 5e-3
@@ -108,10 +110,6 @@ def _unit(v) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-def _angle(a, b) -> float:
-    return float(np.arctan2(np.linalg.norm(np.cross(a, b)), a @ b))
-
-
 def _region_direction(rng, space: Space) -> np.ndarray:
     while True:
         d = _unit(rng.normal(size=3))
@@ -121,7 +119,7 @@ def _region_direction(rng, space: Space) -> np.ndarray:
 
 def _near_path(rng, start, goal, r, space: Space) -> np.ndarray:
     """A direction near the great-circle arc from start to goal."""
-    total = _angle(start, goal)
+    total = angle_between(start, goal)
     axis = _unit(np.cross(start, goal))
     s = rng.uniform(0.2, 0.8) * total
     tangent = np.cross(axis, start)
@@ -132,14 +130,14 @@ def _near_path(rng, start, goal, r, space: Space) -> np.ndarray:
 
 def draw_geometry(rng, r: float, space: Space, reject=None):
     """One candidate draw: start and goal directions and obstacles
-    [(direction, radius)], or None. The number of obstacles is drawn first;
-    each obstacle is drawn again (up to 100 times) until it fits, so that
-    rejections do not bias the draws towards fewer obstacles. ``reject(why)``
+    [(direction, radius)], or None. The number k of obstacles is drawn
+    first; obstacles are drawn again (100 k draws in all) until k fit, so
+    that rejections do not bias the draws towards fewer obstacles. ``reject(why)``
     counts the rejections."""
     reject = reject or (lambda why: None)
     start = _region_direction(rng, space)
     goal = _region_direction(rng, space)
-    if r * _angle(start, goal) < space.min_start_goal:
+    if r * angle_between(start, goal) < space.min_start_goal:
         reject("start and goal too close")
         return None
     k = int(rng.integers(space.obstacles[0], space.obstacles[1] + 1))
@@ -154,10 +152,10 @@ def draw_geometry(rng, r: float, space: Space, reject=None):
             d = _region_direction(rng, space)
         why = None
         for name, p in (("start", start), ("goal", goal)):
-            if r * _angle(d, p) - radius < space.point_clearance:
+            if r * angle_between(d, p) - radius < space.point_clearance:
                 why = f"obstacle covers or touches the {name}"
         for d2, r2 in obstacles:
-            if r * _angle(d, d2) - radius - r2 < space.obstacle_gap:
+            if r * angle_between(d, d2) - radius - r2 < space.obstacle_gap:
                 why = "obstacles overlap"
         if why:
             reject(why)
@@ -182,7 +180,7 @@ def _base(path: str):
 
         config = load_scenario(path)
         plant = MultibodyPlant(0.0)
-        make_plant(config, plant, payload=False)
+        make_plant(config, plant, payload=False, file=path)
         _CACHE[path] = (config, plant, plant_limits(plant, config, scaled=False))
     return _CACHE[path]
 
@@ -196,7 +194,9 @@ def scenario_for(base, start, goal, obstacles, duration=None):
     config.goal = SpherePoint(direction=[float(x) for x in goal])
     config.obstacles = [ObstacleConfig(SpherePoint(direction=[float(x) for x in d]), float(rr))
                         for d, rr in obstacles]
-    config.initial = dc.replace(base.initial)
+    # the draw's start is reached by IK: the base's fixed joints (if any) would
+    # start every run from the base's own start
+    config.initial = dc.replace(base.initial, q=[])
     if duration is not None:
         config.duration = float(duration)
     return config
@@ -359,7 +359,6 @@ def run_one(job: dict) -> dict:
     """Draw, build and simulate one run (in a worker process). Never raises."""
     from drake_pbds.diagram import build, simulate
     from drake_pbds.metrics import compute_metrics, ds_reference
-    from drake_pbds.systems import DIAGNOSTICS
 
     t0 = time.perf_counter()
     out = {"index": job["index"], "seed": job["seed"], "converged": False, "crashed": False,
@@ -389,9 +388,6 @@ def run_one(job: dict) -> dict:
             metrics["time_to_converge_s"] = float(logs["t"][k])
         else:
             metrics["time_to_converge_s"] = None
-        _, once = np.unique(logs["t"], return_index=True)  # the log repeats its last sample
-        diag_fb = logs["diagnostics"][once, DIAGNOSTICS.index("fallback")]
-        metrics["qp_fallback_steps"] = int(np.count_nonzero(diag_fb > 0.5))
         out["metrics"] = metrics
         out.update(safety(sim, logs, metrics))
         out["converged"] = bool(metrics["goal_distance_final_m"] < CONVERGED_TOL_M)
@@ -520,7 +516,7 @@ def summarize(results: list[dict]) -> dict:
         "time_to_converge_s": ({"median": float(np.median(t_conv)), "max": float(max(t_conv))}
                                if t_conv else None),
         "obstacles_per_run": ({str(k): sum(1 for r in ran if len(r["scenario"]["obstacles"]) == k)
-                               for k in range(1, 6)}),
+                               for k in range(Space.obstacles[0], Space.obstacles[1] + 1)}),
         "rejected_draws": dict(sorted(rejected.items(), key=lambda kv: -kv[1])),
         "failures": [{"index": r["index"], "seed": r["seed"], "reason": r["reason"],
                       **({"scenario": r["scenario"]} if "scenario" in r else {})}
@@ -572,17 +568,26 @@ def run(args) -> int:
     limit, entered an obstacle or output NaN (and the converged fraction is
     at least --min-converged); 1 otherwise; 2 for bad arguments."""
     from drake_pbds.config import ConfigError, load_scenario
+    from drake_pbds.diagram import initial_joints
+    from drake_pbds.kinematics import ModelError
+    from drake_pbds.scenario import geometry
 
     base = Path(args.scenario)
     try:
         base_config = load_scenario(base)
-    except ConfigError as err:
-        print(f"error: {err}", file=sys.stderr)
+        # what the file alone decides (robot frames, models, IK seed, limits)
+        # fails here once, not as a failure of every run
+        _, plant, _ = _base(str(base))
+        initial_joints(plant, base_config, geometry(base_config))
+    except (ConfigError, ModelError) as err:
+        msg = str(err)
+        print(f"error: {msg if msg.startswith(str(base)) else f'{base}: {msg}'}",
+              file=sys.stderr)
         return 2
     if args.n < 1 and args.replay is None:
         print("error: --n must be at least 1", file=sys.stderr)
         return 2
-    if args.duration is not None and not args.duration > 0:
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         print("error: --duration must be positive", file=sys.stderr)
         return 2
     duration = base_config.duration if args.duration is None else args.duration

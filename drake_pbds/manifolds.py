@@ -22,6 +22,11 @@ SOUTH = 1
 CHART_NAMES = {NORTH: "north", SOUTH: "south"}
 
 
+def angle_between(a: np.ndarray, b: np.ndarray) -> float:
+    """Angle between two 3-vectors, accurate near 0 and pi (unlike arccos)."""
+    return float(np.arctan2(np.linalg.norm(np.cross(a, b)), a @ b))
+
+
 class EuclideanState:
     """Point and velocity on R^n (no chart)."""
 
@@ -215,7 +220,7 @@ class Sphere:
         """Great-circle distance between two points (radially projected)."""
         a = np.asarray(p1, float) - self.center
         b = np.asarray(p2, float) - self.center
-        return self.radius * float(np.arctan2(np.linalg.norm(np.cross(a, b)), a @ b))
+        return self.radius * angle_between(a, b)
 
     def geodesic_circle(self, direction, rho: float, angles, lift: float = 1.0) -> np.ndarray:
         """Points (k, 3) at geodesic distance ``rho`` (m) from the point in

@@ -185,10 +185,32 @@ def test_python_dash_m_entry_point(tmp_path):
     assert "[1/1] run 0" in proc.stderr
 
 
-def test_bad_arguments():
+def test_a_base_with_fixed_joints_still_starts_each_run_at_its_drawn_start(tmp_path):
+    base, plant, _ = campaign._base(BASE)
+    fixed = tmp_path / "fixed_joints.yaml"
+    q_base = [0.1, 0.5, 0.0, -1.2, 0.0, 1.0, 0.0]
+    fixed.write_text(Path(BASE).read_text() + f"initial: {{q: {q_base}}}\n")
+    config, _ = campaign.draw_scenario(str(fixed), campaign.run_seed(3, 0))
+    geo = geometry(config)
+    ctx = plant.CreateDefaultContext()
+    plant.SetPositions(ctx, np.asarray(config.initial.q))
+    X = plant.GetFrameByName(base.robot.tool_frame).CalcPoseInWorld(ctx)
+    tool = X.translation() + X.rotation().matrix() @ np.asarray(base.robot.tool_offset)
+    assert np.linalg.norm(tool - geo.start) < 1e-5
+
+
+def test_bad_arguments(tmp_path, capsys):
     assert campaign.run(parse("--n", "0")) == 2
     assert campaign.run(parse("--duration", "-1")) == 2
+    assert campaign.run(parse("--duration", "inf")) == 2
     assert campaign.run(parse("/no/such/file.yaml")) == 2
+    # what the base file alone decides fails once, naming the file and the key
+    bad = tmp_path / "bad_frame.yaml"
+    bad.write_text(Path(BASE).read_text() + "robot: {tool_frame: nope}\n")
+    capsys.readouterr()
+    assert campaign.run(parse(str(bad), "--n", "2")) == 2
+    err = capsys.readouterr().err
+    assert "bad_frame.yaml" in err and "robot.tool_frame" in err and "'nope'" in err
 
 
 def test_sigterm_stops_the_campaign_cleanly():
@@ -197,8 +219,11 @@ def test_sigterm_stops_the_campaign_cleanly():
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             cwd=Path(__file__).resolve().parents[1])
     try:
-        line = proc.stderr.readline()  # the first finished run
-        assert line.startswith("[1/8] run"), line
+        # the first finished run (any warning printed before it is skipped)
+        lines = [proc.stderr.readline()]
+        while not lines[-1].startswith("[1/8] run") and lines[-1] and len(lines) < 50:
+            lines.append(proc.stderr.readline())
+        assert lines[-1].startswith("[1/8] run"), lines
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=120)
     finally:
