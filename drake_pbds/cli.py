@@ -154,11 +154,18 @@ def _build(config, path: Path, meshcat=None):
         return build(config, meshcat, file=str(path))
     except (ConfigError, ModelError, ValueError, RuntimeError) as err:
         # building is a function of the file alone: Drake's RuntimeErrors
-        # here are bad names in it (e.g. robot.tool_frame)
+        # here come from values in it that Drake rejects
         msg = str(err)
         if not msg.startswith(str(path)):
             msg = f"{path}: {msg}"
         raise CliError(msg) from None
+
+
+def pace_to_real_time(t: float, wall0: float, clock=time.perf_counter, sleep=time.sleep):
+    """Wait until ``t`` seconds of wall time have passed since ``wall0``."""
+    ahead = t - (clock() - wall0)
+    if ahead > 0:
+        sleep(ahead)
 
 
 def _duration(args, config) -> float:
@@ -259,9 +266,7 @@ def cmd_simulate(args) -> int:
 
     def on_progress(t):
         if args.meshcat:  # pace the run to real time for the live viewer
-            ahead = t - (time.perf_counter() - wall0)
-            if ahead > 0:
-                time.sleep(ahead)
+            pace_to_real_time(t, wall0)
         elapsed = time.perf_counter() - wall0
         if not bars:
             bars.append(tqdm(total=duration, unit="s", file=sys.stderr, dynamic_ncols=True,

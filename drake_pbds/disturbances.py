@@ -114,7 +114,7 @@ class StateCorruption(LeafSystem):
         return any(a <= t < b for a, b in self.windows)
 
     def _calc(self, context, output: BasicVector):
-        x = np.array(self._in.Eval(context), float)
+        x = self._in.Eval(context)  # a copy (Port.Eval copies)
         if self.active(context.get_time()):
             x[self.indices] = self.value
             self.corrupted += 1

@@ -43,11 +43,10 @@ def main() -> None:
     sphere = sim.geometry.sphere
     (attractor,) = [t for t in sim.pbds.tree.node(S2).tasks if isinstance(t, PointAttractor)]
     centre = attractor.goal.copy()
-    for angle in np.linspace(0, 2 * np.pi, 73):
-        p = circle_point(sphere, centre, args.circle, angle)
-        for oc, rho in zip(sim.geometry.obstacle_centers, sim.geometry.obstacle_radii):
-            if sphere.geodesic_distance(p, oc) <= rho:
-                raise SystemExit("the goal's circle crosses an obstacle: choose a smaller --circle")
+    ring = sphere.geodesic_circle(centre - sphere.center, args.circle,
+                                  np.linspace(0, 2 * np.pi, 73))
+    if sim.geometry.clearance(ring) <= 0:
+        raise SystemExit("the goal's circle crosses an obstacle: choose a smaller --circle")
 
     simulator = sim.simulator()
     plant_ctx = sim.plant.GetMyContextFromRoot(simulator.get_context())
