@@ -127,6 +127,7 @@ def test_effort_limits_barely_above_gravity_fall_back_and_recover():
     assert m["torque_ratio_max"] <= 0.14
     diag = logs["diagnostics"]
     fb = diag[:-1, COL["fallback"]] > 0.5
+    assert np.any(fb), "the limit was meant to make the QP infeasible for a while"
     assert np.all(diag[:-1][fb, COL["success"]] == 0)
     assert diag[-1, COL["failures"]] == np.count_nonzero(fb)
     assert m["goal_distance_final_m"] < CONVERGED_M
@@ -227,6 +228,9 @@ def test_qp_honours_a_tightened_torque_limit():
     qp.set_limits(dataclasses.replace(qp.limits,
                                       tau_max=np.minimum(qp.limits.tau_max, tight)))
     sol = qp.solve(M, h, J, jdv, qdd_d, np.zeros(qp.m), q, v)
+    # solved by the QP (the fallback would meet both checks below by construction),
+    # with the new limit binding
+    assert sol.success and not sol.fallback and sol.active[0].any()
     assert np.all(np.abs(sol.tau) <= qp.limits.tau_max)
     assert np.allclose(M @ sol.qdd + h, sol.tau, atol=1e-4)
 
@@ -441,6 +445,10 @@ def test_controller_mass_error(mass_scale):
     assert_safe(sim, logs, m)
     assert m["sphere_deviation_max_m"] < 5e-3
     assert m["goal_distance_final_m"] < CONVERGED_M
+    # the mass error is real: without the observer it holds the tool off the goal
+    _, _, m0 = run(scenario(robot__controller_mass_scale=mass_scale,
+                            qp__disturbance_time_constant=0.0), 4.0)
+    assert m0["goal_distance_final_m"] > 10 * CONVERGED_M
 
 
 def test_unmodelled_payload():

@@ -208,12 +208,14 @@ def _numbers(d, prefix=""):
 
 
 def test_speedups_leave_the_closed_loop_unchanged(closed_loop):
-    """Issue 5: the optimised controller reproduces the metrics measured
-    before the speed-ups (tests/data/closed_loop_reference.json) to 1e-6."""
+    """Issue 5: speed-ups leave every closed-loop metric within 1e-6 of
+    tests/data/closed_loop_reference.json (see its provenance: retaken once,
+    for an intended change of the loop)."""
     _, _, m, name = closed_loop
     reference = json.loads((Path(__file__).parent / "data" / "closed_loop_reference.json")
                            .read_text())[name]
     now = dict(_numbers(m))
+    assert set(now) == {key for key, _ in _numbers(reference)}
     for key, value in _numbers(reference):
         assert abs(now[key] - value) <= 1e-6, (key, now[key], value)
 
@@ -234,6 +236,10 @@ def test_disturbance_observer_converges_to_a_constant_torque():
         obs.applied(tau)
         v = v + dt * np.linalg.solve(M, tau + d - h)  # the true (disturbed) step
     assert np.allclose(obs.update(v, M, h), d, atol=1e-6)
+    # each step pairs one measurement with the torque applied after it
+    obs.applied(tau)
+    with pytest.raises(RuntimeError, match="before update"):
+        obs.applied(tau)
 
 
 def test_limits_reject_braking_beyond_the_acceleration_limit():
