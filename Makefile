@@ -21,7 +21,7 @@ endif
 endif
 export MPLBACKEND ?= Agg
 
-.PHONY: test venv demo bench clean
+.PHONY: test test-fast venv demo bench clean
 
 venv: $(STAMP)
 
@@ -34,6 +34,10 @@ $(STAMP): pyproject.toml
 
 test: $(STAMP)
 	$(VPY) -m pytest -q
+
+# Everything but the closed-loop runs and end-to-end commands (under a minute)
+test-fast: $(STAMP)
+	$(VPY) -m pytest -q -m "not slow"
 
 # The paper's scenario end to end, everything in out/: the closed loop
 # (metrics.json, logs.npz, plots, meshcat.html), the pure S^2 DS (Fig. 4a)

@@ -36,7 +36,7 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from drake_pbds.config import ObstacleConfig, ScenarioConfig, SpherePoint, load_scenario
 from drake_pbds.diagram import build, make_plant
-from drake_pbds.systems import DIAGNOSTICS
+from drake_pbds.core.systems import DIAGNOSTICS
 
 DEFAULT_DIAGRAM = Path(__file__).resolve().parents[1] / "diagrams" / "iiwa_sphere_obstacles.yaml"
 OBSTACLE_COUNTS = (1, 5, 20, 50)

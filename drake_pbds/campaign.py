@@ -62,7 +62,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drake_pbds.manifolds import angle_between
+from drake_pbds.core.manifolds import angle_between
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[1] / "diagrams" / "iiwa_sphere_obstacles.yaml"
 CONVERGED_TOL_M = 5e-3
@@ -176,12 +176,12 @@ def _base(path: str):
         from pydrake.multibody.plant import MultibodyPlant
 
         from drake_pbds.config import load_scenario
-        from drake_pbds.diagram import make_plant, plant_limits
+        from drake_pbds.diagram import make_plant, scenario_limits
 
         config = load_scenario(path)
         plant = MultibodyPlant(0.0)
         make_plant(config, plant, payload=False, file=path)
-        _CACHE[path] = (config, plant, plant_limits(plant, config, scaled=False))
+        _CACHE[path] = (config, plant, scenario_limits(plant, config, scaled=False, file=path))
     return _CACHE[path]
 
 
@@ -569,7 +569,7 @@ def run(args) -> int:
     at least --min-converged); 1 otherwise; 2 for bad arguments."""
     from drake_pbds.config import ConfigError, load_scenario
     from drake_pbds.diagram import initial_joints
-    from drake_pbds.kinematics import ModelError
+    from drake_pbds.models import ModelError
     from drake_pbds.scenario import geometry
 
     base = Path(args.scenario)

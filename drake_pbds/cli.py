@@ -3,8 +3,8 @@
     drake-pbds simulate DIAGRAM.yaml [--duration S] [--out DIR] [--meshcat] [--json FILE]
     drake-pbds ds DIAGRAM.yaml [--samples N] [--speed V] [--duration S] [--out DIR]
     drake-pbds graph DIAGRAM.yaml [--out DIR]
-    drake-pbds benchmark ...      (drake_pbds.benchmark, when installed)
-    drake-pbds campaign ...       (drake_pbds.campaign, when installed)
+    drake-pbds benchmark ...      (drake_pbds.benchmark)
+    drake-pbds campaign ...       (drake_pbds.campaign)
 
 Bad input (a wrong scenario file, an unreachable start pose, a missing
 robot model, an output folder that cannot be written) prints one line
@@ -148,7 +148,7 @@ def _build(config, path: Path, meshcat=None):
     """diagram.build with every error message naming the scenario file."""
     from drake_pbds.config import ConfigError
     from drake_pbds.diagram import build
-    from drake_pbds.kinematics import ModelError
+    from drake_pbds.models import ModelError
 
     try:
         return build(config, meshcat, file=str(path))
@@ -252,7 +252,7 @@ def cmd_simulate(args) -> int:
     from drake_pbds import visualization as vis_mod
     from drake_pbds.diagram import simulate
     from drake_pbds.metrics import compute_metrics, ds_reference
-    from drake_pbds.systems import DIAGNOSTICS
+    from drake_pbds.core.systems import DIAGNOSTICS
 
     meshcat = _start_meshcat(announce=args.meshcat)
     sim = _build(config, path, meshcat)
@@ -353,7 +353,7 @@ def fan_velocities(start, center, n: int, speed: float):
     """n tangent velocities of magnitude ``speed`` at ``start``, evenly fanned."""
     import numpy as np
 
-    from drake_pbds.linalg import tangent_basis
+    from drake_pbds.core.linalg import tangent_basis
 
     u = np.asarray(start, float) - np.asarray(center, float)
     e1, e2 = tangent_basis(u / np.linalg.norm(u))
@@ -465,20 +465,9 @@ def cmd_graph(args) -> int:
 
 # -- benchmark / campaign (other modules, imported lazily) ----------------------------
 def run_external(name: str, argv: list[str]) -> int:
-    modname = f"drake_pbds.{name}"
-    try:
-        module = importlib.import_module(modname)
-    except ModuleNotFoundError as err:
-        if err.name != modname:
-            raise
-        print(f"error: drake-pbds {name} is not available: module {modname} is not installed",
-              file=sys.stderr)
-        return EXIT_ERROR
-    if not (callable(getattr(module, "add_arguments", None))
-            and callable(getattr(module, "run", None))):
-        print(f"error: drake-pbds {name} is not available: {modname} has no "
-              f"add_arguments(parser) and run(args)", file=sys.stderr)
-        return EXIT_ERROR
+    # imported only when called: they pull in Drake, which the other
+    # commands' argument errors need not wait for
+    module = importlib.import_module(f"drake_pbds.{name}")
     doc = (module.__doc__ or "").strip().splitlines()
     parser = argparse.ArgumentParser(prog=f"drake-pbds {name}",
                                      description=doc[0] if doc else EXTERNAL[name])
@@ -561,7 +550,7 @@ def _is_user_error(err: Exception) -> bool:
     are looked up only if loaded: an error of theirs implies they are)."""
     kinds = [CliError]
     for module, name in (("drake_pbds.config", "ConfigError"),
-                         ("drake_pbds.kinematics", "ModelError")):
+                         ("drake_pbds.models", "ModelError")):
         if module in sys.modules:
             kinds.append(getattr(sys.modules[module], name))
     return isinstance(err, tuple(kinds))

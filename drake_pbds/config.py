@@ -22,12 +22,35 @@ import typing
 from pathlib import Path
 
 import numpy as np
+from pydrake.common.schema import Transform
 from pydrake.common.yaml import yaml_load_data, yaml_load_typed
 
-from drake_pbds.manifolds import Sphere
-from drake_pbds.qp import OSQP_OPTIONS, osqp_value
+from drake_pbds.core.manifolds import Sphere
 
 REQUIRED = {"required": True}
+
+# The OSQP 1.x settings drake 1.58's OsqpSolver accepts (others are rejected
+# at the first Solve), by the type it insists on: it rejects 10.0 for an
+# integer setting, which is how YAML configs (typed dict[str, float]) give
+# every value.
+OSQP_INTEGER_OPTIONS = frozenset((
+    "rho_is_vec", "scaling", "adaptive_rho", "adaptive_rho_interval", "max_iter",
+    "polishing", "polish_refine_iter", "verbose", "scaled_termination", "check_termination",
+    "check_dualgap", "warm_starting", "cg_max_iter", "cg_tol_reduction", "profiler_level",
+    "allocate_solution", "device"))
+OSQP_OPTIONS = OSQP_INTEGER_OPTIONS | frozenset((
+    "rho", "sigma", "adaptive_rho_tolerance", "adaptive_rho_fraction", "eps_abs", "eps_rel",
+    "eps_prim_inf", "eps_dual_inf", "alpha", "delta", "time_limit", "cg_tol_fraction"))
+
+
+def osqp_value(key: str, value):
+    """``value`` as the type OSQP wants for setting ``key`` (ValueError if
+    an integer setting is given a fraction)."""
+    if key not in OSQP_INTEGER_OPTIONS:
+        return float(value)
+    if not math.isfinite(value) or value != int(value):
+        raise ValueError(f"OSQP option {key} must be an integer, got {value!r}")
+    return int(value)
 
 
 class ConfigError(ValueError):
@@ -41,6 +64,10 @@ class RobotConfig:
     tool_frame: str = "iiwa_link_7"
     tool_offset: list[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.1])
     """Tool point in the tool frame, m (the end effector the tasks move)."""
+    tool_pose: Transform | None = None
+    """The tool frame T in ``tool_frame`` (Drake's ``Transform``:
+    ``translation``, ``rotation: !Rpy {deg: [...]}``); when given it
+    replaces ``tool_offset``. The tool axis is T's z-axis."""
     controller_mass_scale: float = 1.0
     """Model error: the controller plant's link masses are scaled by this."""
     payload_kg: float = 0.0
@@ -124,6 +151,10 @@ class QpConfig:
     osqp: dict[str, float] = dc.field(default_factory=dict)
     """Extra OSQP 1.x options (eps_abs, eps_rel, max_iter, polishing, ...)."""
 
+    def osqp_options(self) -> dict:
+        """``osqp`` with each value of the type OSQP insists on."""
+        return {key: osqp_value(key, value) for key, value in self.osqp.items()}
+
 
 @dc.dataclass
 class InitialConfig:
@@ -167,7 +198,14 @@ def load_scenario(path) -> ScenarioConfig:
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: the top level must be a mapping of keys")
     _check(raw, ScenarioConfig, str(path), "")
-    config = yaml_load_typed(schema=ScenarioConfig, filename=str(path))
+    robot = raw.get("robot") or {}
+    if "tool_pose" in robot and "tool_offset" in robot:
+        raise ConfigError(f"{path}: robot.tool_pose: give either tool_pose or tool_offset "
+                          "(tool_pose's translation is the offset)")
+    try:
+        config = yaml_load_typed(schema=ScenarioConfig, filename=str(path))
+    except RuntimeError as err:  # what _check leaves to Drake (its own config types)
+        raise ConfigError(f"{path}: {err}") from None
     validate(config, str(path))
     return config
 
@@ -208,8 +246,19 @@ def _check(raw, schema, file: str, where: str) -> None:
         for key, item in raw.items():
             _check(item, args[1], file, _join(where, key))
     elif schema is float:
-        if isinstance(raw, bool) or not isinstance(raw, (int, float)):
+        if isinstance(raw, bool) or not isinstance(raw, (int, float, str)):
             raise ConfigError(f"{file}: {here}: expected a number, got {raw!r}")
+        if isinstance(raw, str):
+            # YAML 1.1 reads 1e-8 (no dot) as a string; Drake's loader reads
+            # it as the number it is
+            try:
+                float(raw)
+            except ValueError:
+                raise ConfigError(f"{file}: {here}: expected a number, got {raw!r}") from None
+    elif schema is Transform:
+        if not isinstance(raw, dict):
+            raise ConfigError(f"{file}: {here}: expected a mapping (translation, rotation), "
+                              f"got {raw!r}")
     elif schema is str:
         if not isinstance(raw, str):
             raise ConfigError(f"{file}: {here}: expected a string, got {raw!r}")
@@ -220,6 +269,21 @@ def _join(where: str, key) -> str:
 
 
 # -- values ------------------------------------------------------------------
+def tool_transform(robot: RobotConfig, file: str = "<config>"):
+    """(offset, R_FT): the tool frame T in ``robot.tool_frame``."""
+    if robot.tool_pose is None:
+        return np.asarray(robot.tool_offset, float), np.eye(3)
+    if robot.tool_pose.base_frame not in (None, "", robot.tool_frame):
+        raise ConfigError(f"{file}: robot.tool_pose.base_frame: the tool pose is given in "
+                          f"robot.tool_frame ({robot.tool_frame!r}), not "
+                          f"{robot.tool_pose.base_frame!r}")
+    try:
+        X = robot.tool_pose.GetDeterministicValue()
+    except RuntimeError as err:
+        raise ConfigError(f"{file}: robot.tool_pose: must be a fixed pose: {err}") from None
+    return X.translation(), X.rotation().matrix()
+
+
 def sphere_point(p: SpherePoint, center: np.ndarray, radius: float, file: str, where: str):
     """World point of a SpherePoint, checked to lie on the sphere."""
     if (p.direction is None) == (p.point is None):
@@ -265,6 +329,8 @@ def validate(c: ScenarioConfig, file: str = "<config>") -> None:
     vector("sphere.center", c.sphere.center, 3)
     positive("sphere.radius", c.sphere.radius)
     vector("robot.tool_offset", c.robot.tool_offset, 3)
+    offset, _ = tool_transform(c.robot, file)
+    vector("robot.tool_pose.translation", offset, 3)
     positive("robot.controller_mass_scale", c.robot.controller_mass_scale)
     non_negative("robot.payload_kg", c.robot.payload_kg)
     center, r = np.asarray(c.sphere.center, float), c.sphere.radius

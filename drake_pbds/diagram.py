@@ -1,10 +1,12 @@
 """Turn one ScenarioConfig into a Drake Diagram and simulate it.
 
-The diagram (paper Fig. 1): the simulated iiwa14 ``MultibodyPlant`` (discrete,
-with SceneGraph) -> ``PbdsController`` -> ``QpInverseDynamicsController`` ->
-plant actuation, the controllers sharing a ``RobotModel`` built on a second
-plant (the MODEL block: no payload, masses optionally scaled), plus vector
-loggers at the control period and, optionally, Meshcat.
+The diagram (paper Fig. 1): the simulated robot's ``MultibodyPlant``
+(discrete, with SceneGraph), the controller subsystem added by the public
+builder :func:`drake_pbds.core.builder.add_pbds_qp_controller` (its blocks
+query a second plant of the robot, the MODEL block: no payload, masses
+optionally scaled), vector loggers at the control period and, optionally,
+Meshcat. This module is the scenario side: it turns the file's values into
+the core's objects and its errors into one-line ConfigErrors.
 """
 
 from __future__ import annotations
@@ -21,23 +23,25 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
-from drake_pbds.config import ConfigError, ScenarioConfig, validate
-from drake_pbds.kinematics import RobotModel, add_robot
-from drake_pbds.observer import DisturbanceObserver
-from drake_pbds.qp import InverseDynamicsQp, QpLimits
-from drake_pbds.scenario import EE, Geometry, build_tree, geometry
-from drake_pbds.systems import PbdsController, QpInverseDynamicsController
+from drake_pbds.config import ConfigError, ScenarioConfig, tool_transform, validate
+from drake_pbds.core.builder import PbdsQpController, add_pbds_qp_controller, plant_limits
+from drake_pbds.core.qp import QpLimits
+from drake_pbds.core.robot import RobotModel
+from drake_pbds.core.systems import PbdsController, QpInverseDynamicsController
+from drake_pbds.models import add_robot
+from drake_pbds.scenario import Geometry, build_tree, geometry
 
 PAYLOAD_RADIUS = 0.03  # m, the unmodelled payload's extent at the tool point
 
 LOGGED = {
-    # log name: (system, output port); the PBDS outputs are logged through the
-    # QP's ``reference`` port so that a logger never evaluates the tree itself.
-    "state": ("plant", None),
-    "tau": ("qp", "actuation"),
-    "qdd_qp": ("qp", "qp_acceleration"),
-    "reference": ("qp", "reference"),
-    "diagnostics": ("qp", "diagnostics"),
+    # log name: the controller's output (None: the plant's state); the PBDS
+    # outputs are logged through the QP's ``reference`` port so that a
+    # logger never evaluates the tree itself.
+    "state": None,
+    "tau": "actuation",
+    "qdd_qp": "qp_acceleration",
+    "reference": "reference",
+    "diagnostics": "diagnostics",
 }
 
 
@@ -50,8 +54,7 @@ class Simulation:
     plant: MultibodyPlant
     robot: object  # model instance
     model: RobotModel
-    pbds: PbdsController
-    qp: QpInverseDynamicsController
+    controller: PbdsQpController
     geometry: Geometry
     q0: np.ndarray
     limits: QpLimits
@@ -59,7 +62,16 @@ class Simulation:
     loggers: dict = field(default_factory=dict)
     meshcat: object = None
 
+    @property
+    def pbds(self) -> PbdsController:
+        return self.controller.pbds
+
+    @property
+    def qp(self) -> QpInverseDynamicsController:
+        return self.controller.qp
+
     def simulator(self) -> Simulator:
+        """A new Simulator from the diagram's default Context, at q0 at rest."""
         sim = Simulator(self.diagram)
         ctx = self.plant.GetMyMutableContextFromRoot(sim.get_mutable_context())
         self.plant.SetPositions(ctx, self.robot, self.q0)
@@ -105,16 +117,17 @@ def make_plant(config: ScenarioConfig, plant: MultibodyPlant, payload: bool,
     return robot
 
 
-def plant_limits(plant: MultibodyPlant, config: ScenarioConfig, scaled: bool) -> QpLimits:
+def scenario_limits(plant: MultibodyPlant, config: ScenarioConfig, scaled: bool,
+                    file: str = "<config>") -> QpLimits:
+    """The QP's limits from the plant and ``qp`` (scaled: with its
+    torque_scale and velocity_scale, else the model's own)."""
     q = config.qp
-    tau = plant.GetEffortUpperLimits() * (q.torque_scale if scaled else 1.0)
-    vel = plant.GetVelocityUpperLimits() * (q.velocity_scale if scaled else 1.0)
-    acc = np.asarray(q.acceleration_limit, float)
-    if acc.size != plant.num_velocities():
-        raise ConfigError(f"qp.acceleration_limit: needs {plant.num_velocities()} numbers, "
-                          f"got {acc.size}")
-    return QpLimits(tau, acc, vel, plant.GetPositionLowerLimits(),
-                    plant.GetPositionUpperLimits(), q.braking_fraction * acc)
+    try:
+        return plant_limits(plant, q.acceleration_limit, q.torque_scale if scaled else 1.0,
+                            q.velocity_scale if scaled else 1.0, q.braking_fraction)
+    except ValueError as err:
+        raise ConfigError(f"{file}: qp.acceleration_limit: "
+                          f"{str(err).removeprefix('plant_limits: ')}") from None
 
 
 def initial_joints(plant: MultibodyPlant, config: ScenarioConfig, geo: Geometry) -> np.ndarray:
@@ -129,13 +142,14 @@ def initial_joints(plant: MultibodyPlant, config: ScenarioConfig, geo: Geometry)
     if seed.size != n:
         raise ConfigError(f"initial.ik_seed: needs {n} numbers, got {seed.size}")
     frame = plant.GetFrameByName(config.robot.tool_frame)
+    offset, R_FT = tool_transform(config.robot)
     ik = InverseKinematics(plant)
     tol = 1e-6
-    ik.AddPositionConstraint(frame, np.asarray(config.robot.tool_offset, float),
-                             plant.world_frame(), geo.start - tol, geo.start + tol)
+    ik.AddPositionConstraint(frame, offset, plant.world_frame(), geo.start - tol,
+                             geo.start + tol)
     inward = geo.sphere.center - geo.start
     ik.AddAngleBetweenVectorsConstraint(plant.world_frame(), inward / np.linalg.norm(inward),
-                                        frame, np.array([0.0, 0.0, 1.0]), 0.0, 1e-4)
+                                        frame, R_FT[:, 2], 0.0, 1e-4)
     prog = ik.get_mutable_prog()
     prog.AddQuadraticErrorCost(np.eye(n), seed, ik.q())
     prog.SetInitialGuess(ik.q(), seed)
@@ -148,7 +162,7 @@ def initial_joints(plant: MultibodyPlant, config: ScenarioConfig, geo: Geometry)
 
 
 def build(config: ScenarioConfig, meshcat=None, file: str = "<config>",
-          state_filter=None, applied_force=None) -> Simulation:
+          state_filter=None, applied_force=None, task_parameters=None) -> Simulation:
     """Build the closed-loop diagram of one scenario (validated first).
 
     Optional hooks for disturbance tests (:mod:`drake_pbds.disturbances`),
@@ -158,7 +172,11 @@ def build(config: ScenarioConfig, meshcat=None, file: str = "<config>",
     controllers' ``estimated_state`` inputs (the loggers still log the true
     state); ``applied_force``'s first output port (a list of
     ``ExternallyAppliedSpatialForce``) drives the plant's applied spatial
-    force input.
+    force input; ``task_parameters(builder)`` adds a source of
+    :class:`~drake_pbds.core.tree.TaskParameters` (e.g. a
+    :class:`~drake_pbds.core.systems.TaskParameterMux` fed by trajectories)
+    and returns its output port, which drives the controller's
+    ``task_parameters`` input (task names: :mod:`drake_pbds.scenario`).
     """
     validate(config, file)
     geo = geometry(config, file)
@@ -168,12 +186,14 @@ def build(config: ScenarioConfig, meshcat=None, file: str = "<config>",
 
     controller_plant = MultibodyPlant(0.0)
     make_plant(config, controller_plant, payload=False, file=file)
-    model = RobotModel(controller_plant, config.robot.tool_frame, config.robot.tool_offset,
-                       config.robot.controller_mass_scale)
+    offset, R_FT = tool_transform(config.robot, file)
+    model = RobotModel(controller_plant, config.robot.tool_frame, offset,
+                       config.robot.controller_mass_scale, tool_rotation=R_FT)
     q0 = initial_joints(controller_plant, config, geo)
-    limits = plant_limits(controller_plant, config, scaled=True)
-    model.set_state(q0, np.zeros_like(q0))
-    need = np.abs(model.gravity_torque())
+    limits = scenario_limits(controller_plant, config, scaled=True, file=file)
+    ws = model.workspace()
+    ws.set_state(q0, np.zeros_like(q0))
+    need = np.abs(ws.gravity_torque())
     if np.any(need > limits.tau_max):
         j = int(np.argmax(need / limits.tau_max))
         nominal = controller_plant.GetEffortUpperLimits()[j]
@@ -182,22 +202,19 @@ def build(config: ScenarioConfig, meshcat=None, file: str = "<config>",
                           f"start against gravity takes {need[j]:.3g} N m "
                           f"({need[j] / nominal:.1%} of its limit)")
     tree = build_tree(config, model, geo, limits.q_min, limits.q_max, posture=q0)
+    if config.qp.tracked_node not in tree.nodes:
+        raise ConfigError(f"{file}: qp.tracked_node: no node named {config.qp.tracked_node!r} "
+                          f"(the tree has {', '.join(sorted(tree.nodes))})")
     try:
-        pbds = builder.AddSystem(PbdsController(model, tree, config.qp.tracked_node))
+        controller = add_pbds_qp_controller(
+            builder, model, tree, limits, config.control_period,
+            tracked_node=config.qp.tracked_node, q_weight=config.qp.q_weight,
+            r_weight=config.qp.r_weight, slack_weight=config.qp.slack_weight,
+            osqp_options=config.qp.osqp_options(),
+            disturbance_time_constant=config.qp.disturbance_time_constant, initial_q=q0)
     except ValueError as err:
-        raise ConfigError(f"{file}: qp.tracked_node: {err}") from None
-    pbds.set_name("pbds")
-    try:
-        qp = InverseDynamicsQp(model.nq, pbds.m, limits, config.control_period,
-                               config.qp.q_weight, config.qp.r_weight, config.qp.slack_weight,
-                               config.qp.osqp)
-    except ValueError as err:
-        raise ConfigError(f"{file}: qp.osqp: {err}") from None
-    tc = config.qp.disturbance_time_constant
-    observer = DisturbanceObserver(model.nq, config.control_period, tc) if tc > 0 else None
-    qpc = builder.AddSystem(QpInverseDynamicsController(model, qp, config.control_period,
-                                                        observer, initial_q=q0))
-    qpc.set_name("qp")
+        key = "qp.osqp" if "OSQP" in str(err) else "qp.tracked_node"
+        raise ConfigError(f"{file}: {key}: {err}") from None
 
     state = plant.get_state_output_port(robot)
     estimated = state
@@ -205,28 +222,26 @@ def build(config: ScenarioConfig, meshcat=None, file: str = "<config>",
         filt = builder.AddSystem(state_filter(plant))
         builder.Connect(state, filt.get_input_port(0))
         estimated = filt.get_output_port(0)
-    builder.Connect(estimated, pbds.GetInputPort("estimated_state"))
-    builder.Connect(estimated, qpc.GetInputPort("estimated_state"))
+    builder.Connect(estimated, controller.state_input)
     if applied_force is not None:
         push = builder.AddSystem(applied_force(plant))
         builder.Connect(push.get_output_port(0), plant.get_applied_spatial_force_input_port())
-    for name in ("desired_acceleration", "task_acceleration", "task_jacobian", "task_bias",
-                 "task_metric"):
-        builder.Connect(pbds.GetOutputPort(name), qpc.GetInputPort(name))
-    builder.Connect(qpc.GetOutputPort("actuation"), plant.get_actuation_input_port(robot))
+    builder.Connect(controller.actuation_output, plant.get_actuation_input_port(robot))
+    if task_parameters is not None:
+        builder.Connect(task_parameters(builder), controller.task_parameters_input)
 
-    systems = {"plant": plant, "qp": qpc, "pbds": pbds}
     loggers = {}
-    for name, (owner, port) in LOGGED.items():
-        out = state if port is None else systems[owner].GetOutputPort(port)
+    for name, port in LOGGED.items():
+        out = state if port is None else controller.outputs[port]
         loggers[name] = LogVectorOutput(out, builder, config.control_period)
         loggers[name].set_name(f"log_{name}")
     if meshcat is not None:
         from drake_pbds.visualization import add_meshcat
         add_meshcat(builder, scene_graph, meshcat, geo)
     diagram = builder.Build()
-    return Simulation(config, diagram, plant, robot, model, pbds, qpc, geo, q0, limits,
-                      plant_limits(controller_plant, config, scaled=False), loggers, meshcat)
+    return Simulation(config, diagram, plant, robot, model, controller, geo, q0, limits,
+                      scenario_limits(controller_plant, config, scaled=False, file=file),
+                      loggers, meshcat)
 
 
 def simulate(sim: Simulation, duration: float | None = None, on_progress=None):

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drake_pbds.manifolds import Sphere
-from drake_pbds.tree import PbdsTree
+from drake_pbds.core.manifolds import Sphere
+from drake_pbds.core.tree import PbdsTree
 
 
 @dataclass

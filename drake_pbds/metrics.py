@@ -12,7 +12,7 @@ import numpy as np
 from drake_pbds.diagram import Simulation
 from drake_pbds.ds_rollout import SphereTrajectory, rollout_sphere_ds
 from drake_pbds.scenario import S2, sphere_tree
-from drake_pbds.systems import DIAGNOSTICS
+from drake_pbds.core.systems import DIAGNOSTICS
 
 REFERENCE_DT = 0.01  # s; RK4 error at this step is ~1e-9 m on this DS
 

@@ -25,7 +25,7 @@ from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: F401  (registers "3d")
 
-from drake_pbds.manifolds import Sphere
+from drake_pbds.core.manifolds import Sphere
 
 AXES = ("x", "y", "z")
 DPI = 110

@@ -8,6 +8,9 @@
 
 The retraction alone leaves the radial direction free; the surface task on
 ``ee`` holds the tool point on the sphere. The QP tracks node ``ee``.
+
+The task names below are the keys of the controller's ``task_parameters``
+input (e.g. ``{ATTRACTOR: {"goal": point}}`` moves the goal).
 """
 
 from __future__ import annotations
@@ -17,19 +20,23 @@ from dataclasses import dataclass
 import numpy as np
 
 from drake_pbds.config import ScenarioConfig, sphere_point
-from drake_pbds.kinematics import RobotModel, ToolAxisAlignment, ToolPosition
-from drake_pbds.manifolds import Euclidean, Sphere
-from drake_pbds.task_maps import Identity, SphereRetraction, SphereSurfaceDistance
-from drake_pbds.tasks import (
+from drake_pbds.core.robot import RobotModel, ToolAxisAlignment, ToolPosition
+from drake_pbds.core.manifolds import Euclidean, Sphere
+from drake_pbds.core.task_maps import Identity, SphereRetraction, SphereSurfaceDistance
+from drake_pbds.core.tasks import (
     JointLimitBarrier,
     ObstacleAvoidance,
     PointAttractor,
     SphereDamping,
     SpringDamper,
 )
-from drake_pbds.tree import PbdsTree
+from drake_pbds.core.tree import PbdsTree
 
 ROOT, EE, S2 = "q", "ee", "s2"
+# task names
+ATTRACTOR, SPHERE_DAMPING, OBSTACLES = "attractor", "sphere_damping", "obstacles"
+SURFACE, TOOL_AXIS, JOINT_LIMITS, JOINT_DAMPING = (
+    "surface", "tool_axis", "joint_limits", "joint_damping")
 
 
 @dataclass
@@ -76,13 +83,14 @@ def add_sphere_tasks(tree: PbdsTree, node: str, geo: Geometry, config: ScenarioC
     """Attractor, damping and obstacles on the S^2 node (Table 1)."""
     t = config.tasks
     tree.add_task(node, PointAttractor(geo.sphere, geo.goal, t.attractor.stiffness,
-                                       t.attractor.damping, t.attractor.weight))
+                                       t.attractor.damping, t.attractor.weight,
+                                       name=ATTRACTOR))
     tree.add_task(node, SphereDamping(geo.sphere, t.sphere_damping.damping,
-                                      t.sphere_damping.weight))
+                                      t.sphere_damping.weight, name=SPHERE_DAMPING))
     if len(geo.obstacle_radii):
         tree.add_task(node, ObstacleAvoidance(geo.sphere, geo.obstacle_centers,
                                               geo.obstacle_radii, t.obstacle.a, t.obstacle.b,
-                                              t.obstacle.weight))
+                                              t.obstacle.weight, name=OBSTACLES))
 
 
 def build_tree(config: ScenarioConfig, model: RobotModel, geo: Geometry,
@@ -95,16 +103,16 @@ def build_tree(config: ScenarioConfig, model: RobotModel, geo: Geometry,
     tree.add_node(S2, EE, SphereRetraction(geo.sphere))
     add_sphere_tasks(tree, S2, geo, config)
     tree.add_task(EE, SpringDamper(SphereSurfaceDistance(geo.sphere), t.surface.stiffness,
-                                   t.surface.damping, t.surface.weight, name="surface"))
+                                   t.surface.damping, t.surface.weight, name=SURFACE))
     if t.tool_axis.weight > 0:
-        tree.add_task(ROOT, SpringDamper(ToolAxisAlignment(model, geo.sphere),
+        tree.add_task(ROOT, SpringDamper(ToolAxisAlignment(model, geo.sphere.center),
                                          t.tool_axis.stiffness, t.tool_axis.damping,
-                                         t.tool_axis.weight, name="tool_axis"))
+                                         t.tool_axis.weight, name=TOOL_AXIS))
     tree.add_task(ROOT, JointLimitBarrier(q_lower, q_upper, t.joint_limits.a, t.joint_limits.b,
-                                          t.joint_limits.weight))
+                                          t.joint_limits.weight, name=JOINT_LIMITS))
     tree.add_task(ROOT, SpringDamper(Identity(tree.root.manifold), t.joint_damping.stiffness,
                                      t.joint_damping.damping, t.joint_damping.weight,
-                                     target=posture, name="joint_damping"))
+                                     target=posture, name=JOINT_DAMPING))
     return tree
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 from html import escape
 from pathlib import Path
 
-from drake_pbds.tree import PbdsTree
+from drake_pbds.core.tree import PbdsTree
 
 COL = 270      # px between depths
 ROW = 58       # px between leaf slots

@@ -25,7 +25,7 @@ from pydrake.geometry import (
 )
 from pydrake.math import RigidTransform
 
-from drake_pbds.manifolds import Sphere
+from drake_pbds.core.manifolds import Sphere
 
 VISUALIZER_NAME = "meshcat_visualizer"
 PREFIX = "/drake_pbds"

@@ -1,68 +1,88 @@
 #!/usr/bin/env python3
-"""A moving goal: the attractor's goal is moved between Simulator.AdvanceTo
-calls while the closed loop of a scenario file runs.
+"""A moving goal: a Drake source system drives the attractor's goal through
+the controller's task_parameters input while the closed loop of a scenario
+file runs.
 
 The goal circles the file's goal on the sphere (a geodesic circle of radius
---circle, one turn per --period seconds); the tool point follows it.
+--circle, one turn per --period seconds); the tool point follows it. The
+circle is a small LeafSystem (its output, the goal, is a function of time),
+turned into TaskParameters by TaskParameterMux; nothing is changed between
+AdvanceTo calls. Goals that move are not checked against the obstacles by
+the controller, so the circle is checked here.
 
-``PointAttractor.set_goal`` moves the goal; the obstacle-covers-goal check
-of PbdsTree.add_task is not run again, so the circle is checked against the
-obstacles here.
-
-    python scripts/moving_goal.py [DIAGRAM.yaml] [--duration S]
+    python scripts/moving_goal.py [DIAGRAM.yaml] [--duration S] [--circle M] [--period S]
 """
 
 import argparse
 from pathlib import Path
 
 import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
 
 from drake_pbds.config import load_scenario
+from drake_pbds.core.manifolds import Sphere
+from drake_pbds.core.systems import TaskParameterMux
 from drake_pbds.diagram import build
-from drake_pbds.scenario import S2
-from drake_pbds.tasks import PointAttractor
+from drake_pbds.scenario import ATTRACTOR, geometry
 
 DEFAULT = Path(__file__).resolve().parents[1] / "diagrams" / "iiwa_sphere_obstacles.yaml"
-STEP = 0.01  # s between goal updates
 
 
-def circle_point(sphere, center_point, rho: float, angle: float):
-    """Point at geodesic distance ``rho`` from ``center_point``, at ``angle``."""
-    return sphere.geodesic_circle(np.asarray(center_point) - sphere.center, rho, [angle])[0]
+class CirclingGoal(LeafSystem):
+    """Output ``goal``: the point at geodesic distance ``rho`` from
+    ``center_point`` on ``sphere``, at angle 2 pi t / period around it."""
+
+    def __init__(self, sphere: Sphere, center_point, rho: float, period: float):
+        super().__init__()
+        self.sphere, self.rho, self.period = sphere, rho, period
+        self.direction = np.asarray(center_point, float) - sphere.center
+        self.DeclareVectorOutputPort("goal", 3, self._calc)
+
+    def at(self, t: float) -> np.ndarray:
+        angle = 2 * np.pi * t / self.period
+        return self.sphere.geodesic_circle(self.direction, self.rho, [angle])[0]
+
+    def _calc(self, context, output: BasicVector):
+        output.SetFromVector(self.at(context.get_time()))
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        description="A moving goal: a Drake source system drives the attractor's goal "
+                    "through the controller's task_parameters input.")
     parser.add_argument("diagram", nargs="?", default=str(DEFAULT), metavar="DIAGRAM.yaml")
     parser.add_argument("--duration", type=float, default=12.0, help="simulated time, s")
-    parser.add_argument("--circle", type=float, default=0.05, help="circle radius, m")
+    parser.add_argument("--circle", type=float, default=0.05,
+                        help="geodesic radius of the goal's circle, m")
     parser.add_argument("--period", type=float, default=6.0, help="time of one turn, s")
     args = parser.parse_args()
 
-    sim = build(load_scenario(args.diagram), file=args.diagram)
-    sphere = sim.geometry.sphere
-    (attractor,) = [t for t in sim.pbds.tree.node(S2).tasks if isinstance(t, PointAttractor)]
-    centre = attractor.goal.copy()
-    ring = sphere.geodesic_circle(centre - sphere.center, args.circle,
-                                  np.linspace(0, 2 * np.pi, 73))
-    if sim.geometry.clearance(ring) <= 0:
+    config = load_scenario(args.diagram)
+    geo = geometry(config, args.diagram)
+    circle = CirclingGoal(geo.sphere, geo.goal, args.circle, args.period)
+    ring = np.array([circle.at(t) for t in np.linspace(0, args.period, 73)])
+    if geo.clearance(ring) <= 0:
         raise SystemExit("the goal's circle crosses an obstacle: choose a smaller --circle")
 
+    def goal_source(builder):
+        source = builder.AddSystem(circle)
+        mux = builder.AddSystem(TaskParameterMux([(ATTRACTOR, "goal", 3)]))
+        builder.Connect(source.get_output_port(), mux.GetInputPort(f"{ATTRACTOR}.goal"))
+        return mux.get_output_port()
+
+    sim = build(config, file=args.diagram, task_parameters=goal_source)
     simulator = sim.simulator()
     plant_ctx = sim.plant.GetMyContextFromRoot(simulator.get_context())
-    t, next_print = 0.0, 0.0
+    t = 0.0
     while t < args.duration - 1e-9:
-        goal = circle_point(sphere, centre, args.circle, 2 * np.pi * t / args.period)
-        attractor.set_goal(goal)
-        t = min(t + STEP, args.duration)
+        t = min(t + 1.0, args.duration)
         simulator.AdvanceTo(t)
-        if t >= next_print - 1e-9 or t >= args.duration - 1e-9:
-            q = sim.plant.GetPositions(plant_ctx, sim.robot)
-            v = sim.plant.GetVelocities(plant_ctx, sim.robot)
-            p = sim.model.tool_trajectory(q[None], v[None])[0][0]
-            print(f"t = {t:5.2f} s  goal {np.round(goal, 3)}  tool point "
-                  f"{1e3 * np.linalg.norm(p - goal):7.2f} mm from it")
-            next_print += 1.0
+        q = sim.plant.GetPositions(plant_ctx, sim.robot)
+        v = sim.plant.GetVelocities(plant_ctx, sim.robot)
+        p = sim.model.tool_trajectory(q[None], v[None])[0][0]
+        goal = circle.at(t)
+        print(f"t = {t:5.2f} s  goal {np.round(goal, 3)}  tool point "
+              f"{1e3 * np.linalg.norm(p - goal):7.2f} mm from it")
 
 
 if __name__ == "__main__":

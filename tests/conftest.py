@@ -7,9 +7,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from drake_pbds.manifolds import Sphere
-from drake_pbds.tasks import ObstacleAvoidance, PointAttractor, SphereDamping
-from drake_pbds.tree import PbdsTree
+from drake_pbds.core.manifolds import Sphere
+from drake_pbds.core.tasks import ObstacleAvoidance, PointAttractor, SphereDamping
+from drake_pbds.core.tree import PbdsTree
 
 
 def _unit(v) -> np.ndarray:

@@ -89,6 +89,7 @@ def _comparable(res: dict) -> dict:
     return json.loads(json.dumps(out))
 
 
+@pytest.mark.slow
 def test_small_campaign_in_workers_is_deterministic_and_reported(tmp_path):
     out = tmp_path / "c.json"
     code = campaign.run(parse("--n", "3", "--seed", "5", "--duration", "0.3", "--workers", "2",
@@ -165,6 +166,7 @@ def die_on_odd(job):
     return campaign.run_one(job)
 
 
+@pytest.mark.slow
 def test_a_dying_worker_is_a_crash_of_its_run_only():
     results = campaign.run_campaign(3, 2, BASE, 0.05, workers=2, runner=die_on_odd)
     assert [r["crashed"] for r in results] == [False, True, False]
@@ -172,6 +174,7 @@ def test_a_dying_worker_is_a_crash_of_its_run_only():
     assert "metrics" in results[0] and "metrics" in results[2]
 
 
+@pytest.mark.slow
 def test_python_dash_m_entry_point(tmp_path):
     out = tmp_path / "c.json"
     env = {**os.environ}
@@ -185,6 +188,7 @@ def test_python_dash_m_entry_point(tmp_path):
     assert "[1/1] run 0" in proc.stderr
 
 
+@pytest.mark.slow
 def test_a_base_with_fixed_joints_still_starts_each_run_at_its_drawn_start(tmp_path):
     base, plant, _ = campaign._base(BASE)
     fixed = tmp_path / "fixed_joints.yaml"
@@ -213,6 +217,7 @@ def test_bad_arguments(tmp_path, capsys):
     assert "bad_frame.yaml" in err and "robot.tool_frame" in err and "'nope'" in err
 
 
+@pytest.mark.slow
 def test_sigterm_stops_the_campaign_cleanly():
     proc = subprocess.Popen([sys.executable, "-m", "drake_pbds.campaign", "--n", "8", "--seed",
                              "1", "--duration", "1.0", "--workers", "2"],

@@ -69,6 +69,7 @@ def simulate_run(tmp_path_factory):
     return res, out, base
 
 
+@pytest.mark.slow
 def test_simulate_succeeds_with_summary_and_progress(simulate_run):
     res, out, base = simulate_run
     assert res.returncode == 0, res.stderr
@@ -79,6 +80,7 @@ def test_simulate_succeeds_with_summary_and_progress(simulate_run):
     assert not list(base.glob(".drake-pbds-*"))  # no staging folder left behind
 
 
+@pytest.mark.slow
 def test_simulate_metrics_json(simulate_run):
     res, out, base = simulate_run
     m = json.loads((out / "metrics.json").read_text())
@@ -96,6 +98,7 @@ def test_simulate_metrics_json(simulate_run):
     assert m["realtime_factor"] > 0
 
 
+@pytest.mark.slow
 def test_simulate_logs_npz(simulate_run):
     _, out, _ = simulate_run
     logs = np.load(out / "logs.npz")
@@ -109,6 +112,7 @@ def test_simulate_logs_npz(simulate_run):
     assert np.all(np.isfinite(logs["tau"]))
 
 
+@pytest.mark.slow
 def test_simulate_pngs_are_real_images(simulate_run):
     _, out, _ = simulate_run
     for name in (v for v in cli.SIMULATE_FILES.values() if v.endswith(".png")):
@@ -117,6 +121,7 @@ def test_simulate_pngs_are_real_images(simulate_run):
         assert len(data) > 10_000, name
 
 
+@pytest.mark.slow
 def test_simulate_meshcat_html_has_the_scene(simulate_run):
     _, out, _ = simulate_run
     html = (out / "meshcat.html").read_text()
@@ -139,6 +144,7 @@ def test_pacing_sleeps_until_simulated_time_is_wall_time():
     assert len(slept) == 1  # behind real time: no wait
 
 
+@pytest.mark.slow
 def test_simulate_meshcat_prints_url(tmp_path):
     res = subprocess.run([sys.executable, "-m", "drake_pbds.cli", "simulate", str(PAPER),
                           "--duration", "0.3", "--meshcat", "--out", str(tmp_path / "o")],
@@ -353,14 +359,6 @@ def test_help_lists_every_command():
 
 
 @pytest.mark.parametrize("name", ["benchmark", "campaign"])
-def test_external_command_missing_says_not_available(monkeypatch, capsys, name):
-    monkeypatch.setitem(sys.modules, f"drake_pbds.{name}", None)  # import fails
-    assert cli.main([name, "--anything"]) == 2
-    err = capsys.readouterr().err
-    assert err.startswith("error: ") and "not available" in err
-
-
-@pytest.mark.parametrize("name", ["benchmark", "campaign"])
 def test_external_command_gets_its_own_arguments(monkeypatch, name):
     seen = {}
     mod = types.ModuleType(f"drake_pbds.{name}")
@@ -373,14 +371,9 @@ def test_external_command_gets_its_own_arguments(monkeypatch, name):
 
 @pytest.mark.parametrize("name", ["benchmark", "campaign"])
 def test_external_command_help_through_the_real_entry_point(name):
-    import importlib.util
-
     res = run_cli(name, "--help")
-    if importlib.util.find_spec(f"drake_pbds.{name}") is None:
-        assert res.returncode == 2 and "not available" in res.stderr
-    else:
-        assert res.returncode == 0, res.stderr
-        assert f"drake-pbds {name}" in res.stdout
+    assert res.returncode == 0, res.stderr
+    assert f"drake-pbds {name}" in res.stdout
 
 
 def test_console_script_entry_point():

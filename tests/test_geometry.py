@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from drake_pbds.ds_rollout import rollout_sphere_ds, tangent_to_chart
-from drake_pbds.manifolds import NORTH, SOUTH, Euclidean, EuclideanState, Sphere
-from drake_pbds.task_maps import (
+from drake_pbds.core.manifolds import NORTH, SOUTH, Euclidean, EuclideanState, Sphere
+from drake_pbds.core.task_maps import (
     FunctionMap,
     GeodesicDistances,
     HalfSquaredGeodesicDistance,
@@ -22,7 +22,7 @@ from drake_pbds.task_maps import (
     SphereRetraction,
     SphereSurfaceDistance,
 )
-from drake_pbds.tasks import (
+from drake_pbds.core.tasks import (
     JointLimitBarrier,
     ObstacleAvoidance,
     PointAttractor,
@@ -30,7 +30,7 @@ from drake_pbds.tasks import (
     SpringDamper,
     barrier_acceleration,
 )
-from drake_pbds.tree import PbdsTree, solve_psd
+from drake_pbds.core.tree import PbdsTree, solve_psd
 
 FD_RTOL = 1e-6      # derivatives against finite differences
 CHART_RTOL = 1e-9   # the same geometric quantity computed in both charts
@@ -276,6 +276,111 @@ def test_geodesic_distances_derivatives(paper_sphere, rng, chart):
         assert rel_err(y, ref) < 1e-7  # arccos loses digits near 0 and pi
 
 
+def fd_second_derivative(f, t, h):
+    """d^2/dt^2 f at t, 5-point central differences (error O(h^4))."""
+    return (-f(t + 2 * h) + 16 * f(t + h) - 30 * f(t) + 16 * f(t - h) - f(t - 2 * h)) / (12 * h * h)
+
+
+def great_circles(g0, t0, w, t):
+    """Unit directions (3, k) g(t) = cos(w t) g0 + sin(w t) t0 (t0 unit,
+    tangent at g0: a great circle at constant speed |w|) and their rates
+    gdot(t); the columns of ``g0``, ``t0`` are the points, ``w`` is (k,)."""
+    cw, sw = np.cos(w * t), np.sin(w * t)
+    return cw * g0 + sw * t0, w * (cw * t0 - sw * g0)
+
+
+@pytest.mark.parametrize("chart", CHARTS)
+def test_geodesic_distances_of_moving_points(paper_sphere, rng, chart):
+    """GeodesicDistances.at with points moving along great circles at constant
+    speed, the node moving along x(t) = x0 + xd0 t + xdd t^2 / 2 in a chart:
+    J xd + drift is the rate dy/dt of the distances and J xdd + Jdot_v their
+    second derivative, against finite differences in t (one point is at
+    rest among the moving ones; the node at rest too)."""
+    sp = paper_sphere
+    k = 5
+    dirs = np.array([unit(rng.normal(size=3)) for _ in range(k)])
+    g0 = np.ascontiguousarray(dirs.T)
+    t0 = np.column_stack([random_tangent(rng, g) for g in dirs])
+    assert np.allclose(np.einsum("ij,ij->j", g0, t0), 0.0, atol=1e-15)
+    w = rng.uniform(0.5, 2.0, size=k) * rng.choice([-1.0, 1.0], size=k)
+    w[0] = 0.0
+    offsets = rng.uniform(0.0, 0.05, size=k)
+    m = GeodesicDistances(sp, sp.center + sp.radius * dirs, offsets=offsets)
+    P0, R0 = great_circles(g0, t0, w, 0.0)
+    assert np.array_equal(P0, g0) and np.allclose(R0, w * t0, rtol=0, atol=1e-15)
+    n_checked = 0
+    for x0 in _chart_points(rng, chart, far_from=dirs, min_angle=0.1):
+        for xd0 in (np.zeros(2), rng.normal(size=2)):
+            xdd = rng.normal(size=2)
+
+            def node(t, x0=x0, xd0=xd0, xdd=xdd):
+                return x0 + t * xd0 + 0.5 * t * t * xdd, xd0 + t * xdd
+
+            def distance(t):
+                x, xd = node(t)
+                return m.at(sp.state(x, xd, chart), great_circles(g0, t0, w, t)[0], offsets)[0]
+
+            def rate(t):
+                x, xd = node(t)
+                P, R = great_circles(g0, t0, w, t)
+                _, J, _, drift = m.at(sp.state(x, xd, chart), P, offsets, R)
+                return J @ xd + drift
+
+            st = sp.state(x0, xd0, chart)
+            y, J, jdv, drift = m.at(st, P0, offsets, R0)
+            # the value and J do not depend on the rates; at rest: no drift
+            y_r, J_r, jdv_r, drift_r = m.at(st, P0, offsets)
+            assert drift_r is None
+            assert np.array_equal(y, y_r) and np.array_equal(J, J_r)
+            y_z, J_z, jdv_z, drift_z = m.at(st, P0, offsets, np.zeros_like(R0))
+            assert np.array_equal(drift_z, np.zeros(k)) and rel_err(jdv_z, jdv_r) < 1e-15
+            u = Sphere.direction(x0, chart)
+            assert rel_err(y, sp.radius * np.arccos(np.clip(dirs @ u, -1, 1)) - offsets) < 1e-7
+            assert drift[0] == 0.0  # the point at rest
+            yd_fd = fd_derivative(distance, 0.0, 1.0, 1e-4)
+            assert rel_err(J @ xd0 + drift, yd_fd) < FD_RTOL, (x0, xd0)
+            ydd = J @ xdd + jdv
+            assert rel_err(ydd, fd_second_derivative(distance, 0.0, 1e-3), 1e-3) < FD_RTOL, x0
+            assert rel_err(ydd, fd_derivative(rate, 0.0, 1.0, 1e-4)) < FD_RTOL, (x0, xd0)
+            n_checked += 1
+    assert n_checked == 2 * 2 * len(CHART_NORMS)
+
+
+def test_moving_obstacle_activates_the_barrier_for_a_resting_tool(paper_sphere, rng):
+    """ObstacleAvoidance with ``velocities`` (m/s, tangent at the centre): for
+    a tool at rest, an obstacle coming at it closes the distance at its speed
+    and switches the barrier on; one moving away leaves its weight at zero, as
+    does one at rest. A radial part of the velocity is ignored."""
+    sp = paper_sphere
+    centre_u = unit([-1, 0, 1.1])
+    centre = sp.center + sp.radius * centre_u
+    radius, speed, a, b, weight = 0.05, 0.2, 1.0, 3.0, 1.5
+    for chart in CHARTS:
+        for _ in range(3):
+            t = random_tangent(rng, centre_u)
+            ang = (radius + rng.uniform(0.005, 0.05)) / sp.radius
+            u = np.cos(ang) * centre_u + np.sin(ang) * t  # the tool, near the obstacle
+            st = sp.state(Sphere.coordinates(u, chart), np.zeros(2), chart)
+            at_rest = ObstacleAvoidance(sp, [centre], [radius], a=a, b=b, weight=weight)
+            assert np.array_equal(at_rest.terms(st)[1], [0.0])
+            toward = unit(u - (u @ centre_u) * centre_u)  # tangent at the centre
+            for sign, active in ((1.0, True), (-1.0, False)):
+                vel = sign * speed * toward + 0.3 * centre_u
+                obs = ObstacleAvoidance(sp, [centre], [radius], a=a, b=b, weight=weight,
+                                        velocities=[vel])
+                p = obs.defaults
+                assert rel_err(p.velocities[0], sign * speed * toward) < 1e-14
+                y, _, jdv, drift = obs.map.at(st, p.directions_T, p.radii, p.rates_T)
+                assert abs(drift[0] + sign * speed) < 1e-12, drift  # d(distance)/dt
+                J, W, bb = obs.terms(st)
+                assert np.array_equal(W, [weight] if active else [0.0]), (sign, W)
+                assert rel_err(bb + jdv, barrier_acceleration(y, drift, a, b)) < 1e-13
+                # the same obstacle motion given as a parameter
+                resolved = at_rest.terms(st, at_rest.resolve({"velocities": [vel]}))
+                for x1, x2 in zip(resolved, (J, W, bb)):
+                    assert np.array_equal(x1, x2)
+
+
 @pytest.mark.parametrize("chart", CHARTS)
 def test_half_squared_geodesic_distance_derivatives(paper_sphere, rng, chart):
     """Random points, and points 1e-3 rad (either side of the series switch),
@@ -410,12 +515,16 @@ def test_task_terms_encode_their_ds(paper_sphere, rng):
 
 
 # == 2. chart independence of the S^2 DS ======================================
-def _s2_tasks(sp):
+def _s2_tasks(sp, suffix: str = ""):
+    """Attractor, damping and three obstacles on ``sp``; ``suffix`` is appended
+    to the task names (they are unique within a tree)."""
     goal = sp.center + sp.radius * unit([-1, -1, 1])
     cen = sp.center + sp.radius * np.array([unit([-1, 0, 1.1]), unit([1, 0.5, -0.2]),
                                             unit([0.2, 1, 0.1])])
-    return [PointAttractor(sp, goal, 10.0, damping=0.3), SphereDamping(sp, 5.0),
-            ObstacleAvoidance(sp, cen, [0.05, 0.04, 0.06], a=1.0, b=3.0)]
+    return [PointAttractor(sp, goal, 10.0, damping=0.3, name="attractor" + suffix),
+            SphereDamping(sp, 5.0, name="sphere_damping" + suffix),
+            ObstacleAvoidance(sp, cen, [0.05, 0.04, 0.06], a=1.0, b=3.0,
+                              name="obstacles" + suffix)]
 
 
 def _embedded_acceleration(sp, x, xd, xdd, chart):
@@ -503,7 +612,8 @@ class DenseWeightTask:
         self.W = L @ L.T + dim * np.eye(dim)
         self.target = rng.normal(size=dim)
 
-    def terms(self, state):
+    def terms(self, state, params=None):  # no ``defaults``: the tree passes None
+        assert params is None
         return np.eye(len(state.x)), self.W, -3.0 * (state.x - self.target) - 2.0 * state.xd
 
 
@@ -607,7 +717,8 @@ def test_sibling_subtrees_add_up(paper_sphere, rng):
     fm2 = FunctionMap(Euclidean(7), Euclidean(3), warped2, name="warped2")
     tree.add_node("X2", "Q", fm2)
     tree.add_node("S2", "X2", SphereRetraction(sp2))
-    t2 = {"X2": [SpringDamper(SphereSurfaceDistance(sp2), 20.0, 5.0)], "S2": _s2_tasks(sp2)}
+    t2 = {"X2": [SpringDamper(SphereSurfaceDistance(sp2), 20.0, 5.0, name="surface2")],
+          "S2": _s2_tasks(sp2, "2")}
     for node, ts in t2.items():
         for t in ts:
             tree.add_task(node, t)
@@ -776,7 +887,7 @@ def test_singular_points_give_finite_output(s2_scenario, which):
     u = _special_points(sc)[which]
     tree = sc.make_tree(obstacles=True)
     r3 = _r3_s2_tree(sp, None)
-    r3.add_task("S", PointAttractor(sp, sc.goal, 3.0))
+    r3.add_task("S", PointAttractor(sp, sc.goal, 3.0, name="attractor2"))
     tan = unit(np.cross(u, [0.3, -0.2, 1.0]))
     for v in (np.zeros(3), 0.7 * tan):
         for chart in CHARTS:
@@ -848,26 +959,6 @@ def test_bad_input_raises(paper_sphere):
         GeodesicDistances(sp, [off])
 
 
-def test_obstacle_covering_the_goal_is_rejected(paper_sphere):
-    sp = paper_sphere
-    g = sp.center + sp.radius * unit([-1, -1, 1])
-    near = sp.center + sp.radius * unit([-1, -0.8, 1])  # ~0.043 m from g
-    d = sp.geodesic_distance(g, near)
-    for order in ("attractor_first", "obstacle_first"):
-        tree = PbdsTree(sp, "S")
-        att = PointAttractor(sp, g, 5.0)
-        obs = ObstacleAvoidance(sp, [near], [1.2 * d])
-        first, second = (att, obs) if order == "attractor_first" else (obs, att)
-        tree.add_task("S", first)
-        with pytest.raises(ValueError, match="covers goal"):
-            tree.add_task("S", second)
-        assert tree.node("S").tasks == [first]
-    # just clear of the goal: accepted
-    tree = PbdsTree(sp, "S")
-    tree.add_task("S", PointAttractor(sp, g, 5.0))
-    tree.add_task("S", ObstacleAvoidance(sp, [near], [0.9 * d]))
-
-
 def test_domain_mismatch_is_rejected(paper_sphere):
     sp = paper_sphere
     tree = PbdsTree(Euclidean(7), "Q")
@@ -888,21 +979,51 @@ def test_domain_mismatch_is_rejected(paper_sphere):
     assert set(tree.nodes) == {"Q", "X", "S"}
 
 
-def test_set_goal_equals_a_fresh_attractor(paper_sphere):
-    """Moving the goal gives exactly the DS of an attractor built there."""
+def test_goal_given_through_parameters_equals_a_fresh_attractor(paper_sphere):
+    """A goal given through the parameters (task.resolve, tree.resolve) gives
+    exactly the DS of an attractor built at that goal; the task itself keeps
+    its default goal, and a goal off the sphere is rejected."""
     sphere = paper_sphere
     c, r = sphere.center, sphere.radius
-    unit = lambda v: np.asarray(v, float) / np.linalg.norm(v)
-    moved = PointAttractor(sphere, c + r * unit([-1, -1, 1]), stiffness=10.0)
+    old_goal = c + r * unit([-1, -1, 1])
     new_goal = c + r * unit([-1, 0.3, 0.2])
-    moved.set_goal(new_goal)
+    moved = PointAttractor(sphere, old_goal, stiffness=10.0)
     fresh = PointAttractor(sphere, new_goal, stiffness=10.0)
-    assert np.allclose(moved.goal, new_goal)
+    params = moved.resolve({"goal": new_goal})
+    assert np.allclose(params.goal, new_goal)
+    assert np.allclose(moved.goal, old_goal)  # the task is not mutated
     st = sphere.state(np.array([0.3, -0.2]), np.array([0.1, 0.4]), NORTH)
-    for a, b in zip(moved.terms(st), fresh.terms(st)):
+    for a, b in zip(moved.terms(st, params), fresh.terms(st)):
         assert np.array_equal(a, b)
+    assert moved.energy(st, params) == fresh.energy(st)
+    # the same through a tree: R^3 root -> S^2 node with attractor and damping
+    trees = {}
+    for which, att in (("moved", moved), ("fresh", fresh)):
+        tree = PbdsTree(Euclidean(3), "R3")
+        tree.add_task("R3", SpringDamper(SphereSurfaceDistance(sphere), 50.0, 10.0))
+        tree.add_node("S", "R3", SphereRetraction(sphere))
+        tree.add_task("S", att)
+        tree.add_task("S", SphereDamping(sphere, 5.0))
+        trees[which] = tree
+    tp = trees["moved"].resolve({"attractor": {"goal": new_goal}})
+    p = c + 1.1 * r * unit([-1, 1, 0.5])
+    pd = np.array([0.2, -0.1, 0.3])
+    a = trees["moved"].evaluate(p, pd, track=("S",), parameters=tp)
+    b = trees["fresh"].evaluate(p, pd, track=("S",))
+    assert np.array_equal(a.qdd, b.qdd)
+    assert np.array_equal(a.nodes["S"].xdd, b.nodes["S"].xdd)
+    assert not np.allclose(a.qdd, trees["moved"].evaluate(p, pd).qdd)  # the goal did move
+    x, xd = st.x, st.xd
+    assert np.array_equal(trees["moved"].node_acceleration("S", x, xd, NORTH, parameters=tp)[0],
+                          trees["fresh"].node_acceleration("S", x, xd, NORTH)[0])
+    assert (trees["moved"].energy("S", x, xd, NORTH, parameters=tp)
+            == trees["fresh"].energy("S", x, xd, NORTH))
+    off = c + 2 * r * unit([1, 0, 0])
     with pytest.raises(ValueError, match="goal"):
-        moved.set_goal(c + 2 * r * unit([1, 0, 0]))
+        moved.resolve({"goal": off})
+    with pytest.raises(ValueError, match="goal"):
+        trees["moved"].resolve({"attractor": {"goal": off}})
+    assert np.allclose(moved.goal, old_goal)
 
 
 def test_geodesic_circle_lies_at_its_radius(paper_sphere):

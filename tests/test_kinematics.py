@@ -8,8 +8,9 @@ from pydrake.multibody.plant import MultibodyPlant
 
 from drake_pbds.config import ScenarioConfig
 from drake_pbds.diagram import make_plant
-from drake_pbds.kinematics import ModelError, RobotModel, ToolAxisAlignment, ToolPosition
-from drake_pbds.manifolds import EuclideanState, Sphere
+from drake_pbds.core.robot import RobotModel, ToolAxisAlignment, ToolPosition
+from drake_pbds.models import ModelError
+from drake_pbds.core.manifolds import Euclidean, Sphere
 
 
 @pytest.fixture(scope="module")
@@ -19,15 +20,25 @@ def model():
     return RobotModel(plant, "iiwa_link_7", [0.0, 0.0, 0.1])
 
 
+def _root_state(model, q, v, ws=None):
+    """The configuration-space state a tree hands to the maps out of it: the
+    robot's workspace rides on the root state."""
+    st = Euclidean(model.nq).state(q, v)
+    st.robot = model.workspace() if ws is None else ws
+    return st
+
+
 def _fd_check(task_map, q, v, h=1e-6):
-    y, J, jdv, _ = task_map.evaluate(EuclideanState(q, v))
+    ws = task_map.model.workspace()  # one workspace, re-set at every state
+
+    def ev(qq, vv):
+        return task_map.evaluate(_root_state(task_map.model, qq, vv, ws))
+
+    y, J, jdv, _ = ev(q, v)
     y, J, jdv = np.array(y), np.array(J), np.array(jdv)
-    J_fd = np.column_stack([
-        (task_map.evaluate(EuclideanState(q + h * e, v))[0]
-         - task_map.evaluate(EuclideanState(q - h * e, v))[0]) / (2 * h)
-        for e in np.eye(q.size)])
-    jdv_fd = (task_map.evaluate(EuclideanState(q + h * v, v))[1] @ v
-              - task_map.evaluate(EuclideanState(q - h * v, v))[1] @ v) / (2 * h)
+    J_fd = np.column_stack([(ev(q + h * e, v)[0] - ev(q - h * e, v)[0]) / (2 * h)
+                            for e in np.eye(q.size)])
+    jdv_fd = (ev(q + h * v, v)[1] @ v - ev(q - h * v, v)[1] @ v) / (2 * h)
     assert np.linalg.norm(J - J_fd) <= 1e-6 * np.linalg.norm(J)
     assert np.linalg.norm(jdv - jdv_fd) <= 1e-6 * max(np.linalg.norm(jdv), 1e-3)
 
@@ -43,15 +54,18 @@ def test_tool_position_jacobian_and_bias(model, seed):
 def test_tool_axis_alignment_jacobian_and_bias(model, seed):
     rng = np.random.default_rng(10 + seed)
     q, v = rng.uniform(-1.5, 1.5, 7), rng.uniform(-1, 1, 7)
-    _fd_check(ToolAxisAlignment(model, Sphere([0.7, 0.0, 0.5], 0.3)), q, v)
+    sphere = Sphere([0.7, 0.0, 0.5], 0.3)
+    _fd_check(ToolAxisAlignment(model, sphere.center), q, v)
 
 
 def test_tool_axis_alignment_vanishes_when_pointing_at_centre(model):
     q, v = np.array([0.3, 0.5, 0.0, -1.2, 0.0, 0.8, 0.0]), np.zeros(7)
-    model.set_state(q, v)
-    k = model.tool()
+    ws = model.workspace()
+    ws.set_state(q, v)
+    k = ws.tool()
     centre = k.p + 0.3 * k.R[:, 2]  # a sphere whose centre lies on the tool axis
-    e = ToolAxisAlignment(model, Sphere(centre, 0.3)).evaluate(EuclideanState(q, v))[0]
+    e = ToolAxisAlignment(model, Sphere(centre, 0.3).center).evaluate(
+        _root_state(model, q, v))[0]
     assert np.linalg.norm(e) < 1e-12
 
 
@@ -60,8 +74,9 @@ def test_dynamics_match_drake_inverse_dynamics(model):
 
     rng = np.random.default_rng(3)
     q, v, vdot = rng.uniform(-1, 1, 7), rng.uniform(-1, 1, 7), rng.uniform(-2, 2, 7)
-    model.set_state(q, v)
-    M, h = model.dynamics()
+    ws = model.workspace()
+    ws.set_state(q, v)
+    M, h = ws.dynamics()
     plant = model.plant
     ctx = plant.CreateDefaultContext()
     plant.SetPositions(ctx, q)
@@ -79,8 +94,9 @@ def test_controller_mass_scale_scales_gravity_torque():
     g = []
     for s in (1.0, 1.2):
         m = RobotModel(plant, "iiwa_link_7", [0, 0, 0.1], mass_scale=s)
-        m.set_state(q, np.zeros(7))
-        g.append(m.gravity_torque())
+        ws = m.workspace()
+        ws.set_state(q, np.zeros(7))
+        g.append(ws.gravity_torque())
     assert np.allclose(g[1], 1.2 * g[0], rtol=1e-9, atol=1e-9)
 
 

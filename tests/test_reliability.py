@@ -26,8 +26,8 @@ from drake_pbds.config import ObstacleConfig, SpherePoint, load_scenario, valida
 from drake_pbds.diagram import build, simulate
 from drake_pbds.disturbances import EndEffectorPush, Push, StateCorruption
 from drake_pbds.metrics import compute_metrics
-from drake_pbds.qp import InverseDynamicsQp
-from drake_pbds.systems import DIAGNOSTICS
+from drake_pbds.core.qp import InverseDynamicsQp
+from drake_pbds.core.systems import DIAGNOSTICS
 
 DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
 PAPER = DIAGRAMS / "iiwa_sphere_obstacles.yaml"
@@ -99,6 +99,18 @@ def assert_safe(sim, logs, m):
     assert m["qp_failures"] == int(np.count_nonzero(diag[once, COL["fallback"]] > 0.5))
 
 
+def qp_context(sim, simulator):
+    """The QP block's (mutable) Context in the simulator's."""
+    return sim.qp.GetMyMutableContextFromRoot(simulator.get_mutable_context())
+
+
+def gravity_hold(sim, q) -> np.ndarray:
+    """-h(q, 0) of the controller's model: the torque holding the arm at q."""
+    ws = sim.model.workspace()
+    ws.set_state(np.array(q, float), np.zeros(sim.q0.size))
+    return ws.gravity_torque()
+
+
 def goal_distance(sim, logs) -> np.ndarray:
     return np.linalg.norm(logs["ee_p"] - sim.geometry.goal, axis=1)
 
@@ -109,6 +121,7 @@ def sphere_deviation(sim, logs) -> np.ndarray:
 
 
 # -- 1. infeasible demands -----------------------------------------------------
+@pytest.mark.slow
 def test_effort_limits_cut_to_20_percent():
     # the nominal run peaks at 20.6 % of the effort limits: 20 % binds
     sim, logs, m = run(scenario(qp__torque_scale=0.2), 4.0)
@@ -118,6 +131,7 @@ def test_effort_limits_cut_to_20_percent():
     assert m["goal_distance_final_m"] < CONVERGED_M
 
 
+@pytest.mark.slow
 def test_effort_limits_barely_above_gravity_fall_back_and_recover():
     # gravity alone needs 13.2 % of joint 4's limit at the start: at 14 % the
     # QP is infeasible for a few steps (braking joint 4 needs more torque)
@@ -133,31 +147,46 @@ def test_effort_limits_barely_above_gravity_fall_back_and_recover():
     assert m["goal_distance_final_m"] < CONVERGED_M
 
 
-def test_qp_that_always_fails_brakes_and_holds_the_arm():
+@pytest.mark.slow
+def test_qp_that_always_fails_brakes_and_holds_the_arm(monkeypatch):
     # OSQP stopped after one iteration: every step is a fallback (a brake)
+    solves = []
+    solve = InverseDynamicsQp.solve
+
+    def counted(self, *args, **kwargs):
+        sol = solve(self, *args, **kwargs)
+        solves.append(sol.success)
+        return sol
+
+    monkeypatch.setattr(InverseDynamicsQp, "solve", counted)  # one call per control update
     sim, logs, m = run(scenario(qp__osqp={"max_iter": 1}), 0.5)
     assert_safe(sim, logs, m)
     diag = logs["diagnostics"]
     assert np.all(diag[:, COL["fallback"]] == 1)
-    assert m["qp_failures"] == sim.qp.updates
+    assert np.all(diag[:, COL["success"]] == 0)
+    # every control update failed and was counted (one logged sample per update)
+    assert len(solves) > 0 and not any(solves)
+    assert m["qp_failures"] == len(solves) == np.unique(logs["t"]).size
     n = sim.q0.size
     assert np.max(np.abs(logs["state"][:, n:])) < 1e-2
     assert np.max(np.abs(logs["state"][:, :n] - sim.q0)) < 1e-3
 
 
+@pytest.mark.slow
 def test_tight_acceleration_limit_then_restored():
     tight, t_restore = 0.2, 1.5
     saved = {}
 
     def tighten(sim, simulator):
-        L = sim.qp.qp.limits
+        ctx = qp_context(sim, simulator)
+        L = sim.qp.limits(ctx)
         saved["limits"] = L
         n = L.qdd_max.size  # braking must stay within the limit
-        sim.qp.qp.set_limits(dataclasses.replace(L, qdd_max=np.full(n, tight),
-                                                 a_brake=np.full(n, 0.5 * tight)))
+        sim.qp.set_limits(ctx, dataclasses.replace(L, qdd_max=np.full(n, tight),
+                                                   a_brake=np.full(n, 0.5 * tight)))
 
     def restore(sim, simulator):
-        sim.qp.qp.set_limits(saved["limits"])
+        sim.qp.set_limits(qp_context(sim, simulator), saved["limits"])
 
     sim, logs, m = run(scenario(), 5.0, schedule=[(0.0, tighten), (t_restore, restore)])
     assert_safe(sim, logs, m)
@@ -170,17 +199,19 @@ def test_tight_acceleration_limit_then_restored():
     assert m["goal_distance_final_m"] < CONVERGED_M
 
 
+@pytest.mark.slow
 def test_effort_limits_cut_mid_run_then_restored():
     # 14 % of the effort limits (gravity needs 13.2 %) for 1.5 s, then 100 %
     frac, t_restore = 0.14, 1.5
     saved = {}
 
     def cut(sim, simulator):
-        saved["limits"] = L = sim.qp.qp.limits
-        sim.qp.qp.set_limits(dataclasses.replace(L, tau_max=frac * L.tau_max))
+        ctx = qp_context(sim, simulator)
+        saved["limits"] = L = sim.qp.limits(ctx)
+        sim.qp.set_limits(ctx, dataclasses.replace(L, tau_max=frac * L.tau_max))
 
     def restore(sim, simulator):
-        sim.qp.qp.set_limits(saved["limits"])
+        sim.qp.set_limits(qp_context(sim, simulator), saved["limits"])
 
     sim, logs, m = run(scenario(), 5.0, schedule=[(0.0, cut), (t_restore, restore)])
     assert_safe(sim, logs, m)
@@ -198,6 +229,7 @@ def stiff_attractor():
     return run(scenario(tasks__attractor__stiffness=1000.0), 2.0)
 
 
+@pytest.mark.slow
 def test_huge_attractor_stiffness_is_safe_and_converges(stiff_attractor):
     sim, logs, m = stiff_attractor
     assert_safe(sim, logs, m)
@@ -205,6 +237,7 @@ def test_huge_attractor_stiffness_is_safe_and_converges(stiff_attractor):
     assert m["goal_distance_final_m"] < CONVERGED_M
 
 
+@pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="an infeasible attractor demand (100x stiffness) takes "
                    "the tool ~18 mm off the sphere: the slack is now weighed in the ee node's "
                    "metric (surface weight 100; was ~240 mm with an isotropic slack), but with "
@@ -218,20 +251,21 @@ def test_qp_honours_a_tightened_torque_limit():
     sim = build(scenario())
     qp = sim.qp.qp
     q, v = sim.q0, np.zeros_like(sim.q0)
-    sim.model.set_state(q, v)
-    M, h = sim.model.dynamics()
+    ws = sim.model.workspace()
+    ws.set_state(q, v)
+    M, h = ws.dynamics()
     J, jdv = np.zeros((qp.m, qp.n)), np.zeros(qp.m)
     qdd_d = np.full(qp.n, 5.0)
     sol = qp.solve(M, h, J, jdv, qdd_d, np.zeros(qp.m), q, v)
     assert sol.success and np.allclose(M @ sol.qdd + h, sol.tau, atol=1e-4)
     tight = 0.5 * np.abs(sol.tau) + 1e-3
-    qp.set_limits(dataclasses.replace(qp.limits,
-                                      tau_max=np.minimum(qp.limits.tau_max, tight)))
-    sol = qp.solve(M, h, J, jdv, qdd_d, np.zeros(qp.m), q, v)
+    limits = dataclasses.replace(qp.limits, tau_max=np.minimum(qp.limits.tau_max, tight))
+    sol = qp.solve(M, h, J, jdv, qdd_d, np.zeros(qp.m), q, v, guess=sol.z,
+                   bounds=qp.prepare(limits))
     # solved by the QP (the fallback would meet both checks below by construction),
     # with the new limit binding
     assert sol.success and not sol.fallback and sol.active[0].any()
-    assert np.all(np.abs(sol.tau) <= qp.limits.tau_max)
+    assert np.all(np.abs(sol.tau) <= limits.tau_max)
     assert np.allclose(M @ sol.qdd + h, sol.tau, atol=1e-4)
 
 
@@ -245,6 +279,7 @@ CORRUPTIONS = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(CORRUPTIONS))
 def test_invalid_state_gives_safe_torque_is_flagged_and_resumes(name):
     windows, value, indices, duration, converge = CORRUPTIONS[name]
@@ -265,15 +300,17 @@ def test_invalid_state_gives_safe_torque_is_flagged_and_resumes(name):
     assert all(any(a <= t[i] <= b + 2 * dt for a, b in windows) for i in flagged)
     assert m["qp_failures"] == 0  # an invalid state is not a QP failure
     n = sim.q0.size
+    ref = np.hstack([logs["qdd_desired"], logs["task_acceleration"]])
+    assert np.all(np.isfinite(ref))  # the PBDS's NaN outputs never reach the log
     for block in np.split(flagged, np.flatnonzero(np.diff(flagged) > 1) + 1):
         safe = tau[block]
         assert np.all(safe == safe[0])  # held for the whole window
         # the last valid gravity compensation: -h(q, 0) at a state just before
-        g = []
-        for i in range(block[0] - 3, block[0] + 1):
-            sim.model.set_state(logs["state"][i, :n].copy(), np.zeros(n))
-            g.append(np.linalg.norm(sim.model.gravity_torque() - safe[0]))
+        g = [np.linalg.norm(gravity_hold(sim, logs["state"][i, :n]) - safe[0])
+             for i in range(block[0] - 3, block[0] + 1)]
         assert min(g) < 1e-9 * np.linalg.norm(safe[0])
+        # the QP's reference is the last valid one (the PBDS outputs NaN meanwhile)
+        assert np.all(ref[block] == ref[block[0] - 1])
         after = block[-1] + 1
         assert diag[after, COL["success"]] == 1 and diag[after, COL["invalid_state"]] == 0
         assert not np.array_equal(tau[after + 1], safe[0])  # the QP is back
@@ -281,6 +318,7 @@ def test_invalid_state_gives_safe_torque_is_flagged_and_resumes(name):
         assert m["goal_distance_final_m"] < CONVERGED_M
 
 
+@pytest.mark.slow
 def test_invalid_first_states_do_not_crash_and_the_loop_starts_when_valid():
     # no valid state yet: the torque holds the arm at its initial joints
     # against gravity (systems.QpInverseDynamicsController) until then
@@ -295,8 +333,7 @@ def test_invalid_first_states_do_not_crash_and_the_loop_starts_when_valid():
     diag, tau = logs["diagnostics"], logs["tau"]
     flagged = np.flatnonzero(diag[:-1, COL["invalid_state"]] > 0.5)
     assert m["invalid_states"] == holder["s"].corrupted >= 10
-    sim.model.set_state(sim.q0, np.zeros_like(sim.q0))
-    hold = sim.model.gravity_torque()
+    hold = gravity_hold(sim, sim.q0)
     assert np.linalg.norm(hold) > 1.0
     assert np.allclose(tau[flagged], hold, rtol=1e-12, atol=1e-12)
     after = flagged[-1] + 1
@@ -306,6 +343,7 @@ def test_invalid_first_states_do_not_crash_and_the_loop_starts_when_valid():
 
 
 # -- 3. singular and edge configurations ----------------------------------------
+@pytest.mark.slow
 def test_start_at_the_goal_stays_there():
     sim, logs, m = run(scenario(goal=SpherePoint(direction=[-1.0, 1.0, 1.0])), 1.0)
     assert_safe(sim, logs, m)
@@ -313,6 +351,7 @@ def test_start_at_the_goal_stays_there():
     assert np.max(np.abs(logs["state"][:, sim.q0.size:])) < 1e-3
 
 
+@pytest.mark.slow
 def test_start_next_to_an_obstacle():
     # an obstacle between start and goal, its boundary 3 mm from the start
     s, g, r, radius = unit([-1, 1, 1]), unit([-1, -1, 1]), 0.3, 0.05
@@ -326,6 +365,7 @@ def test_start_next_to_an_obstacle():
     assert m["goal_distance_final_m"] < CONVERGED_M
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("offset", [0.0, 0.01])
 def test_goal_at_the_antipode_of_the_start(offset):
     # the far side of the sphere (x > centre): the arm gets there round the sphere
@@ -337,6 +377,7 @@ def test_goal_at_the_antipode_of_the_start(offset):
     assert m["sphere_deviation_max_m"] < 0.01
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("q0", [
     # wrist singular (joint 6 = 0, the 6-D Jacobian's smallest singular value
     # 0.01), tool axis not at the centre; start = where it puts the tool point
@@ -347,8 +388,9 @@ def test_goal_at_the_antipode_of_the_start(offset):
 def test_start_at_a_singular_configuration(q0):
     config = scenario(initial__q=q0)
     probe = build(config)
-    probe.model.set_state(np.asarray(q0), np.zeros(7))
-    p = probe.model.tool().p.copy()
+    ws = probe.model.workspace()
+    ws.set_state(np.asarray(q0, float), np.zeros(7))
+    p = ws.tool().p.copy()
     c, r = np.asarray(config.sphere.center), config.sphere.radius
     config.start = SpherePoint(direction=list(p - c))
     config.obstacles = [ob for ob in config.obstacles
@@ -369,6 +411,7 @@ PUSH_DIRECTIONS = {"+x": [1, 0, 0], "-x": [-1, 0, 0], "+y": [0, 1, 0], "-y": [0,
 # The push cases test the DS's own reaction: the disturbance observer (which
 # would compensate most of a push within ~20 ms) is off; see
 # test_observer_rejects_a_push for what it adds.
+@pytest.mark.slow
 @pytest.mark.parametrize("direction", list(PUSH_DIRECTIONS))
 def test_push_mid_run(direction):
     t0, width, force = 0.5, 0.2, 40.0
@@ -383,6 +426,7 @@ def test_push_mid_run(direction):
     assert m["goal_distance_final_m"] < CONVERGED_M
 
 
+@pytest.mark.slow
 def test_push_towards_an_obstacle():
     # three-obstacle scene (the path passes ~17 mm from obstacle 0 at 1.14 s):
     # 100 N for 0.2 s from 0.89 s, towards obstacle 0's centre
@@ -396,8 +440,9 @@ def test_push_towards_an_obstacle():
     def aim(sim, simulator):
         ctx = sim.plant.GetMyContextFromRoot(simulator.get_context())
         n = sim.q0.size
-        sim.model.set_state(sim.plant.GetPositions(ctx, sim.robot).copy(), np.zeros(n))
-        p = sim.model.tool().p.copy()
+        ws = sim.model.workspace()
+        ws.set_state(sim.plant.GetPositions(ctx, sim.robot).copy(), np.zeros(n))
+        p = ws.tool().p.copy()
         c = sim.geometry.sphere.center
         normal = unit(p - c)
         d = sim.geometry.obstacle_centers[0] - p
@@ -411,6 +456,7 @@ def test_push_towards_an_obstacle():
     assert m["goal_distance_final_m"] < CONVERGED_M
 
 
+@pytest.mark.slow
 def test_push_at_rest_at_the_goal_returns_to_it():
     # (a tangential push of this size takes the tool ~0.15 m away, and the
     # S^2 DS itself takes ~5 s to bring it back: too slow for this suite)
@@ -424,6 +470,7 @@ def test_push_at_rest_at_the_goal_returns_to_it():
     assert dist[-1] < CONVERGED_M
 
 
+@pytest.mark.slow
 def test_observer_rejects_a_push():
     """The same 40 N push, with and without the disturbance observer."""
     peak = {}
@@ -437,6 +484,7 @@ def test_observer_rejects_a_push():
 
 
 # -- 5. model error ---------------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("mass_scale", [0.8, 1.2])
 def test_controller_mass_error(mass_scale):
     # with the disturbance observer the goal is reached (without it the
@@ -451,6 +499,7 @@ def test_controller_mass_error(mass_scale):
     assert m0["goal_distance_final_m"] > 10 * CONVERGED_M
 
 
+@pytest.mark.slow
 def test_unmodelled_payload():
     sim, logs, m = run(scenario(robot__payload_kg=2.0), 4.0)
     assert_safe(sim, logs, m)

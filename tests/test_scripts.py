@@ -33,17 +33,22 @@ def run_script(name: str, *args) -> subprocess.CompletedProcess:
     return res
 
 
-def test_every_script_is_tested():
-    tested = {"paper_in_python.py", "hand_wired_loop.py", "moving_goal.py"}
-    assert {p.name for p in (ROOT / "scripts").glob("*.py")} == tested
+@pytest.mark.slow
+@pytest.mark.parametrize("script", sorted(p.name for p in (ROOT / "scripts").glob("*.py")))
+def test_every_script_runs_and_documents_itself(script):
+    """Every example takes --duration and runs."""
+    run_script(script, "--duration", "0.2")
+    assert "--duration" in run_script(script, "--help").stdout
 
 
+@pytest.mark.slow
 def test_paper_in_python():
     out = run_script("paper_in_python.py", "--duration", "0.3").stdout
     assert re.search(r"^duration_s\s+0\.3", out, re.M)
     assert re.search(r"^qp_failures\s+0$", out, re.M)
 
 
+@pytest.mark.slow
 def test_hand_wired_loop():
     out = run_script("hand_wired_loop.py", "--duration", "0.5").stdout
     line = out.strip().splitlines()[-1]
@@ -52,10 +57,11 @@ def test_hand_wired_loop():
     assert abs(off) < 1.0
 
 
+@pytest.mark.slow
 def test_moving_goal_moves_the_goal():
-    out = run_script("moving_goal.py", "--duration", "0.5", "--period", "1.0").stdout
+    out = run_script("moving_goal.py", "--duration", "2", "--period", "3").stdout
     goals = re.findall(r"goal \[([^\]]+)\]", out)
-    assert len(goals) >= 2 and goals[0] != goals[-1]
+    assert len(goals) == 2 and goals[0] != goals[-1]
 
 
 # -- README and Makefile ----------------------------------------------------------------
@@ -101,8 +107,10 @@ def test_readme_quickstart_and_makefile_demo():
         assert f"DRAKE_PBDS_MODELS_DIR := {shared}" in dry
 
 
-@pytest.mark.parametrize("image", ["docs/fig4a_ds.png", "docs/fig4c_tracking.png",
-                                   "docs/pbds_tree.svg"])
-def test_readme_pictures_exist(image):
-    assert image in (ROOT / "README.md").read_text()
-    assert (ROOT / image).is_file()
+def test_readme_pictures_exist():
+    """Every picture the README links to is in the repository."""
+    readme = (ROOT / "README.md").read_text()
+    pictures = re.findall(r"\]\((docs/[^)]+)\)", readme)
+    assert pictures
+    for picture in pictures:
+        assert (ROOT / picture).is_file(), picture

@@ -25,6 +25,11 @@ pseudo-inverse through the eigen-decomposition of A, with eigenvalues below
 directions no task constrains get zero coordinate acceleration (for the
 conformal metrics used here this is also minimum-norm in the node's metric).
 Add a joint damping/posture task at the root to make A full rank.
+
+Task parameters (goals, obstacles, gains) are arguments of an evaluation:
+``resolve(TaskParameters)`` checks overrides by task name once and gives the
+mapping ``evaluate`` takes; without it every task uses its defaults. Task
+names are unique in a tree for that reason.
 """
 
 from __future__ import annotations
@@ -34,10 +39,15 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.math import inv as drake_inv
 
-from drake_pbds.manifolds import Sphere
-from drake_pbds.tasks import ObstacleAvoidance, PointAttractor
-
 _RCOND = 1e-10
+
+
+class TaskParameters(dict):
+    """Overrides of task parameters, by task name:
+    ``TaskParameters({"attractor": {"goal": [0.5, 0.2, 0.6]}})``. What each
+    task takes is its ``parameter_names``; a task left out keeps its
+    defaults. The value type of the PBDS block's ``task_parameters`` input.
+    """
 
 
 def solve_psd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -126,6 +136,8 @@ class PbdsTree:
     def __init__(self, root_manifold, root_name: str = "Q"):
         self.root = Node(root_name, root_manifold)
         self._nodes = {root_name: self.root}
+        self._tasks: dict = {}
+        self._defaults: dict = {}  # task name -> its default parameters
         self._paths: dict = {}
         n = root_manifold.dim
         self._root_J, self._root_jdv = np.eye(n), np.zeros(n)  # the root w.r.t. itself
@@ -151,8 +163,9 @@ class PbdsTree:
                 f"PBDS tree: map to {name!r} has domain {task_map.domain} but its parent "
                 f"{parent!r} is {p.manifold}"
             )
-        if chart is not None and not isinstance(task_map.codomain, Sphere):
-            raise ValueError(f"PBDS tree: chart={chart!r} given for non-sphere node {name!r}")
+        if chart is not None and not task_map.codomain.has_charts:
+            raise ValueError(f"PBDS tree: chart={chart!r} given for node {name!r}, whose "
+                             f"manifold {task_map.codomain} has no charts")
         n = Node(name, task_map.codomain, task_map, p, chart)
         p.children.append(n)
         self._nodes[name] = n
@@ -167,43 +180,80 @@ class PbdsTree:
                 f"PBDS tree: task {task.name!r} has domain {task.map.domain} but node "
                 f"{node!r} is {n.manifold}"
             )
-        _check_goals_clear(n.tasks + [task], node)
+        if task.name in self._defaults:
+            raise ValueError(f"PBDS tree: task name {task.name!r} is already used (task "
+                             "parameters are given by name)")
         n.tasks.append(task)
+        # a task without parameters (any object with map, name, terms) gets None
+        self._defaults[task.name] = getattr(task, "defaults", None)
+        self._tasks[task.name] = task
+
+    @property
+    def tasks(self) -> dict:
+        """Every task of the tree, by name."""
+        return dict(self._tasks)
+
+    def resolve(self, overrides=None) -> dict:
+        """The parameters of every task (by name) with ``overrides`` (a
+        :class:`TaskParameters` or mapping, task name -> {parameter: value})
+        applied; ValueError for an unknown task or parameter or a bad value."""
+        params = dict(self._defaults)
+        for name, values in (overrides or {}).items():
+            if name not in self._tasks:
+                raise ValueError(f"PBDS tree: task parameters for {name!r}, which is not a "
+                                 f"task of this tree (have {sorted(self._tasks)})")
+            task = self._tasks[name]
+            if not hasattr(task, "resolve"):
+                raise ValueError(f"PBDS tree: task {name!r} takes no parameters")
+            params[name] = task.resolve(values)
+        return params
 
     # -- evaluation ---------------------------------------------------------
-    def evaluate(self, x, xd, chart=None, track=()) -> TreeResult:
-        """Root acceleration (Eq. 8 on the tree) and the tracked nodes' results."""
+    def evaluate(self, x, xd, chart=None, track=(), parameters=None, robot=None) -> TreeResult:
+        """Root acceleration (Eq. 8 on the tree) and the tracked nodes' results.
+
+        ``parameters``: from :meth:`resolve` (None: the defaults). ``robot``:
+        the :class:`~drake_pbds.core.robot.ModelWorkspace` the maps out of
+        the configuration space query (None for trees without a robot).
+        """
         x = np.asarray(x, float)
         xd = np.asarray(xd, float)
         state = _node_state(self.root, x, xd, chart)
+        if robot is not None:
+            state.robot = robot
         out: dict = {}
         A, B = self._accumulate(self.root, state, self._root_J, self._root_jdv,
-                                self._tracking(track), out)
+                                self._tracking(track), out, parameters or self._defaults)
         qdd = solve_psd(A, B)
         if self.root.name in out:
             out[self.root.name].xdd = qdd
         return TreeResult(qdd, out)
 
-    def node_acceleration(self, name: str, x, xd, chart=None):
+    def node_acceleration(self, name: str, x, xd, chart=None, parameters=None):
         """The node's own flowing DS at (x, xd): its subtree solved as root."""
         node = self.node(name)
         state = _node_state(node, np.asarray(x, float), np.asarray(xd, float), chart)
-        A, B = self._accumulate(node, state, None, None, self._tracking(()), {})
+        A, B = self._accumulate(node, state, None, None, self._tracking(()), {},
+                                parameters or self._defaults)
         return solve_psd(A, B), state.chart
 
-    def energy(self, name: str, x, xd, chart=None) -> float:
-        """Sum of the weighted task energies of the subtree at ``name``."""
+    def energy(self, name: str, x, xd, chart=None, parameters=None, robot=None) -> float:
+        """Sum of the weighted task energies of the subtree at ``name``
+        (``robot`` as for :meth:`evaluate`, at the root)."""
         node = self.node(name)
-        return _energy(node, _node_state(node, np.asarray(x, float), np.asarray(xd, float), chart))
+        state = _node_state(node, np.asarray(x, float), np.asarray(xd, float), chart)
+        if robot is not None:
+            state.robot = robot
+        return _energy(node, state, parameters or self._defaults)
 
-    def _accumulate(self, node, state, J_root, jdv_root, track, out):
+    def _accumulate(self, node, state, J_root, jdv_root, track, out, params):
         """Normal equations (A, B) of ``node``'s subtree in its coordinates.
 
         ``J_root, jdv_root`` (the node's J and Jdot*qd w.r.t. the root) are
         only composed along paths to tracked nodes (``None`` elsewhere);
         ``track`` is (tracked names, names on their paths from the root).
         """
-        terms = [task.terms(state) for task in node.tasks]
+        terms = [task.terms(state, params[task.name]) for task in node.tasks]
         diagonal = [t for t in terms if t[1].ndim == 1]
         if len(diagonal) > 1:  # one product for all diagonal-weight tasks
             Js, Ws, bs = zip(*diagonal)
@@ -232,7 +282,7 @@ class PbdsTree:
                 cJ, cjdv = J, jdv
             else:
                 cJ, cjdv = J @ J_root, J @ jdv_root + jdv
-            Ac, Bc = self._accumulate(child, cstate, cJ, cjdv, track, out)
+            Ac, Bc = self._accumulate(child, cstate, cJ, cjdv, track, out, params)
             # A and B are this call's own arrays: accumulate in place
             Jt = J.T
             A += Jt @ Ac @ J
@@ -259,36 +309,21 @@ class PbdsTree:
 
 
 def _node_state(node: Node, x, xd, chart):
-    if isinstance(node.manifold, Sphere):
+    if node.manifold.has_charts:
         chart = node.chart if chart is None else chart
         if chart is None:
-            raise ValueError(f"PBDS tree: node {node.name!r} is a sphere: give its chart")
+            raise ValueError(f"PBDS tree: node {node.name!r} is on {node.manifold}, which has "
+                             "charts: give its chart")
     return node.manifold.state(x, xd, chart)
 
 
-def _energy(node: Node, state) -> float:
+def _energy(node: Node, state, params) -> float:
     e = 0.0
     for task in node.tasks:
         if not hasattr(task, "energy"):
             raise ValueError(f"PBDS tree: task {task.name!r} has no energy (its W is not w H)")
-        e += task.energy(state)
+        e += task.energy(state, params[task.name])
     for child in node.children:
         y, J, _, chart = child.map.evaluate(state, child.chart)
-        e += _energy(child, child.manifold.state(y, J @ state.xd, chart))
+        e += _energy(child, child.manifold.state(y, J @ state.xd, chart), params)
     return e
-
-
-def _check_goals_clear(tasks: list, node: str) -> None:
-    """An obstacle may not cover an attractor's goal on the same node."""
-    goals = [t for t in tasks if isinstance(t, PointAttractor)]
-    for obs in (t for t in tasks if isinstance(t, ObstacleAvoidance)):
-        for g in goals:
-            for c, rho in zip(obs.centers, obs.radii):
-                d = obs.sphere.geodesic_distance(g.goal, c)
-                if d <= rho:
-                    raise ValueError(
-                        f"PBDS tree: obstacle at {np.round(c, 6).tolist()} with radius {rho:g} "
-                        f"covers goal {np.round(g.goal, 6).tolist()} of {g.name!r} on node "
-                        f"{node!r} (geodesic distance {d:.6g})"
-                    )
-

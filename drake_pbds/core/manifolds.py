@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from drake_pbds.linalg import tangent_basis
+from drake_pbds.core.linalg import tangent_basis
 
 NORTH = 0
 """Stereographic chart projecting from the north pole (singular there)."""
@@ -28,18 +28,27 @@ def angle_between(a: np.ndarray, b: np.ndarray) -> float:
 
 
 class EuclideanState:
-    """Point and velocity on R^n (no chart)."""
+    """Point and velocity on R^n (no chart).
 
-    __slots__ = ("x", "xd", "chart")
+    ``robot`` is set on the root's state only: the
+    :class:`~drake_pbds.core.robot.ModelWorkspace` of the system evaluating
+    the tree, which the maps out of the configuration space query.
+    """
+
+    __slots__ = ("x", "xd", "chart", "robot")
 
     def __init__(self, x: np.ndarray, xd: np.ndarray):
         self.x = x
         self.xd = xd
         self.chart = None
+        self.robot = None
 
 
 class Euclidean:
     """R^n with the identity metric (Christoffel symbols vanish)."""
+
+    is_euclidean = True  # its coordinates are a vector space (a QP task space)
+    has_charts = False   # one global chart: states need no chart index
 
     def __init__(self, dim: int, name: str | None = None):
         if int(dim) != dim or dim < 1:
@@ -98,6 +107,8 @@ class Sphere:
     """
 
     dim = 2
+    is_euclidean = False
+    has_charts = True  # states need a chart index (NORTH or SOUTH)
 
     def __init__(self, center, radius: float, name: str = "S^2"):
         center = np.asarray(center, dtype=float)

@@ -8,7 +8,7 @@ the value is expressed in (``None`` for Euclidean codomains). ``chart``
 requests a chart of N; ``None`` lets the map pick one valid at the value.
 
 Everything here is closed form. The robot's forward kinematics (computed by
-Drake) implements the same protocol in :mod:`drake_pbds.kinematics`;
+Drake) implements the same protocol in :mod:`drake_pbds.core.robot`;
 :class:`FunctionMap` wraps any callable that returns ``(y, J, Jdot_v)``.
 """
 
@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from drake_pbds.manifolds import NORTH, SOUTH, Euclidean, Sphere
+from drake_pbds.core.manifolds import NORTH, SOUTH, Euclidean, Sphere
 
 _TINY = 1e-9  # |sin(theta)| below which a distance's gradient is undefined
 
@@ -156,11 +156,17 @@ class GeodesicDistances:
     theta_dd = -cdd / sin(theta) - c cdot^2 / sin(theta)^3. Rows where
     sin(theta) < 1e-9 (at g_i or its antipode, where the distance is not
     differentiable) get J = 0 and Jdot_v = 0.
+
+    Moving points (:meth:`at` with ``rates``): g_i moves along a great
+    circle at constant speed, gdot_i = rates_i (tangent at g_i), so
+    gddot_i = -|gdot_i|^2 g_i. Then cdot = g.udot + gdot.u, and the terms
+    that do not multiply the node's velocity, ``drift`` = (dy/dc) gdot.u,
+    and in Jdot_v 2 gdot.udot + gddot.u, belong to the points' motion.
     """
 
     def __init__(self, sphere: Sphere, points, offsets=None):
         self.sphere = sphere
-        self.points = _unit_directions(sphere, points, "GeodesicDistances")
+        self.points = unit_directions(sphere, points, "GeodesicDistances")
         k = len(self.points)
         self.offsets = np.zeros(k) if offsets is None else np.asarray(offsets, float).reshape(k)
         self.domain = sphere
@@ -168,9 +174,16 @@ class GeodesicDistances:
         self._points_T = np.ascontiguousarray(self.points.T)
 
     def evaluate(self, state, chart=None):
+        y, J, jdv, _ = self.at(state, self._points_T, self.offsets)
+        return y, J, jdv, None
+
+    def at(self, state, points_T: np.ndarray, offsets: np.ndarray, rates_T=None):
+        """(y, J, Jdot_v, drift) for unit directions ``points_T`` (3 x k)
+        moving at ``rates_T`` (3 x k direction rates, 1/s; None: at rest);
+        ``drift`` is dy/dt at zero node velocity (None at rest)."""
         r = self.sphere.radius
         # rows of D, one column per point: c, cdot, cdd and the two of dc/dx
-        D = state.vectors @ self._points_T
+        D = state.vectors @ points_T
         c, cd, cdd = D[0], D[1], D[2]
         dc = D[3:]
         # sin(theta) = |g - (g.u) u| = |E^T g| / scale (E's columns are
@@ -179,9 +192,15 @@ class GeodesicDistances:
         sn = np.hypot(D[3], D[4]) * (1.0 / state.scale)
         theta = np.arctan2(sn, c)
         k = np.divide(-r, sn, out=np.zeros(len(sn)), where=sn > _TINY)  # dy/dc = -r / sin
+        drift = None
+        if rates_T is not None:
+            Dg = state.vectors[:2] @ rates_T  # rows u.gdot, udot.gdot
+            cd = cd + Dg[0]
+            cdd = cdd + 2.0 * Dg[1] - np.einsum("ij,ij->j", rates_T, rates_T) * c
+            drift = k * Dg[0]
         rate = cd * k  # = r thetadot
         jdv = k * (cdd + c * (rate * rate) * (1.0 / (r * r)))
-        return r * theta - self.offsets, (dc * k).T, jdv, None
+        return r * theta - offsets, (dc * k).T, jdv, drift
 
 
 class HalfSquaredGeodesicDistance:
@@ -201,18 +220,17 @@ class HalfSquaredGeodesicDistance:
         self.sphere = sphere
         self.domain = sphere
         self.codomain = Euclidean(1)
-        self.set_goal(goal)
-
-    def set_goal(self, goal) -> None:
-        """Move the goal (a point on the sphere)."""
-        self.goal = _unit_directions(self.sphere, goal, "HalfSquaredGeodesicDistance", "goal")
-        self._g = tuple(float(v) for v in self.goal[0])
+        self.goal = unit_directions(sphere, goal, "HalfSquaredGeodesicDistance", "goal")[0]
 
     def evaluate(self, state, chart=None):
+        return self.at(state, self.goal)
+
+    def at(self, state, goal: np.ndarray):
+        """The map for the goal in unit direction ``goal`` (from the centre)."""
         r2 = self.sphere.radius ** 2
-        g0, g1, g2 = self._g
+        g0, g1, g2 = goal.tolist()
         # one product for all the dot products with g (u, ud, udd0, E's columns)
-        c, cd, cdd, dc0, dc1 = (state.vectors @ self.goal[0]).tolist()
+        c, cd, cdd, dc0, dc1 = (state.vectors @ goal).tolist()
         u0, u1, u2 = state.u.tolist()
         x0, x1, x2 = g1 * u2 - g2 * u1, g2 * u0 - g0 * u2, g0 * u1 - g1 * u0  # g x u
         sn = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
@@ -231,7 +249,7 @@ class HalfSquaredGeodesicDistance:
         return y, J, jdv, None
 
 
-def _unit_directions(sphere: Sphere, points, who: str, what: str = "points") -> np.ndarray:
+def unit_directions(sphere: Sphere, points, who: str, what: str = "points") -> np.ndarray:
     """Unit directions from the centre of points that must lie on the sphere.
 
     ``what`` names the caller's parameter in the error messages.

@@ -29,7 +29,10 @@ clamped into [-a_max, a_max], i.e. the joint brakes as hard as allowed.
 S is the tracked node's metric (its A in the PBDS tree) or the paper's I.
 The program is built once; each step only updates the qdd cost, the torque
 and task rows and the acceleration bounds, and OSQP is
-warm-started from the previous solution. If OSQP fails, or returns
+warm-started from the previous solution. The object keeps no run state:
+the warm start comes in with each solve and the solution goes out with it
+(the QP block keeps it in its Context), and the limits come in as
+:class:`LimitBounds` (computed once per set of limits). If OSQP fails, or returns
 non-finite numbers, the fallback torque is the inverse dynamics of a brake
 qdd = clip(-v / dt, acceleration box), clipped to the torque limits.
 """
@@ -50,30 +53,6 @@ from pydrake.solvers import (
     OsqpSolver,
     SolverOptions,
 )
-
-# The OSQP 1.x settings drake 1.58's OsqpSolver accepts (others are rejected
-# at the first Solve, deep inside a simulation), by the type it insists on:
-# it rejects 10.0 for an integer setting, which is how YAML configs (typed
-# dict[str, float]) give every value.
-OSQP_INTEGER_OPTIONS = frozenset((
-    "rho_is_vec", "scaling", "adaptive_rho", "adaptive_rho_interval", "max_iter",
-    "polishing", "polish_refine_iter", "verbose", "scaled_termination", "check_termination",
-    "check_dualgap", "warm_starting", "cg_max_iter", "cg_tol_reduction", "profiler_level",
-    "allocate_solution", "device"))
-OSQP_OPTIONS = OSQP_INTEGER_OPTIONS | frozenset((
-    "rho", "sigma", "adaptive_rho_tolerance", "adaptive_rho_fraction", "eps_abs", "eps_rel",
-    "eps_prim_inf", "eps_dual_inf", "alpha", "delta", "time_limit", "cg_tol_fraction"))
-
-
-def osqp_value(key: str, value):
-    """``value`` as the type OSQP wants for setting ``key`` (ValueError if
-    an integer setting is given a fraction)."""
-    if key not in OSQP_INTEGER_OPTIONS:
-        return float(value)
-    if not math.isfinite(value) or value != int(value):
-        raise ValueError(f"OSQP option {key} must be an integer, got {value!r}")
-    return int(value)
-
 
 DEFAULT_OSQP_OPTIONS = {
     # 1e-5: 25 iterations instead of 50; closed-loop metrics move by < 1e-8
@@ -158,6 +137,9 @@ class QpSolution:
     fallback: bool
     iterations: int
     active: np.ndarray = field(default_factory=lambda: np.zeros((4, 0), bool))
+    z: np.ndarray | None = None  # OSQP's last finite iterate: the next warm start
+    update_us: float = 0.0       # wall time updating the program
+    solve_us: float = 0.0        # wall time of OSQP's Solve (Drake's setup included)
 
     @property
     def slack_norm(self) -> float:
@@ -192,6 +174,7 @@ class InverseDynamicsQp:
         self._slack = prog.AddQuadraticCost(self._slack_weight * np.eye(task_dim),
                                             np.zeros(task_dim), self.xi, is_convex=True).evaluator()
         self._slack_zero = np.zeros(task_dim)
+        self._identity = np.eye(task_dim)
         # torque rows M qdd (Drake's M is Fortran-ordered: updated without a copy)
         self._torque = prog.AddLinearConstraint(np.zeros((n, n)), -limits.tau_max,
                                                 limits.tau_max, self.qdd).evaluator()
@@ -205,22 +188,16 @@ class InverseDynamicsQp:
                                                       self.qdd).evaluator()
         self._solver = OsqpSolver()
         self._options = SolverOptions()
-        unknown = sorted(set(osqp_options or {}) - OSQP_OPTIONS)
-        if unknown:
-            raise ValueError(f"InverseDynamicsQp: unknown OSQP option(s) {unknown}")
         for key, value in {**DEFAULT_OSQP_OPTIONS, **(osqp_options or {})}.items():
-            self._options.SetOption(OsqpSolver.id(), key, osqp_value(key, value))
+            self._options.SetOption(OsqpSolver.id(), key, value)
         self._result = MathematicalProgramResult()
-        self._guess = np.zeros(n + task_dim)
-        self.failures = 0
-        self.update_us = self.solve_us = 0.0
         # this step's cost matrices, Fortran-ordered: Drake converts C-ordered
         # ones on every update (~3x slower)
         self._H = np.zeros((n, n), order="F")
         self._S = np.zeros((task_dim, task_dim), order="F")
         self._S_diagonal = self._S.reshape(-1, order="F")[::task_dim + 1]  # a view
         self._slack_reg = self._slack_weight * _SLACK_REGULARIZATION / task_dim
-        self._set_constants()
+        self.bounds = self.prepare(limits)
         self._check_options(osqp_options)
 
     def _check_options(self, osqp_options) -> None:
@@ -228,7 +205,8 @@ class InverseDynamicsQp:
         fail here rather than at every control step."""
         try:
             with _c_stdout_silenced():  # OSQP prints its own errors; we raise ours
-                self._solver.Solve(self.prog, self._guess, self._options, self._result)
+                self._solver.Solve(self.prog, np.zeros(self.n + self.m), self._options,
+                                   self._result)
         except RuntimeError as err:
             raise ValueError(f"InverseDynamicsQp: OSQP rejected the options {osqp_options}: "
                              f"{err}") from None
@@ -236,115 +214,129 @@ class InverseDynamicsQp:
             raise ValueError(f"InverseDynamicsQp: OSQP cannot solve a trivial problem with "
                              f"the options {osqp_options} "
                              f"({self._result.get_solution_result()})")
-        self._guess[:] = 0.0
 
-    def _set_constants(self):
-        L = self.limits
-        # per side (rows: upper, lower limit), in coordinates side * q
-        self._sides = np.array([[1.0], [-1.0]])
-        self._limit = np.vstack([L.q_max, -L.q_min])
-        # the velocity and position bounds divided by dt, as accelerations
-        dt = self.dt
-        self._sides_dt = self._sides / dt
-        self._v_max_dt = np.tile(L.v_max * (1.0 - VELOCITY_MARGIN) / dt, (2, 1))
-        self._a_max = np.tile(L.qdd_max, (2, 1))
-        self._neg_a_max = -L.qdd_max
-        self._a_brake = np.tile(L.a_brake, (2, 1))
-        self._a_brake2 = self._a_brake * self._a_brake
-        self._two_a_dt2 = 2.0 * self._a_brake / (dt * dt)
-        self._neg_tau_max = -L.tau_max
-        self._tau_active = L.tau_max * (1.0 - _ACTIVE_TOL)
-        self._box_tol = _ACTIVE_TOL * (1.0 + L.qdd_max)
-
-    def set_limits(self, limits: QpLimits) -> None:
-        """Replace the limits (e.g. a torque cut at run time)."""
+    def prepare(self, limits: QpLimits) -> "LimitBounds":
+        """The constants of ``limits`` the per-step bounds are computed from."""
         if limits.tau_max.size != self.n:
             raise ValueError(f"InverseDynamicsQp: limits for {limits.tau_max.size} joints, "
                              f"expected {self.n}")
-        self.limits = limits
-        self._set_constants()
+        return LimitBounds(limits, self.dt)
 
-    def acceleration_bounds(self, q: np.ndarray, v: np.ndarray):
+    def acceleration_bounds(self, q: np.ndarray, v: np.ndarray, bounds=None):
         """The merged acceleration box (lo, hi) and the bounds it was merged
         from: ``kinds[k, s]`` bounds the acceleration towards the upper
         (s = 0) or lower (s = 1) limit, i.e. side * qdd, for the kinds
-        k = acceleration, velocity, position."""
-        towards = self._sides_dt * v  # velocity towards each side's limit, / dt
+        k = acceleration, velocity, position. ``bounds``: from
+        :meth:`prepare` (None: the constructor's limits)."""
+        c = self.bounds if bounds is None else bounds
+        towards = c.sides_dt * v  # velocity towards each side's limit, / dt
         kinds = np.empty((3, 2, self.n))
-        kinds[0] = self._a_max
-        np.subtract(self._v_max_dt, towards, out=kinds[1])
+        kinds[0] = c.a_max
+        np.subtract(c.v_max_dt, towards, out=kinds[1])
         # (sqrt(a^2 dt^2 + 2 a room) - a dt - side v) / dt
         #   = sqrt(a^2 + 2 a room / dt^2) - a - side v / dt, in place
-        room = self._limit - self._sides * q
+        room = c.limit - c.sides * q
         np.maximum(room, 0.0, out=room)
-        room *= self._two_a_dt2
-        room += self._a_brake2
+        room *= c.two_a_dt2
+        room += c.a_brake2
         np.sqrt(room, out=room)
-        np.subtract(room, self._a_brake, out=kinds[2])
+        np.subtract(room, c.a_brake, out=kinds[2])
         kinds[2] -= towards
         bound = np.minimum.reduce(kinds)  # kinds.min(axis=0) without its Python wrapper
-        hi = np.maximum(bound[0], self._neg_a_max)  # outside the viable set: brake at most amax
+        hi = np.maximum(bound[0], c.neg_a_max)  # outside the viable set: brake at most amax
         lo = np.minimum(-bound[1], hi)
         return lo, hi, kinds
 
-    def solve(self, M, h, J, Jdot_qd, qdd_d, xdd_d, q, v, task_metric=None) -> QpSolution:
-        """One control step; ``update_us`` and ``solve_us`` time its phases.
+    def solve(self, M, h, J, Jdot_qd, qdd_d, xdd_d, q, v, task_metric=None, guess=None,
+              bounds=None) -> QpSolution:
+        """One control step.
 
-        ``task_metric`` (m x m, symmetric PSD; None: the last one given,
-        initially the identity) weights the slack. It is the tracked node's
+        ``task_metric`` (m x m, symmetric PSD; None: the identity) weights
+        the slack. It is the tracked node's
         own metric, so that an infeasible task demand is given up first in
         the directions the tree weights least (along the sphere, not off it).
+        ``guess`` warm-starts OSQP (the previous solution's ``z``; None:
+        zeros); ``bounds`` as for :meth:`acceleration_bounds`.
         """
         t0 = time.perf_counter()
-        if task_metric is not None:
-            np.multiply(task_metric, self._slack_weight, out=self._S)
-            self._S_diagonal += self._slack_reg * task_metric.trace()
-            self._slack.UpdateCoefficients(self._S, self._slack_zero, 0.0, True)
-        lo, hi, kinds = self.acceleration_bounds(q, v)
+        c = self.bounds if bounds is None else bounds
+        if task_metric is None:
+            task_metric = self._identity
+        np.multiply(task_metric, self._slack_weight, out=self._S)
+        self._S_diagonal += self._slack_reg * task_metric.trace()
+        self._slack.UpdateCoefficients(self._S, self._slack_zero, 0.0, True)
+        lo, hi, kinds = self.acceleration_bounds(q, v, c)
         MR = M * self._R  # M R (R diagonal)
         np.add(MR @ M, self._Qm, out=self._H)
         self._qdd_cost.UpdateCoefficients(self._H, MR @ h - self._Q * qdd_d, 0.0, True)
-        tmax = self.limits.tau_max
-        self._torque.UpdateCoefficients(M, self._neg_tau_max - h, tmax - h)
+        tmax = c.tau_max
+        self._torque.UpdateCoefficients(M, c.neg_tau_max - h, tmax - h)
         self._Atask[:, :self.n] = J
         self._task.UpdateCoefficients(self._Atask, xdd_d - Jdot_qd)
         self._qdd_box.set_bounds(lo, hi)
         n, res = self.n, self._result
+        if guess is None:
+            guess = np.zeros(n + self.m)
         t1 = time.perf_counter()
-        self._solver.Solve(self.prog, self._guess, self._options, res)
+        self._solver.Solve(self.prog, guess, self._options, res)
         t2 = time.perf_counter()
-        self.update_us, self.solve_us = (t1 - t0) * 1e6, (t2 - t1) * 1e6
+        update_us, solve_us = (t1 - t0) * 1e6, (t2 - t1) * 1e6
         z = res.get_x_val()
         iterations = int(res.get_solver_details().iter)
         finite = math.isfinite(np.add.reduce(z))  # z.sum() without its Python wrapper
-        if finite:  # even a failed solve's last iterate is the best warm start
-            self._guess = z
         if res.is_success() and finite:
             qdd, xi = z[:n], z[n:]
             # OSQP meets the torque rows to its tolerance only
-            tau = np.maximum(np.minimum(M @ qdd + h, tmax), self._neg_tau_max)
+            tau = np.maximum(np.minimum(M @ qdd + h, tmax), c.neg_tau_max)
             return QpSolution(qdd, tau, xi, True, False, iterations,
-                              self._active(qdd, tau, lo, hi, kinds))
-        self.failures += 1
-        return self.fallback(M, h, v, lo, hi, iterations)
+                              self._active(qdd, tau, lo, hi, kinds, c), z, update_us, solve_us)
+        sol = self.fallback(M, h, v, lo, hi, iterations, c)
+        # even a failed solve's last iterate is the best warm start
+        sol.z = z if finite else guess
+        sol.update_us, sol.solve_us = update_us, solve_us
+        return sol
 
-    def fallback(self, M, h, v, lo, hi, iterations=0) -> QpSolution:
+    def fallback(self, M, h, v, lo, hi, iterations=0, bounds=None) -> QpSolution:
         """Brake within the acceleration box, torques clipped to their limits."""
         n = self.n
-        tau_max = self.limits.tau_max
+        tau_max = (self.bounds if bounds is None else bounds).tau_max
         qdd = np.clip(-v / self.dt, lo, hi)
         tau = np.clip(M @ qdd + h, -tau_max, tau_max)
         qdd = np.linalg.solve(M, tau - h)
         return QpSolution(qdd, tau, np.zeros(self.m), False, True, iterations,
                           np.zeros((4, n), bool))
 
-    def _active(self, qdd, tau, lo, hi, kinds) -> np.ndarray:
+    def _active(self, qdd, tau, lo, hi, kinds, c) -> np.ndarray:
         act = np.zeros((4, self.n), bool)
-        np.greater_equal(np.abs(tau), self._tau_active, out=act[0])
+        np.greater_equal(np.abs(tau), c.tau_active, out=act[0])
         # per side, as in kinds: the merged bound side * qdd <= bound, whether
         # the solution sits on it and, if it does (rarely), which kinds set it
         bound = np.array((hi, -lo))
-        on_bound = self._sides * qdd + self._box_tol >= bound
+        on_bound = c.sides * qdd + c.box_tol >= bound
         if on_bound.any():
             np.logical_or.reduce((kinds <= bound) & on_bound, axis=1, out=act[1:])
         return act
+
+
+class LimitBounds:
+    """The constants of one set of :class:`QpLimits` at period ``dt`` that
+    the per-step acceleration box and torque rows are computed from
+    (:meth:`InverseDynamicsQp.prepare`)."""
+
+    def __init__(self, limits: QpLimits, dt: float):
+        L = self.limits = limits
+        # per side (rows: upper, lower limit), in coordinates side * q
+        self.sides = np.array([[1.0], [-1.0]])
+        self.limit = np.vstack([L.q_max, -L.q_min])
+        # the velocity and position bounds divided by dt, as accelerations
+        self.sides_dt = self.sides / dt
+        self.v_max_dt = np.tile(L.v_max * (1.0 - VELOCITY_MARGIN) / dt, (2, 1))
+        self.a_max = np.tile(L.qdd_max, (2, 1))
+        self.neg_a_max = -L.qdd_max
+        self.a_brake = np.tile(L.a_brake, (2, 1))
+        self.a_brake2 = self.a_brake * self.a_brake
+        self.two_a_dt2 = 2.0 * self.a_brake / (dt * dt)
+        self.tau_max = L.tau_max
+        self.neg_tau_max = -L.tau_max
+        self.tau_active = L.tau_max * (1.0 - _ACTIVE_TOL)
+        self.box_tol = _ACTIVE_TOL * (1.0 + L.qdd_max)

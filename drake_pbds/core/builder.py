@@ -1,0 +1,152 @@
+"""The public builder: the PBDS block and the QP block wired for any robot.
+
+:func:`add_pbds_qp_controller` adds to a user's ``DiagramBuilder`` one
+subsystem (a Diagram named ``pbds_qp_controller``) holding the two
+LeafSystems of paper Fig. 1, and returns the ports a user connects:
+
+    estimated_state [q, v] --+--> PbdsController --qdd_d, xdd_d, J, Jdot v, A--+
+    task_parameters ---------'                                                 |
+                             +--> QpInverseDynamicsController <----------------'
+                                    |--> actuation (tau), diagnostics, ...
+
+Both blocks query their own Contexts of ``model.plant``, the controller plant
+(the paper's MODEL block): a plant of the same robot, separate from the
+simulated one. With ``plant`` and ``model_instance`` the state and actuation
+ports are connected to that (simulated) plant too.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.framework import Diagram, DiagramBuilder, InputPort, OutputPort
+
+from drake_pbds.core.observer import DisturbanceObserver
+from drake_pbds.core.qp import InverseDynamicsQp, QpLimits
+from drake_pbds.core.robot import RobotModel
+from drake_pbds.core.systems import PbdsController, QpInverseDynamicsController
+from drake_pbds.core.tree import PbdsTree
+
+# PBDS outputs the QP block reads
+_PBDS_TO_QP = ("desired_acceleration", "task_acceleration", "task_jacobian", "task_bias",
+               "task_metric")
+# outputs of the controller subsystem: (its name, block, the block's port)
+_EXPORTED = (
+    ("actuation", "qp", "actuation"),
+    ("diagnostics", "qp", "diagnostics"),
+    ("qp_acceleration", "qp", "qp_acceleration"),
+    ("reference", "qp", "reference"),
+    ("task_state", "pbds", "task_state"),
+)
+
+
+def plant_limits(plant: MultibodyPlant, acceleration_limit=None, torque_scale: float = 1.0,
+                 velocity_scale: float = 1.0, braking_fraction: float = 0.5) -> QpLimits:
+    """The QP's limits from the plant's own: effort and velocity limits
+    (scaled), position limits, and acceleration limits from the model, or
+    ``acceleration_limit`` (rad/s^2, per joint or one for all) where given.
+    ValueError when the model has no acceleration limit and none is given.
+    """
+    n = plant.num_velocities()
+    if acceleration_limit is None:
+        acc = plant.GetAccelerationUpperLimits()
+        if not np.all(np.isfinite(acc)):
+            raise ValueError("plant_limits: the model has no acceleration limits for joints "
+                             f"{(np.flatnonzero(~np.isfinite(acc)) + 1).tolist()}: give "
+                             "acceleration_limit")
+    else:
+        acc = np.broadcast_to(np.asarray(acceleration_limit, float), (n,)).copy() \
+            if np.size(acceleration_limit) in (1, n) else None
+        if acc is None:
+            raise ValueError(f"plant_limits: acceleration_limit needs 1 or {n} numbers, "
+                             f"got {np.size(acceleration_limit)}")
+    for name, value in (("torque_scale", torque_scale), ("velocity_scale", velocity_scale),
+                        ("braking_fraction", braking_fraction)):
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"plant_limits: {name} must be positive, got {value!r}")
+    return QpLimits(plant.GetEffortUpperLimits() * torque_scale, acc,
+                    plant.GetVelocityUpperLimits() * velocity_scale,
+                    plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits(),
+                    braking_fraction * acc)
+
+
+@dataclass
+class PbdsQpController:
+    """What :func:`add_pbds_qp_controller` added, and the ports to connect.
+
+    ``state_input`` takes [q, v]; ``task_parameters_input`` (optional) a
+    :class:`~drake_pbds.core.tree.TaskParameters`; ``actuation_output`` is
+    the torque; ``diagnostics_output`` the fields of
+    :data:`~drake_pbds.core.systems.DIAGNOSTICS`. ``outputs`` has every
+    exported output by name (also ``qp_acceleration``, ``reference``
+    [qdd_d, xdd_d] and ``task_state`` [x, xd] of the tracked node).
+    """
+
+    system: Diagram
+    pbds: PbdsController
+    qp: QpInverseDynamicsController
+    model: RobotModel
+    tree: PbdsTree
+    state_input: InputPort
+    task_parameters_input: InputPort
+    actuation_output: OutputPort
+    diagnostics_output: OutputPort
+    outputs: dict
+
+
+def add_pbds_qp_controller(builder: DiagramBuilder, model: RobotModel, tree: PbdsTree,
+                           limits: QpLimits, control_period: float, *,
+                           tracked_node: str, q_weight=1.0, r_weight=0.0,
+                           slack_weight: float = 1e4, osqp_options: dict | None = None,
+                           disturbance_time_constant: float = 0.0, initial_q=None,
+                           plant: MultibodyPlant | None = None, model_instance=None,
+                           name: str = "pbds_qp_controller") -> PbdsQpController:
+    """Add the hybrid QP-PBDS controller of ``tree`` for ``model`` to ``builder``.
+
+    ``tracked_node`` is the Euclidean tree node whose DS the QP's task
+    equality tracks (Eq. 7); ``q_weight``, ``r_weight``, ``slack_weight`` the
+    QP's weights (Eq. 5) and ``osqp_options`` OSQP settings over
+    :data:`~drake_pbds.core.qp.DEFAULT_OSQP_OPTIONS`;
+    ``disturbance_time_constant`` > 0 adds the estimate of unmodelled joint
+    torques (:mod:`drake_pbds.core.observer`); ``initial_q`` sets the hold
+    torque used before the first valid state. ValueError for inconsistent
+    arguments.
+    """
+    if not (math.isfinite(control_period) and control_period > 0):
+        raise ValueError(f"add_pbds_qp_controller: control_period must be positive, "
+                         f"got {control_period!r}")
+    if (plant is None) != (model_instance is None):
+        raise ValueError("add_pbds_qp_controller: give both plant and model_instance, or "
+                         "neither")
+    inner = DiagramBuilder()
+    pbds = inner.AddSystem(PbdsController(model, tree, tracked_node))
+    pbds.set_name("pbds")
+    qp = InverseDynamicsQp(model.nv, pbds.m, limits, control_period, q_weight, r_weight,
+                           slack_weight, osqp_options)
+    observer = (DisturbanceObserver(model.nv, control_period, disturbance_time_constant)
+                if disturbance_time_constant > 0 else None)
+    qpc = inner.AddSystem(QpInverseDynamicsController(model, qp, control_period, observer,
+                                                      initial_q=initial_q))
+    qpc.set_name("qp")
+    inner.ExportInput(pbds.GetInputPort("estimated_state"), "estimated_state")
+    inner.ConnectInput("estimated_state", qpc.GetInputPort("estimated_state"))
+    inner.ExportInput(pbds.GetInputPort("task_parameters"), "task_parameters")
+    for port in _PBDS_TO_QP:
+        inner.Connect(pbds.GetOutputPort(port), qpc.GetInputPort(port))
+    blocks = {"pbds": pbds, "qp": qpc}
+    for out, block, port in _EXPORTED:
+        inner.ExportOutput(blocks[block].GetOutputPort(port), out)
+    system = builder.AddSystem(inner.Build())
+    system.set_name(name)
+    outputs = {out: system.GetOutputPort(out) for out, _, _ in _EXPORTED}
+    handle = PbdsQpController(system, pbds, qpc, model, tree,
+                              system.GetInputPort("estimated_state"),
+                              system.GetInputPort("task_parameters"),
+                              outputs["actuation"], outputs["diagnostics"], outputs)
+    if plant is not None:
+        builder.Connect(plant.get_state_output_port(model_instance), handle.state_input)
+        builder.Connect(handle.actuation_output, plant.get_actuation_input_port(model_instance))
+    return handle

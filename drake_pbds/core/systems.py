@@ -1,0 +1,333 @@
+"""The two Drake LeafSystems of the control loop (paper Fig. 1).
+
+``PbdsController`` (the PBDS block) evaluates the tree once per input state
+and task parameters (a cache entry shared by all its output ports) and
+outputs the desired joint acceleration and what the QP needs of the tracked
+node.
+
+``QpInverseDynamicsController`` (the QP block) solves Eq. 5-7 in a periodic
+discrete update at the control period and holds its torque until the next
+one (zero-order hold). With Drake's discrete MultibodyPlant, the update
+stamped t_k reads the state the plant has just computed for the next step,
+so the torque of each plant step is computed from the state at its start
+(observed with drake 1.58; see ``test_each_controller_runs_once_per_control_period``).
+Because the PBDS outputs are direct feedthrough of the state, the PBDS block
+runs exactly when the QP samples it: once per control period. The QP keeps
+the PBDS references it used on its ``reference`` port, for logging.
+
+Run state lives in the Context, as Drake expects (a diagram can be simulated
+twice, its Context copied or reset): the QP block's torque, warm start,
+counters, hold torque and disturbance-observer memory are discrete state,
+its limits a parameter; each block queries the controller plant through a
+:class:`~drake_pbds.core.robot.ModelWorkspace` of its own, a cache entry of
+its Context (the plant Context is scratch: it holds nothing between steps).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import (
+    AbstractParameterIndex,
+    BasicVector,
+    LeafSystem,
+    ValueProducer,
+)
+
+from drake_pbds.core.observer import DisturbanceObserver
+from drake_pbds.core.qp import LIMIT_KINDS, InverseDynamicsQp, QpLimits
+from drake_pbds.core.robot import RobotModel
+from drake_pbds.core.tree import NodeResult, PbdsTree, TaskParameters
+
+DIAGNOSTICS = (
+    "success",            # 1 if OSQP solved this step
+    "fallback",           # 1 if the fallback torque was used
+    "failures",           # solver failures so far
+    "iterations",         # OSQP iterations this step
+    "slack_norm",         # |xi|, m/s^2
+    "step_time_us",       # wall time of this update: PBDS (via its ports) + QP
+    "torque_active",      # joints at each kind of limit, as a bit mask
+    "acceleration_active",  # (bit i set: joint i + 1 is at that limit)
+    "velocity_active",
+    "position_active",
+    "invalid_state",      # 1 if the estimated state was not finite
+    "invalid_states",     # invalid states so far
+    "pbds_us",            # wall time reading the inputs (the PBDS tree runs there)
+    "qp_update_us",       # wall time updating the QP's bounds and coefficients
+    "qp_solve_us",        # wall time of OSQP's Solve (Drake's setup included)
+)
+_D = {name: i for i, name in enumerate(DIAGNOSTICS)}
+_sum = np.add.reduce  # ndarray.sum without its Python wrapper (~1 us per call in the loop)
+assert list(DIAGNOSTICS[6:10]) == [f"{k}_active" for k in LIMIT_KINDS]
+
+
+def _declare_workspace(system: LeafSystem, model: RobotModel):
+    """A cache entry holding this Context's ModelWorkspace: allocated with
+    the Context (and copied with it), never out of date (it is scratch)."""
+    return system.DeclareCacheEntry(
+        "model_workspace",
+        ValueProducer(allocate=lambda: AbstractValue.Make(model.workspace()),
+                      calc=lambda context, value: None),
+        {system.nothing_ticket()},
+    )
+
+
+class PbdsController(LeafSystem):
+    """The PBDS block.
+
+    Inputs ``estimated_state`` [q, v] and, optionally, ``task_parameters``
+    (a :class:`~drake_pbds.core.tree.TaskParameters`: overrides by task name
+    of goals, obstacles and gains, applied at every evaluation; unconnected,
+    the tasks' own values hold). Outputs ``desired_acceleration`` (qdd_d,
+    Eq. 8 on the tree), ``task_acceleration`` (the tracked node's own DS
+    xdd_d), ``task_jacobian`` (its J w.r.t. v, row-major), ``task_bias``
+    (Jdot v), ``task_metric`` (its accumulated A, row-major: the metric in
+    which the QP weighs the task slack) and ``task_state`` [x, xd] of the
+    tracked node, for logging.
+    A non-finite state gives NaN outputs: the QP block then holds the arm.
+    """
+
+    def __init__(self, model: RobotModel, tree: PbdsTree, tracked_node: str):
+        super().__init__()
+        self.model, self.tree, self.tracked = model, tree, tracked_node
+        n = model.nq
+        manifold = tree.node(tracked_node).manifold
+        if not manifold.is_euclidean:
+            raise ValueError(f"PbdsController: tracked node {tracked_node!r} must be Euclidean "
+                             f"(its coordinates are the QP's task space), not {manifold}")
+        if tree.root.manifold.dim != n:
+            raise ValueError(f"PbdsController: the tree's root {tree.root.manifold} does not "
+                             f"match the model's {n} joints")
+        m = manifold.dim
+        self.n, self.m = n, m
+        self._state_port = self.DeclareVectorInputPort("estimated_state", 2 * n)
+        self._params_port = self.DeclareAbstractInputPort(
+            "task_parameters", AbstractValue.Make(TaskParameters()))
+        self._workspace = _declare_workspace(self, model)
+        self._params = self.DeclareCacheEntry(
+            "resolved_task_parameters",
+            ValueProducer(allocate=lambda: AbstractValue.Make(object()), calc=self._resolve),
+            {self._params_port.ticket()},
+        )
+        nan = np.full
+        self._invalid = (nan(n, np.nan), NodeResult(
+            nan(m, np.nan), nan(m, np.nan), None, nan(m, np.nan), nan((m, n), np.nan),
+            nan(m, np.nan), nan((m, m), np.nan), nan(m, np.nan)))
+        self._cache = self.DeclareCacheEntry(
+            "pbds_tree_result",
+            ValueProducer(allocate=lambda: AbstractValue.Make(object()), calc=self._calc),
+            {self._state_port.ticket(), self._params.ticket()},
+        )
+        self._track = (tracked_node,)
+
+        def port(name, size, getter):
+            def calc(context, output: BasicVector):
+                output.SetFromVector(getter(self._cache.Eval(context)))
+            self.DeclareVectorOutputPort(name, size, calc, {self._cache.ticket()})
+
+        port("desired_acceleration", n, lambda r: r[0])
+        port("task_acceleration", m, lambda r: r[1].xdd)
+        port("task_jacobian", m * n, lambda r: r[1].J.reshape(-1))
+        port("task_bias", m, lambda r: r[1].Jdot_qd)
+        port("task_metric", m * m, lambda r: r[1].A.reshape(-1))
+        port("task_state", 2 * m, lambda r: np.concatenate([r[1].x, r[1].xd]))
+
+    def _resolve(self, context, value):
+        port = self._params_port
+        value.set_value(self.tree.resolve(port.Eval(context) if port.HasValue(context) else None))
+
+    def _calc(self, context, value):
+        # a copy: tasks and tracked results may keep the state they were given
+        x = np.array(self._state_port.EvalBasicVector(context).get_value())
+        if not math.isfinite(_sum(x)):
+            value.set_value(self._invalid)
+            return
+        n = self.n
+        result = self.tree.evaluate(x[:n], x[n:], track=self._track,
+                                    parameters=self._params.Eval(context),
+                                    robot=self._workspace.Eval(context))
+        value.set_value((result.qdd, result.nodes[self.tracked]))
+
+
+class QpInverseDynamicsController(LeafSystem):
+    """The QP block (Eq. 5-7).
+
+    Inputs ``estimated_state``, ``desired_acceleration``,
+    ``task_acceleration``, ``task_jacobian``, ``task_bias`` and, optionally,
+    ``task_metric`` (unconnected: the paper's isotropic slack). Outputs
+    ``actuation`` (tau, held between updates), ``qp_acceleration`` (the
+    QP's qdd), ``reference`` ([qdd_d, xdd_d] it was given) and
+    ``diagnostics`` (fields in :data:`DIAGNOSTICS`). The limits are a
+    parameter of the Context (:meth:`set_limits`, e.g. a torque cut at run
+    time); the default is the QP's own.
+
+    With a :class:`~drake_pbds.core.observer.DisturbanceObserver`, the QP's
+    dynamics use h minus the estimated unmodelled torque.
+
+    A non-finite state or PBDS input: the torque is the last valid gravity
+    compensation tau = -h(q, 0) (clipped to the limits; before any valid
+    state, that of ``initial_q``, or zero), flagged as ``invalid_state``;
+    the QP resumes as soon as the inputs are finite.
+    """
+
+    def __init__(self, model: RobotModel, qp: InverseDynamicsQp, control_period: float,
+                 observer: DisturbanceObserver | None = None, initial_q=None):
+        super().__init__()
+        if not control_period > 0:
+            raise ValueError(f"QpInverseDynamicsController: control_period must be positive, "
+                             f"got {control_period!r}")
+        if qp.n != model.nv:
+            raise ValueError(f"QpInverseDynamicsController: the QP has {qp.n} joints, the "
+                             f"model {model.nv}")
+        self.model, self.qp, self.period = model, qp, float(control_period)
+        self.observer = observer
+        n, m = qp.n, qp.m
+        self.n = n
+        self._in = {
+            name: self.DeclareVectorInputPort(name, size)
+            for name, size in (("estimated_state", 2 * n), ("desired_acceleration", n),
+                               ("task_acceleration", m), ("task_jacobian", m * n),
+                               ("task_bias", m), ("task_metric", m * m))
+        }
+        self._limits = self.DeclareAbstractParameter(AbstractValue.Make(qp.limits))
+        self._bounds = self.DeclareCacheEntry(
+            "limit_bounds",
+            ValueProducer(allocate=lambda: AbstractValue.Make(object()),
+                          calc=lambda context, value: value.set_value(
+                              qp.prepare(self.limits(context)))),
+            {self.abstract_parameter_ticket(AbstractParameterIndex(self._limits))},
+        )
+        self._workspace = _declare_workspace(self, model)
+        # the safe torque until the first valid state: hold the arm where it starts
+        gravity_force = np.zeros(n)  # tau_g; the hold torque is -tau_g
+        if initial_q is not None:
+            ws = model.workspace()
+            ws.set_state(np.asarray(initial_q, float), np.zeros(n))
+            ws.dynamics()
+            gravity_force = ws.tau_g
+        self._tau = self.DeclareDiscreteState(n)
+        self._qdd = self.DeclareDiscreteState(n)
+        self._ref = self.DeclareDiscreteState(n + m)
+        self._diag = self.DeclareDiscreteState(len(DIAGNOSTICS))
+        self._guess = self.DeclareDiscreteState(n + m)        # OSQP's warm start
+        self._gravity = self.DeclareDiscreteState(gravity_force)  # tau_g of the last valid state
+        self._memory = (self.DeclareDiscreteState(observer.initial())
+                        if observer is not None else None)
+        self.DeclareStateOutputPort("actuation", self._tau)
+        self.DeclareStateOutputPort("qp_acceleration", self._qdd)
+        self.DeclareStateOutputPort("reference", self._ref)
+        self.DeclareStateOutputPort("diagnostics", self._diag)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+        self.DeclareInitializationDiscreteUpdateEvent(self._update)
+        self._bits = 2.0 ** np.arange(n)
+        self._identity = np.eye(m).reshape(-1)  # the metric when task_metric is unconnected
+
+    def limits(self, context) -> QpLimits:
+        """The limits in this system's ``context``."""
+        return context.get_abstract_parameter(self._limits).get_value()
+
+    def set_limits(self, context, limits: QpLimits) -> None:
+        """Replace the limits in this system's ``context`` (e.g. a torque cut)."""
+        self.qp.prepare(limits)  # checks the joint count
+        context.get_mutable_abstract_parameter(self._limits).set_value(limits)
+
+    def _update(self, context, discrete_state):
+        t0 = time.perf_counter()
+        n, m, ports = self.n, self.qp.m, self._in
+        # read-only views of the port values (Port.Eval would copy each through
+        # numpy.copy's Python wrapper), valid during this update only: the
+        # QP, the model and the observer copy what they read later
+        x = ports["estimated_state"].EvalBasicVector(context).get_value()
+        qdd_d = ports["desired_acceleration"].EvalBasicVector(context).get_value()
+        xdd_d = ports["task_acceleration"].EvalBasicVector(context).get_value()
+        J = ports["task_jacobian"].EvalBasicVector(context).get_value()
+        jdv = ports["task_bias"].EvalBasicVector(context).get_value()
+        metric_port = ports["task_metric"]
+        S = (metric_port.EvalBasicVector(context).get_value()
+             if metric_port.HasValue(context) else self._identity)
+        diag = np.zeros(len(DIAGNOSTICS))
+        diag[_D["pbds_us"]] = (time.perf_counter() - t0) * 1e6
+        last = context.get_discrete_state(self._diag).get_value()
+        failures, invalid = last[_D["failures"]], last[_D["invalid_states"]]
+        bounds = self._bounds.Eval(context)
+        # a sum is finite iff every term is (one check for all the inputs)
+        if not math.isfinite(_sum(np.concatenate((x, qdd_d, xdd_d, J, jdv, S)))):
+            invalid += 1
+            if self._memory is not None:
+                memory = context.get_discrete_state(self._memory).get_value()
+                discrete_state.set_value(self._memory, self.observer.forget(memory))
+            gravity = context.get_discrete_state(self._gravity).get_value()
+            tau = np.clip(-gravity, bounds.neg_tau_max, bounds.tau_max)
+            qdd = np.zeros(n)
+            ref = context.get_discrete_state(self._ref).get_value()  # the last valid one
+            diag[_D["invalid_state"]] = 1.0
+        else:
+            q, v = x[:n], x[n:]
+            ws = self._workspace.Eval(context)
+            ws.set_state(q, v)
+            M, h = ws.dynamics()
+            h_qp = h
+            if self._memory is not None:
+                memory = context.get_discrete_state(self._memory).get_value()
+                estimate = self.observer.estimate(memory, v, M, h)
+                h_qp = h - estimate
+            guess = context.get_discrete_state(self._guess).get_value()
+            sol = self.qp.solve(M, h_qp, J.reshape(m, n), jdv, qdd_d, xdd_d, q, v,
+                                S.reshape(m, m), guess, bounds)
+            tau, qdd = sol.tau, sol.qdd
+            if self._memory is not None:
+                discrete_state.set_value(self._memory,
+                                         self.observer.remember(estimate, v, M, h, tau))
+            discrete_state.set_value(self._guess, sol.z)
+            discrete_state.set_value(self._gravity, ws.tau_g)
+            failures += not sol.success
+            ref = np.concatenate([qdd_d, xdd_d])
+            diag[_D["success"]] = sol.success
+            diag[_D["fallback"]] = sol.fallback
+            diag[_D["iterations"]] = sol.iterations
+            diag[_D["slack_norm"]] = sol.slack_norm
+            diag[_D["qp_update_us"]] = sol.update_us
+            diag[_D["qp_solve_us"]] = sol.solve_us
+            diag[_D["torque_active"]:_D["position_active"] + 1] = sol.active @ self._bits
+        diag[_D["failures"]] = failures
+        diag[_D["invalid_states"]] = invalid
+        diag[_D["step_time_us"]] = (time.perf_counter() - t0) * 1e6
+        discrete_state.set_value(self._tau, tau)
+        discrete_state.set_value(self._qdd, qdd)
+        discrete_state.set_value(self._ref, ref)
+        discrete_state.set_value(self._diag, diag)
+
+
+class TaskParameterMux(LeafSystem):
+    """Vector signals to a :class:`~drake_pbds.core.tree.TaskParameters`,
+    so that any Drake source (``TrajectorySource``, ``ConstantVectorSource``,
+    a LeafSystem of the user's) can drive the PBDS block's
+    ``task_parameters`` input.
+
+    ``fields`` lists (task name, parameter name, size); each becomes a vector
+    input named ``"<task>.<parameter>"``; the output ``task_parameters``
+    carries, per task, those parameters (size-1 signals as scalars; tasks
+    read 3k numbers as k points). An input left unconnected leaves that
+    parameter at its default.
+    """
+
+    def __init__(self, fields):
+        super().__init__()
+        self._fields = []
+        for task, parameter, size in fields:
+            port = self.DeclareVectorInputPort(f"{task}.{parameter}", int(size))
+            self._fields.append((task, parameter, int(size), port))
+        self.DeclareAbstractOutputPort("task_parameters",
+                                       lambda: AbstractValue.Make(TaskParameters()), self._calc)
+
+    def _calc(self, context, output):
+        values = TaskParameters()
+        for task, parameter, size, port in self._fields:
+            if not port.HasValue(context):
+                continue
+            v = port.Eval(context)
+            values.setdefault(task, {})[parameter] = v[0] if size == 1 else v
+        output.set_value(values)

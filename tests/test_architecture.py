@@ -1,0 +1,230 @@
+"""The controller library's structure: run state in the Context (a diagram
+simulated twice, interleaved or from a copied Context gives the same run),
+task parameters on an input port, a core that knows no scenario, and the
+public API."""
+
+import ast
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import InitializeParams, Simulator
+from pydrake.systems.primitives import ConstantVectorSource
+
+import drake_pbds
+from drake_pbds.config import load_scenario
+from drake_pbds.core.systems import TaskParameterMux
+from drake_pbds.core.tree import TaskParameters
+from drake_pbds.diagram import build, simulate
+from drake_pbds.scenario import ATTRACTOR, OBSTACLES
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "diagrams" / "iiwa_sphere_obstacles.yaml"
+
+
+@pytest.fixture(scope="module")
+def paper_sim():
+    return build(load_scenario(PAPER))
+
+
+def _advance(sim, simulator, t):
+    simulator.AdvanceTo(t)
+    sim.diagram.ForcedPublish(simulator.get_context())
+    return sim.logs(simulator)
+
+
+@pytest.mark.slow
+def test_the_same_diagram_simulated_twice_gives_identical_logs(paper_sim):
+    """Every piece of run state (observer memory, warm start, counters, hold
+    torque) starts from the default Context again: the second run is the
+    first, to the last bit."""
+    _, first = simulate(paper_sim, 1.0)
+    _, second = simulate(paper_sim, 1.0)
+    for key in ("tau", "state", "diagnostics"):
+        d = first[key] - second[key]
+        if key == "diagnostics":  # wall-clock timings differ, nothing else may
+            timed = [i for i, n in enumerate(drake_pbds.DIAGNOSTICS) if n.endswith("_us")]
+            d = np.delete(d, timed, axis=1)
+        assert np.max(np.abs(d)) == 0.0, key
+
+
+@pytest.mark.slow
+def test_two_simulators_interleaved_equal_each_alone(paper_sim):
+    _, alone = simulate(paper_sim, 0.6)
+    a, b = paper_sim.simulator(), paper_sim.simulator()
+    for t in np.arange(1, 13) / 20:  # exactly 0.6 at the end, as simulate's
+        a.AdvanceTo(t)
+        b.AdvanceTo(t)
+    for sim_ in (a, b):
+        paper_sim.diagram.ForcedPublish(sim_.get_context())
+        logs = paper_sim.logs(sim_)
+        assert np.max(np.abs(logs["tau"] - alone["tau"])) == 0.0
+
+
+@pytest.mark.slow
+def test_a_copied_context_continues_as_the_original(paper_sim):
+    simulator = paper_sim.simulator()
+    simulator.AdvanceTo(0.3)
+    copy = Simulator(paper_sim.diagram, simulator.get_context().Clone())
+    copy.Initialize(InitializeParams(suppress_initialization_events=True))  # mid-run
+    simulator.AdvanceTo(0.6)
+    copy.AdvanceTo(0.6)
+    qp = paper_sim.qp
+    tau = [qp.GetOutputPort("actuation").Eval(qp.GetMyContextFromRoot(s.get_context()))
+           for s in (simulator, copy)]
+    assert np.array_equal(tau[0], tau[1])
+
+
+def _pbds_context(sim):
+    """The PBDS block alone at the start pose, moving with velocity v."""
+    pbds = sim.pbds
+    ctx = pbds.CreateDefaultContext()
+    return pbds, ctx
+
+
+def _outputs(pbds, ctx):
+    return np.concatenate([pbds.GetOutputPort(n).Eval(ctx)
+                           for n in ("desired_acceleration", "task_acceleration")])
+
+
+def test_unconnected_or_empty_parameters_are_the_defaults(paper_sim):
+    pbds, ctx = _pbds_context(paper_sim)
+    x = np.concatenate([paper_sim.q0, np.full(7, 0.1)])
+    pbds.GetInputPort("estimated_state").FixValue(ctx, x)
+    unconnected = _outputs(pbds, ctx)
+    pbds.GetInputPort("task_parameters").FixValue(ctx, TaskParameters())
+    assert np.array_equal(_outputs(pbds, ctx), unconnected)
+
+
+def test_an_obstacle_moved_through_the_port_changes_the_outputs_with_the_state_fixed(
+        paper_sim):
+    """The tool moves towards the goal; an obstacle put right in its way (a
+    parameter change only) activates the barrier, which the output cache
+    sees; moving it back restores the outputs exactly."""
+    sim = paper_sim
+    pbds, ctx = _pbds_context(sim)
+    geo = sim.geometry
+    ws = sim.model.workspace()
+    ws.set_state(sim.q0, np.zeros(7))
+    J = ws.tool().Jv.copy()
+    towards = geo.goal - geo.start
+    v = np.linalg.lstsq(J, 0.2 * towards / np.linalg.norm(towards), rcond=None)[0]
+    pbds.GetInputPort("estimated_state").FixValue(ctx, np.concatenate([sim.q0, v]))
+    port = pbds.GetInputPort("task_parameters")
+    port.FixValue(ctx, TaskParameters())
+    before = _outputs(pbds, ctx)
+    ahead = geo.sphere.geodesic_circle(geo.start - geo.sphere.center, 0.04,
+                                       [0.0])  # any point 4 cm away ...
+    # ... on the great circle to the goal: 4 cm along the way
+    u0 = (geo.start - geo.sphere.center) / geo.sphere.radius
+    t0 = towards - (towards @ u0) * u0
+    t0 /= np.linalg.norm(t0)
+    a = 0.04 / geo.sphere.radius
+    ahead = geo.sphere.center + geo.sphere.radius * (np.cos(a) * u0 + np.sin(a) * t0)
+    port.FixValue(ctx, TaskParameters({OBSTACLES: {"centers": [ahead], "radii": [0.01]}}))
+    moved = _outputs(pbds, ctx)
+    assert np.linalg.norm(moved - before) > 1.0
+    # the tool point is braked: its desired acceleration along the way is negative
+    xdd = pbds.GetOutputPort("task_acceleration").Eval(ctx)
+    xdd_before = before[7:]
+    assert (xdd - xdd_before) @ t0 < -1.0
+    port.FixValue(ctx, TaskParameters({OBSTACLES: {"centers": geo.obstacle_centers,
+                                                   "radii": geo.obstacle_radii}}))
+    assert np.array_equal(_outputs(pbds, ctx), before)
+
+
+def test_an_obstacle_approaching_the_resting_tool_activates_the_barrier(paper_sim):
+    """At rest the approach-only barrier is off for a static obstacle; the
+    same obstacle moving towards the tool (its velocity on the port) turns
+    it on and pushes the tool away from it."""
+    sim = paper_sim
+    pbds, ctx = _pbds_context(sim)
+    geo = sim.geometry
+    sphere = geo.sphere
+    pbds.GetInputPort("estimated_state").FixValue(ctx, np.concatenate([sim.q0, np.zeros(7)]))
+    u0 = (geo.start - sphere.center) / sphere.radius
+    side = np.cross(u0, [0.0, 0.0, 1.0])
+    side /= np.linalg.norm(side)
+    a = 0.05 / sphere.radius
+    near = sphere.center + sphere.radius * (np.cos(a) * u0 + np.sin(a) * side)
+    toward = -(np.cos(a) * side - np.sin(a) * u0)  # tangent at `near`, towards the tool
+    port = pbds.GetInputPort("task_parameters")
+    port.FixValue(ctx, TaskParameters({OBSTACLES: {"centers": [near], "radii": [0.02]}}))
+    static = pbds.GetOutputPort("task_acceleration").Eval(ctx).copy()
+    port.FixValue(ctx, TaskParameters({OBSTACLES: {"centers": [near], "radii": [0.02],
+                                                   "velocities": [0.3 * toward]}}))
+    moving = pbds.GetOutputPort("task_acceleration").Eval(ctx)
+    away = -side
+    assert (moving - static) @ away > 0.5
+
+
+def test_bad_task_parameters_name_the_task_and_the_key(paper_sim):
+    pbds, ctx = _pbds_context(paper_sim)
+    pbds.GetInputPort("estimated_state").FixValue(ctx, np.concatenate([paper_sim.q0,
+                                                                       np.zeros(7)]))
+    port = pbds.GetInputPort("task_parameters")
+    for params, match in ((TaskParameters({"nope": {"goal": [0, 0, 0]}}), "'nope'"),
+                          (TaskParameters({ATTRACTOR: {"gaol": [0, 0, 0]}}), "gaol"),
+                          (TaskParameters({ATTRACTOR: {"goal": [9.0, 0, 0]}}), "not on"),
+                          (TaskParameters({ATTRACTOR: {"stiffness": -1.0}}), "positive")):
+        port.FixValue(ctx, params)
+        with pytest.raises(ValueError, match=match):
+            pbds.GetOutputPort("desired_acceleration").Eval(ctx)
+
+
+@pytest.mark.slow
+def test_a_goal_from_a_drake_source_moves_the_tool_to_it():
+    """A ConstantVectorSource, through TaskParameterMux, sets a goal other
+    than the file's; the tool goes there, not to the file's goal."""
+    config = load_scenario(PAPER)
+    from drake_pbds.scenario import geometry
+
+    geo = geometry(config)
+    sphere = geo.sphere
+    d = np.array([-1.0, -0.5, 0.3])
+    new_goal = sphere.center + sphere.radius * d / np.linalg.norm(d)
+
+    def source(builder):
+        const = builder.AddSystem(ConstantVectorSource(new_goal))
+        mux = builder.AddSystem(TaskParameterMux([(ATTRACTOR, "goal", 3)]))
+        builder.Connect(const.get_output_port(), mux.GetInputPort(f"{ATTRACTOR}.goal"))
+        return mux.get_output_port()
+
+    sim = build(config, task_parameters=source)
+    _, logs = simulate(sim, 4.0)
+    assert np.linalg.norm(logs["ee_p"][-1] - new_goal) < 5e-3
+    assert np.linalg.norm(logs["ee_p"][-1] - geo.goal) > 0.05
+
+
+# -- the package's structure -----------------------------------------------------------------
+SCENARIO_SIDE = {"config", "scenario", "cli", "metrics", "campaign", "diagram", "benchmark",
+                 "plots", "visualization", "disturbances", "models", "ds_rollout",
+                 "tree_graph"}
+
+
+def _imports(path: Path):
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            yield from (a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            yield node.module
+
+
+def test_the_core_imports_nothing_of_the_scenario_side():
+    core = sorted((ROOT / "drake_pbds" / "core").glob("*.py"))
+    assert len(core) >= 10
+    modules = {p.stem for p in (ROOT / "drake_pbds").glob("*.py")} - {"__init__"}
+    assert SCENARIO_SIDE == modules, "a new module: say whether it is core or not"
+    for path in core:
+        for name in _imports(path):
+            assert not name.startswith("drake_pbds.") or name.startswith("drake_pbds.core."), \
+                (path.name, name)
+            assert "yaml" not in name, (path.name, name)
+
+
+def test_every_public_name_resolves():
+    for name in drake_pbds.__all__:
+        assert getattr(drake_pbds, name) is not None, name
+    with pytest.raises(AttributeError):
+        drake_pbds.not_a_name  # noqa: B018
