@@ -25,6 +25,7 @@ def _root_state(model, q, v, ws=None):
     robot's workspace rides on the root state."""
     st = Euclidean(model.nq).state(q, v)
     st.robot = model.workspace() if ws is None else ws
+    st.robot.set_state(q, v)
     return st
 
 

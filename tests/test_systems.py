@@ -204,12 +204,12 @@ def test_disturbance_observer_converges_to_a_constant_torque():
         M, h = X @ X.T + n * np.eye(n), rng.normal(size=n)
         estimate = obs.estimate(memory, v, M, h)
         tau = rng.normal(size=n)
-        memory = obs.remember(estimate, v, M, h, tau)
+        obs.remember(memory, estimate, v, M, h, tau)
         v = v + dt * np.linalg.solve(M, tau + d - h)  # the true (disturbed) step
     assert np.allclose(obs.estimate(memory, v, M, h), d, atol=1e-6)
     # after an invalid step the estimate is kept but not updated from it
-    forgotten = obs.forget(memory)
-    assert np.array_equal(obs.estimate(forgotten, v + 1.0, M, h), memory[:n])
+    obs.forget(memory)
+    assert np.array_equal(obs.estimate(memory, v + 1.0, M, h), memory[:n])
 
 
 def test_limits_reject_braking_beyond_the_acceleration_limit():

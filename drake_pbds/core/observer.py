@@ -55,15 +55,20 @@ class DisturbanceObserver:
         residual = M0_dt @ (v - memory[self._v]) + memory[self._bias]  # M0 (v - v0)/dt + h0 - tau0
         return estimate + self.gain * (residual - estimate)
 
-    def remember(self, estimate: np.ndarray, v: np.ndarray, M: np.ndarray, h: np.ndarray,
-                 tau: np.ndarray) -> np.ndarray:
-        """The memory for the next step, after sending ``tau`` for the step
-        that starts at this state (``h`` the model's, without the estimate)."""
-        return np.concatenate((estimate, v, (M * (1.0 / self.dt)).reshape(-1), h - tau, (1.0,)))
+    def remember(self, memory: np.ndarray, estimate: np.ndarray, v: np.ndarray, M: np.ndarray,
+                 h: np.ndarray, tau: np.ndarray) -> None:
+        """Write into ``memory`` what the next step needs, after sending
+        ``tau`` for the step that starts at this state (``h`` the model's,
+        without the estimate)."""
+        n = self.n
+        memory[:n] = estimate
+        memory[self._v] = v
+        # M is symmetric: its transpose is a C-ordered view of Drake's Fortran array
+        np.multiply(M.T.reshape(-1), 1.0 / self.dt, out=memory[self._M])
+        np.subtract(h, tau, out=memory[self._bias])
+        memory[-1] = 1.0
 
-    def forget(self, memory: np.ndarray) -> np.ndarray:
-        """The memory after a step whose state was not valid: the estimate
-        is kept, the last step forgotten."""
-        out = memory.copy()
-        out[-1] = 0.0
-        return out
+    def forget(self, memory: np.ndarray) -> None:
+        """After a step whose state was not valid: the estimate is kept in
+        ``memory``, the last step forgotten."""
+        memory[-1] = 0.0

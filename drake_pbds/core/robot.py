@@ -10,7 +10,8 @@ the current state), created per system Context by Drake.
 
 The task maps :class:`ToolPosition` and :class:`ToolAxisAlignment` start at
 the configuration space; they read the workspace the tree hands to the root
-state (``state.robot``) and follow the task-map protocol of
+state (``state.robot``, set to that state: one Drake query per evaluation
+for every map) and follow the task-map protocol of
 :mod:`drake_pbds.core.task_maps`.
 """
 
@@ -109,7 +110,10 @@ class ModelWorkspace:
         return ModelWorkspace(self.model)
 
     def set_state(self, q: np.ndarray, v: np.ndarray) -> None:
-        x = np.concatenate((q, v))
+        self.set_state_vector(np.concatenate((q, v)))
+
+    def set_state_vector(self, x: np.ndarray) -> None:
+        """``set_state`` from x = [q, v] (a copy is kept only as a key)."""
         key = x.tobytes()  # cheaper than comparing arrays
         if key == self._key:
             return
@@ -152,10 +156,9 @@ class ModelWorkspace:
 
 
 def _tool_at(state) -> ModelWorkspace:
-    """The workspace of a root state, at that state, with the tool's kinematics."""
-    k = state.robot
-    k.set_state(state.x, state.xd)
-    return k.tool()
+    """The tool's kinematics from the root state's workspace, which whoever
+    made the state has set to it (the tree does, once per evaluation)."""
+    return state.robot.tool()
 
 
 class ToolPosition:

@@ -59,7 +59,8 @@ DIAGNOSTICS = (
     "qp_update_us",       # wall time updating the QP's bounds and coefficients
     "qp_solve_us",        # wall time of OSQP's Solve (Drake's setup included)
 )
-_D = {name: i for i, name in enumerate(DIAGNOSTICS)}
+_NOT_SOLVED = (0.0, 0.0, 0.0, 0.0)  # success, fallback, iterations, slack_norm
+_NO_MASKS = (0.0,) * len(LIMIT_KINDS)
 _sum = np.add.reduce  # ndarray.sum without its Python wrapper (~1 us per call in the loop)
 assert list(DIAGNOSTICS[6:10]) == [f"{k}_active" for k in LIMIT_KINDS]
 
@@ -212,10 +213,15 @@ class QpInverseDynamicsController(LeafSystem):
         self._qdd = self.DeclareDiscreteState(n)
         self._ref = self.DeclareDiscreteState(n + m)
         self._diag = self.DeclareDiscreteState(len(DIAGNOSTICS))
-        self._guess = self.DeclareDiscreteState(n + m)        # OSQP's warm start
-        self._gravity = self.DeclareDiscreteState(gravity_force)  # tau_g of the last valid state
-        self._memory = (self.DeclareDiscreteState(observer.initial())
-                        if observer is not None else None)
+        # what the next update needs, in one group (one read, one write per step):
+        # [failures, invalid states, OSQP's warm start (n + m), tau_g of the last
+        # valid state (n), the observer's memory]
+        self._z = slice(2, 2 + n + m)
+        self._g = slice(2 + n + m, 2 + 2 * n + m)
+        self._obs = slice(2 + 2 * n + m, None)
+        memory = np.concatenate(([0.0, 0.0], np.zeros(n + m), gravity_force,
+                                 observer.initial() if observer is not None else []))
+        self._memory = self.DeclareDiscreteState(memory)
         self.DeclareStateOutputPort("actuation", self._tau)
         self.DeclareStateOutputPort("qp_acceleration", self._qdd)
         self.DeclareStateOutputPort("reference", self._ref)
@@ -248,56 +254,49 @@ class QpInverseDynamicsController(LeafSystem):
         metric_port = ports["task_metric"]
         S = (metric_port.EvalBasicVector(context).get_value()
              if metric_port.HasValue(context) else self._identity)
-        diag = np.zeros(len(DIAGNOSTICS))
-        diag[_D["pbds_us"]] = (time.perf_counter() - t0) * 1e6
-        last = context.get_discrete_state(self._diag).get_value()
-        failures, invalid = last[_D["failures"]], last[_D["invalid_states"]]
+        pbds_us = (time.perf_counter() - t0) * 1e6
+        # updated in place: Drake starts discrete_state as a copy of the current one
+        memory = discrete_state.get_mutable_vector(self._memory).get_mutable_value()
         bounds = self._bounds.Eval(context)
+        observer = self.observer
         # a sum is finite iff every term is (one check for all the inputs)
         if not math.isfinite(_sum(np.concatenate((x, qdd_d, xdd_d, J, jdv, S)))):
-            invalid += 1
-            if self._memory is not None:
-                memory = context.get_discrete_state(self._memory).get_value()
-                discrete_state.set_value(self._memory, self.observer.forget(memory))
-            gravity = context.get_discrete_state(self._gravity).get_value()
-            tau = np.clip(-gravity, bounds.neg_tau_max, bounds.tau_max)
+            memory[1] += 1
+            if observer is not None:
+                observer.forget(memory[self._obs])
+            tau = np.clip(-memory[self._g], bounds.neg_tau_max, bounds.tau_max)
             qdd = np.zeros(n)
-            ref = context.get_discrete_state(self._ref).get_value()  # the last valid one
-            diag[_D["invalid_state"]] = 1.0
+            ref = None  # the reference port keeps the last valid one
+            solved, invalid = _NOT_SOLVED, 1.0
+            masks, qp_us = _NO_MASKS, (0.0, 0.0)
         else:
             q, v = x[:n], x[n:]
             ws = self._workspace.Eval(context)
-            ws.set_state(q, v)
+            ws.set_state_vector(x)
             M, h = ws.dynamics()
             h_qp = h
-            if self._memory is not None:
-                memory = context.get_discrete_state(self._memory).get_value()
-                estimate = self.observer.estimate(memory, v, M, h)
+            if observer is not None:
+                estimate = observer.estimate(memory[self._obs], v, M, h)
                 h_qp = h - estimate
-            guess = context.get_discrete_state(self._guess).get_value()
             sol = self.qp.solve(M, h_qp, J.reshape(m, n), jdv, qdd_d, xdd_d, q, v,
-                                S.reshape(m, m), guess, bounds)
+                                S.reshape(m, m), memory[self._z], bounds)
             tau, qdd = sol.tau, sol.qdd
-            if self._memory is not None:
-                discrete_state.set_value(self._memory,
-                                         self.observer.remember(estimate, v, M, h, tau))
-            discrete_state.set_value(self._guess, sol.z)
-            discrete_state.set_value(self._gravity, ws.tau_g)
-            failures += not sol.success
+            if observer is not None:
+                observer.remember(memory[self._obs], estimate, v, M, h, tau)
+            memory[self._z] = sol.z
+            memory[self._g] = ws.tau_g
+            memory[0] += not sol.success
             ref = np.concatenate([qdd_d, xdd_d])
-            diag[_D["success"]] = sol.success
-            diag[_D["fallback"]] = sol.fallback
-            diag[_D["iterations"]] = sol.iterations
-            diag[_D["slack_norm"]] = sol.slack_norm
-            diag[_D["qp_update_us"]] = sol.update_us
-            diag[_D["qp_solve_us"]] = sol.solve_us
-            diag[_D["torque_active"]:_D["position_active"] + 1] = sol.active @ self._bits
-        diag[_D["failures"]] = failures
-        diag[_D["invalid_states"]] = invalid
-        diag[_D["step_time_us"]] = (time.perf_counter() - t0) * 1e6
+            solved, invalid = (sol.success, sol.fallback, sol.iterations, sol.slack_norm), 0.0
+            masks, qp_us = (sol.active @ self._bits).tolist(), (sol.update_us, sol.solve_us)
+        step_us = (time.perf_counter() - t0) * 1e6
+        success, fallback, iterations, slack = solved
+        diag = np.array((success, fallback, memory[0], iterations, slack, step_us, *masks,
+                         invalid, memory[1], pbds_us, *qp_us))  # in DIAGNOSTICS order
         discrete_state.set_value(self._tau, tau)
         discrete_state.set_value(self._qdd, qdd)
-        discrete_state.set_value(self._ref, ref)
+        if ref is not None:
+            discrete_state.set_value(self._ref, ref)
         discrete_state.set_value(self._diag, diag)
 
 

@@ -214,12 +214,14 @@ class PbdsTree:
 
         ``parameters``: from :meth:`resolve` (None: the defaults). ``robot``:
         the :class:`~drake_pbds.core.robot.ModelWorkspace` the maps out of
-        the configuration space query (None for trees without a robot).
+        the configuration space query, set here to (x, xd) (None for trees
+        without a robot).
         """
         x = np.asarray(x, float)
         xd = np.asarray(xd, float)
         state = _node_state(self.root, x, xd, chart)
         if robot is not None:
+            robot.set_state(x, xd)
             state.robot = robot
         out: dict = {}
         A, B = self._accumulate(self.root, state, self._root_J, self._root_jdv,
@@ -243,6 +245,7 @@ class PbdsTree:
         node = self.node(name)
         state = _node_state(node, np.asarray(x, float), np.asarray(xd, float), chart)
         if robot is not None:
+            robot.set_state(state.x, state.xd)
             state.robot = robot
         return _energy(node, state, parameters or self._defaults)
 
