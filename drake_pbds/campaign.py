@@ -31,8 +31,8 @@ Determinism: run ``i`` of a campaign with seed ``S`` draws from
 seed only, not on the number of workers or their scheduling, and
 ``--replay RUN_SEED`` runs one reported run again.
 
-Converged: the tool point's final distance to the goal (at t = duration)
-is below :data:`CONVERGED_TOL_M` (5 mm). Limit violations are checked at
+Converged: as :func:`drake_pbds.metrics.convergence` (within 5 mm of the
+goal at the end and for the last 0.5 s). Limit violations are checked at
 every control step against the robot's nominal limits (effort, velocity,
 position, relative tolerance :data:`LIMIT_RTOL`), an obstacle
 penetration is a negative minimum clearance (tool point inside an
@@ -64,13 +64,12 @@ import numpy as np
 
 from drake_pbds.core.manifolds import angle_between
 
-DEFAULT_SCENARIO = Path(__file__).resolve().parents[1] / "diagrams" / "iiwa_sphere_obstacles.yaml"
-CONVERGED_TOL_M = 5e-3
+DEFAULT_SCENARIO = Path(__file__).resolve().parents[1] / "diagrams" / "iiwa_sphere_campaign.yaml"
 LIMIT_RTOL = 0.0
 """Relative tolerance of the limit checks: none (the QP backs its velocity bound
 off by the solver's tolerance)."""
-CONVERGED_DEFINITION = (f"final tool-point distance to the goal < {CONVERGED_TOL_M * 1e3:g} mm "
-                        "at t = duration")
+CONVERGED_DEFINITION = ("tool point within metrics.GOAL_TOLERANCE_M (5 mm) of the goal at the end "
+                        "and for the last metrics.SETTLE_S (0.5 s) of the run")
 
 
 @dc.dataclass(frozen=True)
@@ -295,31 +294,28 @@ def safety(sim, logs, metrics: dict) -> dict:
 
 def _diagnosis(sim, logs, metrics) -> str:
     """Why a run did not converge, as far as its logs tell."""
-    from drake_pbds.metrics import REFERENCE_DT
-
     n = sim.q0.size
     lim = sim.nominal_limits
     p, pd = logs["ee_p"], logs["ee_v"]
     dist = np.linalg.norm(p - sim.geometry.goal, axis=1)
     speed = float(np.linalg.norm(pd[-1]))
     parts = [f"final goal distance {dist[-1] * 1e3:.1f} mm (closest {dist.min() * 1e3:.1f} mm)"]
-    ds = metrics["ds_goal_distance_final_m"]
-    fine = metrics.get("ds_fine_goal_distance_final_m")
-    if ds >= CONVERGED_TOL_M:
-        parts.append(f"the pure S^2 DS from the same start is itself {ds * 1e3:.1f} mm from the "
-                     "goal at the end (the DS, not the robot, is too slow or stuck)")
-    elif fine is not None and fine >= CONVERGED_TOL_M:
-        parts.append(f"the pure S^2 DS reaches the goal when integrated at {REFERENCE_DT:g} s "
-                     f"but not at the control period {sim.config.control_period:g} s "
-                     f"({fine * 1e3:.1f} mm from it), as the robot: the DS itself is "
-                     "sensitive here (the obstacle weights switch with the sign of the "
-                     "approach speed)")
+    ref = metrics["reference"]
+    if ref["failed"]:
+        parts.append(f"the pure S^2 DS cannot be integrated: {ref['failed']}")
+    elif not ref["converged"]:
+        parts.append(f"the pure S^2 DS from the same start is itself "
+                     f"{ref['goal_distance_final_m'] * 1e3:.1f} mm from the goal at the end "
+                     "(the DS, not the robot, is too slow or stuck)")
     else:
-        parts.append(f"the pure S^2 DS gets within {ds * 1e3:.1f} mm; the robot ends "
-                     f"{metrics['ds_deviation_final_m'] * 1e3:.1f} mm from it "
+        parts.append(f"the pure S^2 DS converges; the robot ends "
+                     f"{ref['deviation_final_m'] * 1e3:.1f} mm from it "
                      f"(tracking RMSE max {max(metrics['tracking_rmse_m'].values()) * 1e3:.1f} mm)")
     parts.append(f"tool speed at the end {speed * 1e3:.1f} mm/s"
-                 + (" (stalled)" if speed < 1e-3 else " (still moving)"))
+                 + (" (stalled)" if metrics["stalled"] else " (still moving)"))
+    if metrics["chattering"]:
+        parts.append(f"chattering ({metrics['acceleration_sign_changes_per_s_max']:.0f} "
+                     "acceleration sign changes per second)")
     q = logs["state"][-1, :n]
     margin = np.minimum(q - lim.q_min, lim.q_max - q)
     near = [f"joint {j + 1} {margin[j]:.3f} rad from its limit"
@@ -338,27 +334,10 @@ def _diagnosis(sim, logs, metrics) -> str:
     return "; ".join(parts)
 
 
-def _fine_ds_distance(sim, logs) -> float:
-    """Final goal distance of the pure S^2 DS integrated at the control period."""
-    from drake_pbds.ds_rollout import rollout_sphere_ds
-    from drake_pbds.scenario import S2, sphere_tree
-
-    tree = sphere_tree(sim.config, sim.geometry)
-    dt = sim.config.control_period
-    ref = rollout_sphere_ds(tree, S2, logs["ee_p"][0], np.zeros(3), dt, float(logs["t"][-1]))
-    return float(np.linalg.norm(ref.p[-1] - sim.geometry.goal))
-
-
-def _ds_converges(metrics) -> bool:
-    """Does the pure S^2 DS reach the goal (at both integration steps tried)?"""
-    return (metrics["ds_goal_distance_final_m"] < CONVERGED_TOL_M
-            and metrics.get("ds_fine_goal_distance_final_m", 0.0) < CONVERGED_TOL_M)
-
-
 def run_one(job: dict) -> dict:
     """Draw, build and simulate one run (in a worker process). Never raises."""
     from drake_pbds.diagram import build, simulate
-    from drake_pbds.metrics import compute_metrics, ds_reference
+    from drake_pbds.metrics import compute_metrics
 
     t0 = time.perf_counter()
     out = {"index": job["index"], "seed": job["seed"], "converged": False, "crashed": False,
@@ -375,27 +354,10 @@ def run_one(job: dict) -> dict:
     try:
         sim = build(config, file=f"<run seed {job['seed']}>")
         _, logs = simulate(sim)
-        ref = ds_reference(sim, logs)
-        metrics = compute_metrics(sim, logs, ref)
-        # the pure S^2 DS from the same start: does the DS itself get there?
-        metrics["ds_goal_distance_final_m"] = float(np.linalg.norm(ref.p[-1] - sim.geometry.goal))
-        metrics["ds_deviation_final_m"] = float(np.linalg.norm(ref.p[-1] - logs["ee_p"][-1]))
-        dist = np.linalg.norm(logs["ee_p"] - sim.geometry.goal, axis=1)
-        inside = dist < CONVERGED_TOL_M
-        out_of = np.flatnonzero(~inside)
-        if inside[-1]:
-            k = 0 if out_of.size == 0 else out_of[-1] + 1
-            metrics["time_to_converge_s"] = float(logs["t"][k])
-        else:
-            metrics["time_to_converge_s"] = None
+        metrics = compute_metrics(sim, logs)
         out["metrics"] = metrics
         out.update(safety(sim, logs, metrics))
-        out["converged"] = bool(metrics["goal_distance_final_m"] < CONVERGED_TOL_M)
-        if not out["converged"] and metrics["ds_goal_distance_final_m"] < CONVERGED_TOL_M:
-            # the obstacle weights switch with the sign of the approach speed,
-            # so the DS can be sensitive to its integration step: integrate it
-            # again at the control period, as the robot does
-            metrics["ds_fine_goal_distance_final_m"] = _fine_ds_distance(sim, logs)
+        out["converged"] = metrics["converged"]
         if not out["converged"]:
             out["reason"] = "not converged: " + _diagnosis(sim, logs, metrics)
     except Exception as err:
@@ -475,9 +437,10 @@ def summarize(results: list[dict]) -> dict:
     kinds = ("torque", "velocity", "position")
     by_kind = {k: sum(1 for r in ran if r["limit_violation_steps"][k] > 0) for k in kinds}
     goal = np.array([m["goal_distance_final_m"] for m in ms]) if ms else np.zeros(0)
-    rmse = [max(m["tracking_rmse_m"].values()) for m in ms]
+    rmse = [max(m["tracking_rmse_m"].values()) for m in ms
+            if m["tracking_rmse_m"]["x"] is not None]
     conv = [r for r in results if r["converged"]]
-    t_conv = [r["metrics"]["time_to_converge_s"] for r in conv]
+    t_conv = [r["metrics"]["time_to_goal_s"] for r in conv]
     rejected: dict[str, int] = {}
     for r in results:
         for why, c in r.get("rejected_draws", {}).items():
@@ -512,9 +475,9 @@ def summarize(results: list[dict]) -> dict:
                                    "p90": float(np.percentile(goal, 90)),
                                    "max": float(goal.max())} if goal.size else None),
         "failures_where_ds_itself_does_not_converge": sum(
-            1 for r in ran if not r["converged"] and not _ds_converges(r["metrics"])),
-        "time_to_converge_s": ({"median": float(np.median(t_conv)), "max": float(max(t_conv))}
-                               if t_conv else None),
+            1 for r in ran if not r["converged"] and not r["metrics"]["reference"]["converged"]),
+        "time_to_goal_s": ({"median": float(np.median(t_conv)), "max": float(max(t_conv))}
+                           if t_conv else None),
         "obstacles_per_run": ({str(k): sum(1 for r in ran if len(r["scenario"]["obstacles"]) == k)
                                for k in range(Space.obstacles[0], Space.obstacles[1] + 1)}),
         "rejected_draws": dict(sorted(rejected.items(), key=lambda kv: -kv[1])),

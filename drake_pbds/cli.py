@@ -34,6 +34,8 @@ EXIT_ERROR = 2
 EXTERNAL = {
     "benchmark": "timing benchmark of the controllers (drake_pbds.benchmark)",
     "campaign": "batch of scenario runs (drake_pbds.campaign)",
+    "control": "the controller alone, driving an iiwa over LCM (drake_pbds.control)",
+    "station": "a simulated iiwa speaking the robot's LCM messages (drake_pbds.station)",
 }
 
 SIMULATE_FILES = {
@@ -251,11 +253,14 @@ def cmd_simulate(args) -> int:
     from drake_pbds import plots
     from drake_pbds import visualization as vis_mod
     from drake_pbds.diagram import simulate
-    from drake_pbds.metrics import compute_metrics, ds_reference
+    from drake_pbds.ds_rollout import DsIntegrationError
+    from drake_pbds.metrics import compute_metrics, ds_reference, verdict
     from drake_pbds.core.systems import DIAGNOSTICS
 
     meshcat = _start_meshcat(announce=args.meshcat)
     sim = _build(config, path, meshcat)
+    for warning in sim.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
     visualizer = vis_mod.find_visualizer(sim.diagram)
     if args.meshcat:
         print(f"Meshcat: {meshcat.web_url()}  (live; the run is paced to real time)", flush=True)
@@ -284,19 +289,22 @@ def cmd_simulate(args) -> int:
     wall = time.perf_counter() - wall0
     visualizer.StopRecording()
 
-    ref = ds_reference(sim, logs)
-    metrics = compute_metrics(sim, logs, ref)
+    try:
+        ref, failure = ds_reference(sim, logs), None
+    except DsIntegrationError as err:  # no tracking figures, said so in the verdict
+        ref, failure = None, str(err)
+    metrics = compute_metrics(sim, logs, ref, failure)
     step = logs["diagnostics"][:, DIAGNOSTICS.index("step_time_us")]
     metrics["controller_step_us"] = {"median": float(np.median(step)),
                                      "p99": float(np.percentile(step, 99))}
     metrics["realtime_factor"] = float(logs["t"][-1]) / wall
     metrics = _json_ready(metrics)
 
-    vis_mod.draw_paths(meshcat, sim.geometry, logs["ee_p"], ref.p)
-    vis_mod.animate_markers(visualizer, meshcat, {
-        "end_effector": (logs["t"], logs["ee_p"], vis_mod.EE_RGBA),
-        "ds_reference": (ref.t, ref.p, vis_mod.DS_RGBA),
-    })
+    markers = {"end_effector": (logs["t"], logs["ee_p"], vis_mod.EE_RGBA)}
+    if ref is not None:  # no reference drawn that is not one
+        vis_mod.draw_paths(meshcat, sim.geometry, logs["ee_p"], ref.p)
+        markers["ds_reference"] = (ref.t, ref.p, vis_mod.DS_RGBA)
+    vis_mod.animate_markers(visualizer, meshcat, markers)
     visualizer.PublishRecording()
 
     n = sim.q0.size
@@ -312,23 +320,25 @@ def cmd_simulate(args) -> int:
             tau=logs["tau"], qdd_desired=logs["qdd_desired"], qdd_qp=logs["qdd_qp"],
             task_acceleration=logs["task_acceleration"], ee_p=logs["ee_p"], ee_v=logs["ee_v"],
             diagnostics=logs["diagnostics"], diagnostics_names=np.array(DIAGNOSTICS),
-            ds_t=ref.t, ds_p=ref.p, ds_v=ref.pd, goal=geo.goal, start=geo.start,
+            **({} if ref is None else {"ds_t": ref.t, "ds_p": ref.p, "ds_v": ref.pd}),
+            goal=geo.goal, start=geo.start,
             sphere_center=geo.sphere.center, sphere_radius=geo.sphere.radius,
             obstacle_centers=geo.obstacle_centers, obstacle_radii=geo.obstacle_radii,
             tau_max=lim.tau_max, v_max=lim.v_max, q_min=lim.q_min, q_max=lim.q_max)
         name = path.name
         plots.position_velocity(t, logs["ee_p"], logs["ee_v"], geo.goal, stage / f["fig4b"],
                                 f"End-effector position and velocity (paper Fig. 4b): {name}")
-        plots.tracking(t, logs["ee_p"], ref.t, ref.p, metrics["tracking_rmse_m"],
-                       stage / f["fig4c"],
-                       f"End-effector tracking of the S$^2$ DS (paper Fig. 4c): {name}")
+        if ref is not None:
+            plots.tracking(t, logs["ee_p"], ref.t, ref.p, metrics["tracking_rmse_m"],
+                           stage / f["fig4c"],
+                           f"End-effector tracking of the S$^2$ DS (paper Fig. 4c): {name}")
         plots.torques(t, logs["tau"], lim.tau_max, stage / f["torques"],
                       f"Joint torques against their limits: {name}")
         plots.joints(t, logs["state"][:, :n], lim.q_min, lim.q_max, stage / f["joints"],
                      f"Joint positions against their limits: {name}")
         plots.step_time(step, stage / f["step_time"],
                         f"Controller step time, PBDS + QP (wall clock): {name}")
-        (stage / f["html"]).write_text(meshcat.StaticHtml())
+        (stage / f["html"]).write_text(vis_mod.static_html(meshcat))
     except BaseException:
         out.discard()
         raise
@@ -340,12 +350,13 @@ def cmd_simulate(args) -> int:
 
     print(summary_table(metrics))
     print(f"wrote {len(written)} files to {out.path}/: " + ", ".join(p.name for p in written))
+    print(f"verdict: {verdict(metrics)}")
     if args.meshcat and sys.stdin is not None and sys.stdin.isatty():
         try:
             input(f"Meshcat is still serving {meshcat.web_url()}; press Enter to quit. ")
         except EOFError:
             pass
-    return 0
+    return 1 if args.strict and not metrics["converged"] else 0
 
 
 # -- ds ----------------------------------------------------------------------------
@@ -370,13 +381,15 @@ def cmd_ds(args) -> int:
         raise CliError(f"--speed: must be a non-negative speed in m/s, got {args.speed!r}")
     if not (math.isfinite(args.dt) and 0 < args.dt <= duration):
         raise CliError(f"--dt: must be positive and at most the duration, got {args.dt!r}")
+    if args.accuracy is not None and not (math.isfinite(args.accuracy) and args.accuracy > 0):
+        raise CliError(f"--accuracy: must be a positive number, got {args.accuracy!r}")
     out = OutputDir(args.out)
 
     import numpy as np
     from tqdm import tqdm
 
     from drake_pbds import plots
-    from drake_pbds.ds_rollout import rollout_sphere_ds
+    from drake_pbds.ds_rollout import DsIntegrationError, integrate_sphere_ds
     from drake_pbds.scenario import S2, geometry, sphere_tree
 
     try:
@@ -387,10 +400,18 @@ def cmd_ds(args) -> int:
         raise CliError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
 
     v0s = fan_velocities(geo.start, geo.sphere.center, args.samples, args.speed)
-    trajs = []
-    for v0 in tqdm(v0s, desc="S^2 DS fan", unit="traj", file=sys.stderr, dynamic_ncols=True):
-        trajs.append(rollout_sphere_ds(tree, S2, geo.start, v0, args.dt, duration))
-    nominal = rollout_sphere_ds(tree, S2, geo.start, np.zeros(3), args.dt, duration)
+    accuracy = config.reference_accuracy if args.accuracy is None else args.accuracy
+
+    def integrate(v0):
+        try:
+            return integrate_sphere_ds(tree, S2, geo.start, v0, duration, args.dt, accuracy)
+        except DsIntegrationError as err:  # an error, not a figure
+            raise CliError(f"{path}: from the start with velocity "
+                           f"{np.round(v0, 4).tolist()} m/s: {err}") from None
+
+    trajs = [integrate(v0) for v0 in tqdm(v0s, desc="S^2 DS fan", unit="traj",
+                                           file=sys.stderr, dynamic_ncols=True)]
+    nominal = integrate(np.zeros(3))
 
     finals = [float(np.linalg.norm(tr.p[-1] - geo.goal)) for tr in trajs]
     clear = [geo.clearance(tr.p) for tr in trajs]
@@ -412,10 +433,18 @@ def cmd_ds(args) -> int:
     written = out.commit()
     tol = 1e-3
     reached = sum(d < tol for d in finals)
+
+    def approach(clearance: float) -> str:
+        if not len(geo.obstacle_radii):
+            return "no obstacles"
+        return (f"closest approach to an obstacle {clearance * 1e3:.3g} mm"
+                + (" (inside an obstacle!)" if clearance < 0 else ""))
+
     print(f"{args.samples} trajectories over {duration:g} s from initial speed {args.speed:g} m/s: "
           f"{reached} end within {tol * 1e3:g} mm of the goal (worst {max(finals) * 1e3:.3g} mm); "
-          f"closest approach to an obstacle {min(clear) * 1e3:.3g} mm"
-          + (" (inside an obstacle!)" if min(clear) < 0 else ""))
+          f"{approach(min(clear))}")
+    print(f"from rest: ends {np.linalg.norm(nominal.p[-1] - geo.goal) * 1e3:.3g} mm from the "
+          f"goal; {approach(geo.clearance(nominal.p))}")
     print(f"wrote {len(written)} files to {out.path}/: " + ", ".join(p.name for p in written))
     return 0
 
@@ -500,6 +529,9 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("--meshcat", action="store_true",
                    help="print the live Meshcat URL and pace the run to real time")
     s.add_argument("--json", metavar="FILE", help="also write the metrics to FILE ('-': stdout)")
+    s.add_argument("--strict", action="store_true",
+                   help="exit with status 1 when the run did not converge (the verdict line "
+                        "says why); without it the exit status is 0 either way")
     s.set_defaults(handler=cmd_simulate)
 
     s = sub.add_parser("ds", help="the pure S^2 DS from a fan of initial velocities (Fig. 4a)",
@@ -513,7 +545,11 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("--duration", type=float, metavar="S",
                    help="integration time, s (default: the file's duration)")
     s.add_argument("--dt", type=float, default=0.01, metavar="S",
-                   help="RK4 step, s (default: 0.01)")
+                   help="sample period of the trajectories, s (default: 0.01; the integrator "
+                        "chooses its own steps)")
+    s.add_argument("--accuracy", type=float, metavar="A",
+                   help="target accuracy of the error-controlled integration (default: the "
+                        "file's reference_accuracy, 1e-6)")
     s.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
     s.set_defaults(handler=cmd_ds)
 

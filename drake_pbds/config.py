@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.common.schema import Transform
 from pydrake.common.yaml import yaml_load_data, yaml_load_typed
+from pydrake.manipulation import IiwaDriver
 
 from drake_pbds.core.manifolds import Sphere
 
@@ -105,26 +106,37 @@ class GainConfig:
 
 
 @dc.dataclass
+class AttractorConfig(GainConfig):
+    potential: str = "chordal"
+    """"chordal" (|p - goal|^2 / 2, smooth everywhere: recommended) or
+    "geodesic" (the paper's d^2 / 2, a cone at the goal's antipode)."""
+
+
+@dc.dataclass
 class BarrierConfig:
-    a: float = 1.0
+    a: float = 0.04
     b: float = 3.0
     weight: float = 1.0
+    length_scale: float | None = None
+    """The barrier reads distances in units of this length (obstacles: m,
+    default the sphere's radius; joint limits: rad, default 1)."""
 
 
 @dc.dataclass
 class TasksConfig:
-    attractor: GainConfig = dc.field(default_factory=lambda: GainConfig(10.0, 0.0, 1.0))
-    """Potential k d^2 / 2 to the goal on S^2; stiffness 1/s^2."""
+    attractor: AttractorConfig = dc.field(default_factory=lambda: AttractorConfig(10.0, 0.0, 1.0))
+    """Potential k y to the goal on S^2 (y = |p - goal|^2 / 2 or d^2 / 2);
+    stiffness 1/s^2."""
     sphere_damping: GainConfig = dc.field(default_factory=lambda: GainConfig(0.0, 5.0, 1.0))
     """Damping D = d I on S^2 (only ``damping`` and ``weight`` are used)."""
     obstacle: BarrierConfig = dc.field(default_factory=BarrierConfig)
-    """Obstacle metric exp(a / (b y^b)), y in m."""
+    """Obstacle metric exp(a / (b (y/L)^b)), L the length scale."""
     surface: GainConfig = dc.field(default_factory=lambda: GainConfig(400.0, 40.0, 100.0))
     """Holds the tool point on the sphere (distance to the surface)."""
     tool_axis: GainConfig = dc.field(default_factory=lambda: GainConfig(100.0, 20.0, 0.1))
     """Keeps the tool z-axis pointing at the centre; weight 0 disables it."""
     joint_limits: BarrierConfig = dc.field(default_factory=lambda: BarrierConfig(0.01, 2.0, 1.0))
-    """Barrier metric at both ends of every joint, y in rad."""
+    """Barrier metric at both ends of every joint, y in rad (L = 1 rad)."""
     joint_damping: GainConfig = dc.field(default_factory=lambda: GainConfig(1.0, 5.0, 1.0))
     """Posture spring to the initial joints and joint damping (regularizer)."""
 
@@ -172,6 +184,9 @@ class ScenarioConfig:
     control_period: float = 1e-3
     """Period of both controllers, s."""
     duration: float = 10.0
+    reference_accuracy: float = 1e-6
+    """Target accuracy of the error-controlled integration of the pure S^2
+    DS that the tracking figures compare against (Drake's RK3)."""
     sphere: SphereConfig = dc.field(default_factory=SphereConfig)
     start: SpherePoint = dc.field(default_factory=SpherePoint, metadata=REQUIRED)
     goal: SpherePoint = dc.field(default_factory=SpherePoint, metadata=REQUIRED)
@@ -179,6 +194,9 @@ class ScenarioConfig:
     initial: InitialConfig = dc.field(default_factory=InitialConfig)
     tasks: TasksConfig = dc.field(default_factory=TasksConfig)
     qp: QpConfig = dc.field(default_factory=QpConfig)
+    iiwa_driver: IiwaDriver | None = None
+    """Drake's iiwa LCM driver settings for ``drake-pbds control`` and
+    ``station`` (:mod:`drake_pbds.lcm_control`); unset: torque_only mode."""
 
 
 # -- loading -----------------------------------------------------------------
@@ -204,7 +222,8 @@ def load_scenario(path) -> ScenarioConfig:
                           "(tool_pose's translation is the offset)")
     try:
         config = yaml_load_typed(schema=ScenarioConfig, filename=str(path))
-    except RuntimeError as err:  # what _check leaves to Drake (its own config types)
+    except (RuntimeError, ValueError, AssertionError) as err:
+        # what _check leaves to Drake (its own config types: Transform, IiwaDriver)
         raise ConfigError(f"{path}: {err}") from None
     validate(config, str(path))
     return config
@@ -346,7 +365,11 @@ def validate(c: ScenarioConfig, file: str = "<config>") -> None:
                 raise ConfigError(f"{file}: {where}: covers the {name} (geodesic distance "
                                   f"{d:.4g} m <= radius {ob.radius:g} m)")
     t = c.tasks
+    positive("reference_accuracy", c.reference_accuracy)
     positive("tasks.attractor.stiffness", t.attractor.stiffness)
+    if t.attractor.potential not in ("chordal", "geodesic"):
+        raise ConfigError(f"{file}: tasks.attractor.potential: must be 'chordal' or "
+                          f"'geodesic', got {t.attractor.potential!r}")
     for name in ("attractor", "sphere_damping", "surface", "tool_axis", "joint_damping"):
         g = getattr(t, name)
         non_negative(f"tasks.{name}.stiffness", g.stiffness)
@@ -357,6 +380,8 @@ def validate(c: ScenarioConfig, file: str = "<config>") -> None:
         b = getattr(t, name)
         for key in ("a", "b", "weight"):
             positive(f"tasks.{name}.{key}", getattr(b, key))
+        if b.length_scale is not None:
+            positive(f"tasks.{name}.length_scale", b.length_scale)
     q = c.qp
     positive("qp.q_weight", q.q_weight)
     non_negative("qp.r_weight", q.r_weight)
@@ -365,6 +390,9 @@ def validate(c: ScenarioConfig, file: str = "<config>") -> None:
         positive(f"qp.acceleration_limit[{i}]", a)
     for key in ("braking_fraction", "torque_scale", "velocity_scale"):
         positive(f"qp.{key}", getattr(q, key))
+        if getattr(q, key) > 1:  # a fraction of the model's own limit
+            raise ConfigError(f"{file}: qp.{key}: must be at most 1 (a fraction of the "
+                              f"model's limit), got {getattr(q, key)}")
     non_negative("qp.disturbance_time_constant", q.disturbance_time_constant)
     for key, value in q.osqp.items():
         if key not in OSQP_OPTIONS:
@@ -374,5 +402,3 @@ def validate(c: ScenarioConfig, file: str = "<config>") -> None:
             osqp_value(key, value)
         except ValueError as err:
             raise ConfigError(f"{file}: qp.osqp.{key}: {err}") from None
-    if q.braking_fraction > 1:
-        raise ConfigError(f"{file}: qp.braking_fraction: must be at most 1, got {q.braking_fraction}")

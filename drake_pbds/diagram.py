@@ -45,6 +45,17 @@ LOGGED = {
 }
 
 
+def simulator_at_rest(diagram, plant: MultibodyPlant, robot, q) -> Simulator:
+    """A new Simulator of ``diagram`` from its default Context, with the
+    ``robot`` of ``plant`` at rest at ``q``."""
+    sim = Simulator(diagram)
+    ctx = plant.GetMyMutableContextFromRoot(sim.get_mutable_context())
+    plant.SetPositions(ctx, robot, q)
+    plant.SetVelocities(ctx, robot, np.zeros_like(q))
+    sim.Initialize()
+    return sim
+
+
 @dataclass
 class Simulation:
     """A built scenario: the diagram, its parts and its initial joints."""
@@ -61,6 +72,7 @@ class Simulation:
     nominal_limits: QpLimits
     loggers: dict = field(default_factory=dict)
     meshcat: object = None
+    warnings: list = field(default_factory=list)  # marginal but runnable: say so
 
     @property
     def pbds(self) -> PbdsController:
@@ -72,12 +84,7 @@ class Simulation:
 
     def simulator(self) -> Simulator:
         """A new Simulator from the diagram's default Context, at q0 at rest."""
-        sim = Simulator(self.diagram)
-        ctx = self.plant.GetMyMutableContextFromRoot(sim.get_mutable_context())
-        self.plant.SetPositions(ctx, self.robot, self.q0)
-        self.plant.SetVelocities(ctx, self.robot, np.zeros_like(self.q0))
-        sim.Initialize()
-        return sim
+        return simulator_at_rest(self.diagram, self.plant, self.robot, self.q0)
 
     def logs(self, simulator) -> dict:
         """Logged signals: ``t``, one (N, size) array per entry of LOGGED, the
@@ -130,6 +137,37 @@ def scenario_limits(plant: MultibodyPlant, config: ScenarioConfig, scaled: bool,
                           f"{str(err).removeprefix('plant_limits: ')}") from None
 
 
+# a start or goal pose whose joints are closer than this to a limit is refused
+# (the joint-limit barrier would start saturated); closer than MARGIN_WARN warned of
+MARGIN_MIN, MARGIN_WARN = 1e-3, 0.05  # rad
+
+
+def pose_joints(plant: MultibodyPlant, config: ScenarioConfig, geo: Geometry, point,
+                seed, axis_exact: bool = True) -> np.ndarray | None:
+    """IK: tool point at ``point`` on the sphere, tool z-axis at the centre
+    (exactly, or with ``axis_exact=False`` as close as the arm allows: the
+    controller holds the axis softly), closest to ``seed`` (None when there
+    is no such pose)."""
+    n = plant.num_positions()
+    frame = plant.GetFrameByName(config.robot.tool_frame)
+    offset, R_FT = tool_transform(config.robot)
+    ik = InverseKinematics(plant)
+    tol = 1e-6
+    ik.AddPositionConstraint(frame, offset, plant.world_frame(), point - tol, point + tol)
+    inward = geo.sphere.center - point
+    inward /= np.linalg.norm(inward)
+    if axis_exact:
+        ik.AddAngleBetweenVectorsConstraint(plant.world_frame(), inward, frame, R_FT[:, 2],
+                                            0.0, 1e-4)
+    else:
+        ik.AddAngleBetweenVectorsCost(plant.world_frame(), inward, frame, R_FT[:, 2], 1.0)
+    prog = ik.get_mutable_prog()
+    prog.AddQuadraticErrorCost(np.eye(n), seed, ik.q())
+    prog.SetInitialGuess(ik.q(), seed)
+    result = Solve(prog)
+    return result.GetSolution(ik.q()) if result.is_success() else None
+
+
 def initial_joints(plant: MultibodyPlant, config: ScenarioConfig, geo: Geometry) -> np.ndarray:
     """Joints from the config, or IK: tool point at the start, z-axis at the centre."""
     n = plant.num_positions()
@@ -141,24 +179,107 @@ def initial_joints(plant: MultibodyPlant, config: ScenarioConfig, geo: Geometry)
     seed = np.asarray(config.initial.ik_seed, float)
     if seed.size != n:
         raise ConfigError(f"initial.ik_seed: needs {n} numbers, got {seed.size}")
-    frame = plant.GetFrameByName(config.robot.tool_frame)
-    offset, R_FT = tool_transform(config.robot)
-    ik = InverseKinematics(plant)
-    tol = 1e-6
-    ik.AddPositionConstraint(frame, offset, plant.world_frame(), geo.start - tol,
-                             geo.start + tol)
-    inward = geo.sphere.center - geo.start
-    ik.AddAngleBetweenVectorsConstraint(plant.world_frame(), inward / np.linalg.norm(inward),
-                                        frame, R_FT[:, 2], 0.0, 1e-4)
-    prog = ik.get_mutable_prog()
-    prog.AddQuadraticErrorCost(np.eye(n), seed, ik.q())
-    prog.SetInitialGuess(ik.q(), seed)
-    result = Solve(prog)
-    if not result.is_success():
+    q0 = pose_joints(plant, config, geo, geo.start, seed)
+    if q0 is None:
         raise ConfigError(f"start: inverse kinematics cannot reach the start pose "
                           f"{np.round(geo.start, 4).tolist()} with the tool axis at the centre "
                           f"(seed initial.ik_seed = {seed.tolist()})")
-    return result.GetSolution(ik.q())
+    return q0
+
+
+def check_poses(plant: MultibodyPlant, model: RobotModel, config: ScenarioConfig,
+                geo: Geometry, q0: np.ndarray, limits: QpLimits,
+                file: str = "<config>") -> list[str]:
+    """Before a run: the start on its constraint and clear of the joint
+    limits, the goal reachable by the tool point (IK seeded at the start, the
+    tool axis as near the centre as it gets). ConfigError for what cannot
+    work; the returned warnings name what is marginal."""
+    warnings = []
+
+    def margin_of(q):
+        m = np.minimum(q - limits.q_min, limits.q_max - q)
+        return int(np.argmin(m)), float(np.min(m))
+
+    where = "initial.q" if config.initial.q else "start"
+    ws = model.workspace()
+    ws.set_state(q0, np.zeros_like(q0))
+    off = abs(float(np.linalg.norm(ws.tool().p - geo.sphere.center)) - geo.sphere.radius)
+    if off > 1e-3:
+        raise ConfigError(f"{file}: {where}: puts the tool point {off:.4g} m off the sphere "
+                          f"(centre {geo.sphere.center.tolist()}, radius {geo.sphere.radius:g})")
+    j, m = margin_of(q0)
+    if m < MARGIN_MIN:
+        raise ConfigError(f"{file}: {where}: joint {j + 1} is {m:.3g} rad from its limit at the "
+                          f"start (at least {MARGIN_MIN:g} rad needed)")
+    if m < MARGIN_WARN:
+        warnings.append(f"{file}: {where}: joint {j + 1} starts {m:.3g} rad from its limit")
+    qg = pose_joints(plant, config, geo, geo.goal, q0, axis_exact=False)
+    if qg is None:
+        raise ConfigError(f"{file}: goal: inverse kinematics cannot put the tool point at the "
+                          f"goal {np.round(geo.goal, 4).tolist()} (seeded at the start's "
+                          "joints): the arm cannot get there")
+    j, m = margin_of(qg)
+    if m < MARGIN_WARN:
+        warnings.append(f"{file}: goal: reachable, but only with joint {j + 1} {m:.3g} rad from "
+                        "its limit: expect the limits to bind near the goal")
+    return warnings
+
+
+@dataclass
+class ScenarioController:
+    """A scenario's controller, added to a builder, and what it was made of."""
+
+    controller: PbdsQpController
+    model: RobotModel
+    q0: np.ndarray
+    limits: QpLimits
+    nominal_limits: QpLimits
+    warnings: list
+
+
+def add_scenario_controller(builder: DiagramBuilder, config: ScenarioConfig, geo: Geometry,
+                            file: str = "<config>") -> ScenarioController:
+    """Add the controller of a validated scenario to ``builder``, its ports
+    left to connect: the controllers' own plant of the robot (no payload,
+    masses scaled), the start pose, the limits, the tree and the public
+    builder's subsystem. :func:`build` and the LCM controller
+    (:mod:`drake_pbds.lcm_control`) both use it, so both run the same
+    controller."""
+    controller_plant = MultibodyPlant(0.0)
+    make_plant(config, controller_plant, payload=False, file=file)
+    offset, R_FT = tool_transform(config.robot, file)
+    model = RobotModel(controller_plant, config.robot.tool_frame, offset,
+                       config.robot.controller_mass_scale, tool_rotation=R_FT)
+    q0 = initial_joints(controller_plant, config, geo)
+    limits = scenario_limits(controller_plant, config, scaled=True, file=file)
+    warnings = check_poses(controller_plant, model, config, geo, q0, limits, file)
+    ws = model.workspace()
+    ws.set_state(q0, np.zeros_like(q0))
+    need = np.abs(ws.gravity_torque())
+    if np.any(need > limits.tau_max):
+        j = int(np.argmax(need / limits.tau_max))
+        nominal = controller_plant.GetEffortUpperLimits()[j]
+        raise ConfigError(f"{file}: qp.torque_scale: {config.qp.torque_scale:g} leaves joint "
+                          f"{j + 1} {limits.tau_max[j]:.3g} N m, but holding the arm at its "
+                          f"start against gravity takes {need[j]:.3g} N m "
+                          f"({need[j] / nominal:.1%} of its limit)")
+    tree = build_tree(config, model, geo, limits.q_min, limits.q_max, posture=q0)
+    if config.qp.tracked_node not in tree.nodes:
+        raise ConfigError(f"{file}: qp.tracked_node: no node named {config.qp.tracked_node!r} "
+                          f"(the tree has {', '.join(sorted(tree.nodes))})")
+    try:
+        controller = add_pbds_qp_controller(
+            builder, model, tree, limits, config.control_period,
+            tracked_node=config.qp.tracked_node, q_weight=config.qp.q_weight,
+            r_weight=config.qp.r_weight, slack_weight=config.qp.slack_weight,
+            osqp_options=config.qp.osqp_options(),
+            disturbance_time_constant=config.qp.disturbance_time_constant, initial_q=q0)
+    except ValueError as err:
+        key = "qp.osqp" if "OSQP" in str(err) else "qp.tracked_node"
+        raise ConfigError(f"{file}: {key}: {err}") from None
+    return ScenarioController(controller, model, q0, limits,
+                              scenario_limits(controller_plant, config, scaled=False, file=file),
+                              warnings)
 
 
 def build(config: ScenarioConfig, meshcat=None, file: str = "<config>",
@@ -184,37 +305,8 @@ def build(config: ScenarioConfig, meshcat=None, file: str = "<config>",
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=config.time_step)
     robot = make_plant(config, plant, payload=True, file=file)
 
-    controller_plant = MultibodyPlant(0.0)
-    make_plant(config, controller_plant, payload=False, file=file)
-    offset, R_FT = tool_transform(config.robot, file)
-    model = RobotModel(controller_plant, config.robot.tool_frame, offset,
-                       config.robot.controller_mass_scale, tool_rotation=R_FT)
-    q0 = initial_joints(controller_plant, config, geo)
-    limits = scenario_limits(controller_plant, config, scaled=True, file=file)
-    ws = model.workspace()
-    ws.set_state(q0, np.zeros_like(q0))
-    need = np.abs(ws.gravity_torque())
-    if np.any(need > limits.tau_max):
-        j = int(np.argmax(need / limits.tau_max))
-        nominal = controller_plant.GetEffortUpperLimits()[j]
-        raise ConfigError(f"{file}: qp.torque_scale: {config.qp.torque_scale:g} leaves joint "
-                          f"{j + 1} {limits.tau_max[j]:.3g} N m, but holding the arm at its "
-                          f"start against gravity takes {need[j]:.3g} N m "
-                          f"({need[j] / nominal:.1%} of its limit)")
-    tree = build_tree(config, model, geo, limits.q_min, limits.q_max, posture=q0)
-    if config.qp.tracked_node not in tree.nodes:
-        raise ConfigError(f"{file}: qp.tracked_node: no node named {config.qp.tracked_node!r} "
-                          f"(the tree has {', '.join(sorted(tree.nodes))})")
-    try:
-        controller = add_pbds_qp_controller(
-            builder, model, tree, limits, config.control_period,
-            tracked_node=config.qp.tracked_node, q_weight=config.qp.q_weight,
-            r_weight=config.qp.r_weight, slack_weight=config.qp.slack_weight,
-            osqp_options=config.qp.osqp_options(),
-            disturbance_time_constant=config.qp.disturbance_time_constant, initial_q=q0)
-    except ValueError as err:
-        key = "qp.osqp" if "OSQP" in str(err) else "qp.tracked_node"
-        raise ConfigError(f"{file}: {key}: {err}") from None
+    made = add_scenario_controller(builder, config, geo, file)
+    controller = made.controller
 
     state = plant.get_state_output_port(robot)
     estimated = state
@@ -239,9 +331,8 @@ def build(config: ScenarioConfig, meshcat=None, file: str = "<config>",
         from drake_pbds.visualization import add_meshcat
         add_meshcat(builder, scene_graph, meshcat, geo)
     diagram = builder.Build()
-    return Simulation(config, diagram, plant, robot, model, controller, geo, q0, limits,
-                      scenario_limits(controller_plant, config, scaled=False, file=file),
-                      loggers, meshcat)
+    return Simulation(config, diagram, plant, robot, made.model, controller, geo, made.q0,
+                      made.limits, made.nominal_limits, loggers, meshcat, made.warnings)
 
 
 def simulate(sim: Simulation, duration: float | None = None, on_progress=None):

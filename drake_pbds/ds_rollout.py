@@ -2,9 +2,15 @@
 
 Used for the paper's Fig. 4a (trajectories from a fan of initial
 velocities) and as the reference of Fig. 4c (the end effector against the
-pure S^2 DS from the same initial state). Classic RK4 in chart coordinates;
-after every step the chart is switched (the transition x' = x / |x|^2 and its
-Jacobian) when the point has crossed into the other chart's hemisphere.
+pure S^2 DS from the same initial state).
+
+:func:`integrate_sphere_ds` is the one the figures use: Drake's
+error-controlled third-order Runge-Kutta integrator on :class:`SphereDsSystem`, with an
+error estimate, and an error (not a figure) when the DS cannot be
+integrated. :func:`rollout_sphere_ds` is classic fixed-step RK4 with an
+optional fixed chart, for the chart-consistency tests. Both switch the
+chart (the transition x' = x / |x|^2 and its Jacobian) once the point has
+crossed into the other chart's hemisphere.
 """
 
 from __future__ import annotations
@@ -12,6 +18,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import LogVectorOutput
 
 from drake_pbds.core.manifolds import Sphere
 from drake_pbds.core.tree import PbdsTree
@@ -72,3 +81,119 @@ def rollout_sphere_ds(tree: PbdsTree, node: str, p0, v0, dt: float, duration: fl
             switches += 1
     return SphereTrajectory(np.arange(len(ps)) * dt, np.array(ps), np.array(pds),
                             np.array(charts), switches)
+
+
+class DsIntegrationError(RuntimeError):
+    """The pure DS could not be integrated to the asked accuracy (it blew up,
+    or needed a step below the integrator's minimum)."""
+
+
+class SphereDsSystem(LeafSystem):
+    """A sphere node's own flowing DS as a Drake system, for Drake's
+    error-controlled integrators.
+
+    Continuous state [x, xd] in the chart held in a discrete state; at every
+    ``check_period`` an unrestricted update moves the state to the other
+    chart when the point has crossed into the other chart's hemisphere
+    (|x| > 1: the chart stays valid far beyond, so nothing is integrated
+    near its pole). Output ``point`` [p, pd], embedded (m, m/s).
+    """
+
+    def __init__(self, tree: PbdsTree, node: str, check_period: float, parameters=None):
+        super().__init__()
+        self.tree, self.node, self.parameters = tree, node, parameters
+        self.sphere = tree.node(node).manifold
+        self._x = self.DeclareContinuousState(2, 2, 0)
+        self._chart = self.DeclareDiscreteState(1)
+        self.DeclareVectorOutputPort("point", 6, self._point)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(check_period, 0.0, self._switch)
+
+    def DoCalcTimeDerivatives(self, context, derivatives):
+        s = context.get_continuous_state_vector().CopyToVector()
+        chart = int(context.get_discrete_state(self._chart).get_value()[0])
+        xdd, _ = self.tree.node_acceleration(self.node, s[:2], s[2:], chart, self.parameters)
+        derivatives.get_mutable_vector().SetFromVector(np.concatenate([s[2:], xdd]))
+
+    def _switch(self, context, state):
+        s = context.get_continuous_state_vector().CopyToVector()
+        x, xd = s[:2], s[2:]
+        if x @ x > 1.0:
+            x, xd = Sphere.transition(x, xd)
+            chart = 1 - int(context.get_discrete_state(self._chart).get_value()[0])
+            state.get_mutable_continuous_state().SetFromVector(np.concatenate([x, xd]))
+            state.get_mutable_discrete_state(self._chart).SetFromVector([chart])
+
+    def _point(self, context, output):
+        s = context.get_continuous_state_vector().CopyToVector()
+        chart = int(context.get_discrete_state(self._chart).get_value()[0])
+        st = self.sphere.state(s[:2], s[2:], chart)
+        output.SetFromVector(np.concatenate([st.p, self.sphere.radius * st.ud]))
+
+    def set_initial(self, context, p0, v0) -> None:
+        x, chart = self.sphere.chart_point(p0)
+        xd = tangent_to_chart(self.sphere, x, chart, v0)
+        context.SetContinuousState(np.concatenate([x, xd]))
+        context.SetDiscreteState(self._chart, [float(chart)])
+
+
+@dataclass
+class ReferenceTrajectory(SphereTrajectory):
+    error_estimate: float = 0.0  # m, max distance to the same DS integrated 100x tighter
+    steps: int = 0               # integrator steps taken
+
+
+def _integrate(tree, node, p0, v0, duration, sample_period, accuracy, parameters):
+    system = SphereDsSystem(tree, node, sample_period, parameters)
+    builder = DiagramBuilder()
+    builder.AddSystem(system)
+    logger = LogVectorOutput(system.get_output_port(), builder, sample_period)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    integrator = ResetIntegratorFromFlags(simulator, "runge_kutta3", sample_period)
+    integrator.set_target_accuracy(accuracy)
+    integrator.set_requested_minimum_step_size(1e-12)
+    integrator.set_throw_on_minimum_step_size_violation(True)
+    root = simulator.get_mutable_context()
+    system.set_initial(system.GetMyMutableContextFromRoot(root), p0, v0)
+    simulator.Initialize()
+    try:
+        simulator.AdvanceTo(duration)
+    except RuntimeError as err:
+        raise DsIntegrationError(f"the pure DS cannot be integrated to accuracy {accuracy:g} "
+                                 f"(at t = {root.get_time():.4g} s): {err}") from None
+    diagram.ForcedPublish(simulator.get_context())
+    log = logger.FindLog(simulator.get_context())
+    t, data = log.sample_times(), log.data().T
+    keep = np.concatenate([np.diff(t) > 1e-12, [True]])  # the forced sample repeats the last
+    t, data = t[keep], data[keep]
+    if not np.all(np.isfinite(data)):
+        raise DsIntegrationError("the pure DS blew up (non-finite state)")
+    return t, data, integrator.get_num_steps_taken()
+
+
+def integrate_sphere_ds(tree: PbdsTree, node: str, p0, v0, duration: float,
+                        sample_period: float, accuracy: float = 1e-6,
+                        parameters=None) -> ReferenceTrajectory:
+    """The DS of sphere node ``node`` from point p0, velocity v0, by Drake's
+    error-controlled RungeKutta3Integrator at ``accuracy``, sampled every
+    ``sample_period``; chart switches as in :class:`SphereDsSystem`.
+
+    The error estimate is the largest distance to the same DS integrated
+    at accuracy / 100 (sampled 10x less often). DsIntegrationError if the
+    integration fails or is non-finite.
+    """
+    sphere = tree.node(node).manifold
+    if not isinstance(sphere, Sphere):
+        raise ValueError(f"integrate_sphere_ds: node {node!r} is not a sphere")
+    if not (sample_period > 0 and duration > 0 and accuracy > 0):
+        raise ValueError(f"integrate_sphere_ds: sample_period, duration and accuracy must be "
+                         f"positive, got {sample_period}, {duration}, {accuracy}")
+    t, data, steps = _integrate(tree, node, p0, v0, duration, sample_period, accuracy,
+                                parameters)
+    coarse = 10 * sample_period
+    tc, dc, _ = _integrate(tree, node, p0, v0, duration, coarse, accuracy / 100, parameters)
+    idx = np.minimum(np.searchsorted(t, tc - 1e-9), len(t) - 1)
+    error = float(np.max(np.linalg.norm(data[idx, :3] - dc[:, :3], axis=1)))
+    charts = np.array([sphere.chart_point(p)[1] for p in data[:, :3]])
+    return ReferenceTrajectory(t, data[:, :3], data[:, 3:], charts,
+                               int(np.count_nonzero(np.diff(charts))), error, steps)

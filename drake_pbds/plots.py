@@ -183,6 +183,30 @@ def _cap_boundary(center, radius, direction, rho, n=80, lift=1.01):
     return Sphere(center, radius).geodesic_circle(direction, rho, phi, lift)
 
 
+FIG4A_TILT_DEG = 35.0
+END_ON = np.cos(np.radians(25.0))  # an axis within 25 degrees of the line of sight
+
+
+def _fig4a_view(s0, g) -> np.ndarray:
+    """Unit vector from the sphere's centre towards the viewer of Fig. 4a
+    (``s0``, ``g``: unit directions of start and goal).
+
+    From the middle of start and goal, tilted by FIG4A_TILT_DEG upwards
+    towards the normal of their great circle's plane: seen along that plane
+    the great circle (the path from rest without obstacles in the way)
+    would be a straight chord, seen along its normal the sphere's outline,
+    where every path and obstacle near it would be drawn edge-on."""
+    mid = s0 + g
+    mid = mid / np.linalg.norm(mid) if np.linalg.norm(mid) > 1e-9 else g
+    normal = np.cross(s0, g)
+    if np.linalg.norm(normal) < 1e-9:  # start and goal (anti)podal: no plane
+        return mid
+    normal = normal / np.linalg.norm(normal)
+    normal = -normal if normal[2] < 0 else normal
+    tilt = np.radians(FIG4A_TILT_DEG)
+    return np.cos(tilt) * mid + np.sin(tilt) * normal
+
+
 def ds_fan(center, radius, goal, start, stiffness, obstacle_centers, obstacle_radii,
            trajectories, path, nominal=None, title: str = "") -> Path:
     """Paper Fig. 4a: trajectories of the pure S^2 DS from a fan of initial
@@ -199,9 +223,7 @@ def ds_fan(center, radius, goal, start, stiffness, obstacle_centers, obstacle_ra
     d = radius * np.arccos(np.clip(U @ g, -1.0, 1.0))
     phi = 0.5 * stiffness * d * d
     cmap = colormaps["viridis"]
-    # the viewer looks at the sphere from the middle of start and goal
-    view = g + s0
-    view = view / np.linalg.norm(view) if np.linalg.norm(view) > 1e-9 else g
+    view = _fig4a_view(s0, g)
     visible = (U @ view) > 0.0
     norm = Normalize(vmin=0.0, vmax=float(phi[visible].max() if visible.any() else phi.max()))
 
@@ -246,9 +268,11 @@ def ds_fan(center, radius, goal, start, stiffness, obstacle_centers, obstacle_ra
     ax.set_ylim(c[1] - lim, c[1] + lim)
     ax.set_zlim(c[2] - lim, c[2] + lim)
     ax.set_box_aspect((1, 1, 1))
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_zlabel("z [m]")
+    for k, (axis, name) in enumerate(zip((ax.xaxis, ax.yaxis, ax.zaxis), AXES)):
+        if abs(view[k]) > END_ON:  # seen end on: its tick labels would pile up
+            axis.set_ticklabels([])
+        else:
+            axis.set_label_text(f"{name} [m]")
     fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=ax, shrink=0.7, pad=0.08,
                  label="potential k d$^2$/2 [m$^2$/s$^2$] (dotted: iso-lines)")
     ax.legend(loc="upper left", fontsize=8)

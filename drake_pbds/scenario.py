@@ -84,13 +84,14 @@ def add_sphere_tasks(tree: PbdsTree, node: str, geo: Geometry, config: ScenarioC
     t = config.tasks
     tree.add_task(node, PointAttractor(geo.sphere, geo.goal, t.attractor.stiffness,
                                        t.attractor.damping, t.attractor.weight,
-                                       name=ATTRACTOR))
+                                       name=ATTRACTOR, potential=t.attractor.potential))
     tree.add_task(node, SphereDamping(geo.sphere, t.sphere_damping.damping,
                                       t.sphere_damping.weight, name=SPHERE_DAMPING))
     if len(geo.obstacle_radii):
         tree.add_task(node, ObstacleAvoidance(geo.sphere, geo.obstacle_centers,
                                               geo.obstacle_radii, t.obstacle.a, t.obstacle.b,
-                                              t.obstacle.weight, name=OBSTACLES))
+                                              t.obstacle.weight, name=OBSTACLES,
+                                              length_scale=t.obstacle.length_scale))
 
 
 def build_tree(config: ScenarioConfig, model: RobotModel, geo: Geometry,
@@ -109,7 +110,8 @@ def build_tree(config: ScenarioConfig, model: RobotModel, geo: Geometry,
                                          t.tool_axis.stiffness, t.tool_axis.damping,
                                          t.tool_axis.weight, name=TOOL_AXIS))
     tree.add_task(ROOT, JointLimitBarrier(q_lower, q_upper, t.joint_limits.a, t.joint_limits.b,
-                                          t.joint_limits.weight, name=JOINT_LIMITS))
+                                          t.joint_limits.weight, name=JOINT_LIMITS,
+                                          length_scale=t.joint_limits.length_scale or 1.0))
     tree.add_task(ROOT, SpringDamper(Identity(tree.root.manifold), t.joint_damping.stiffness,
                                      t.joint_damping.damping, t.joint_damping.weight,
                                      target=posture, name=JOINT_DAMPING))

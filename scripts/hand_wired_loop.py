@@ -100,7 +100,7 @@ def main() -> None:
     tree.add_node("s2", "ee", SphereRetraction(sphere))
     tree.add_task("s2", PointAttractor(sphere, goal, stiffness=10.0))
     tree.add_task("s2", SphereDamping(sphere, damping=5.0))
-    tree.add_task("s2", ObstacleAvoidance(sphere, [obstacle], [0.05], a=1.0, b=3.0))
+    tree.add_task("s2", ObstacleAvoidance(sphere, [obstacle], [0.05]))  # a = 0.04, b = 3
     tree.add_task("ee", SpringDamper(SphereSurfaceDistance(sphere), 400.0, 40.0, name="surface"))
     tree.add_task("q", SpringDamper(ToolAxisAlignment(model, sphere.center), 100.0, 20.0,
                                     weight=10.0, name="tool_axis"))

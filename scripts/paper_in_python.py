@@ -11,6 +11,7 @@ Drake diagram and run it.
 import argparse
 
 from drake_pbds.config import (
+    AttractorConfig,
     BarrierConfig,
     GainConfig,
     ObstacleConfig,
@@ -35,9 +36,11 @@ def paper_config(duration: float) -> ScenarioConfig:
         goal=SpherePoint(direction=[-1, -1, 1]),
         obstacles=[ObstacleConfig(center=SpherePoint(direction=[-1, 0, 1.1]), radius=0.05)],
         tasks=TasksConfig(
-            attractor=GainConfig(stiffness=10.0, damping=0.0, weight=1.0),
+            # the paper's DS: geodesic potential, obstacle metric with y in metres
+            attractor=AttractorConfig(stiffness=10.0, damping=0.0, weight=1.0,
+                                      potential="geodesic"),
             sphere_damping=GainConfig(damping=5.0, weight=1.0),
-            obstacle=BarrierConfig(a=1.0, b=3.0, weight=1.0),
+            obstacle=BarrierConfig(a=1.0, b=3.0, weight=1.0, length_scale=1.0),
         ),
     )
 

@@ -131,8 +131,8 @@ def test_summary_counts():
                             "velocity_ratio_max": 0.5, "joint_limit_margin_min_rad": 0.1,
                             "sphere_deviation_max_m": 0.0, "goal_distance_final_m": 0.001,
                             "tracking_rmse_m": {"x": 0.0, "y": 0.0, "z": 0.0},
-                            "time_to_converge_s": 1.0 if converged else None,
-                            "ds_goal_distance_final_m": 0.0}}
+                            "time_to_goal_s": 1.0 if converged else None,
+                            "reference": {"converged": True}}}
     s = campaign.summarize([res(0, True, 0.02), res(1, False, -0.001, viol=3, fb=2),
                             res(2, True, 0.01, fb=1, nan=4), res(3, False, 0, crashed=True)])
     assert s["runs"] == 4 and s["converged_fraction"] == 0.5

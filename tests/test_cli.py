@@ -132,6 +132,9 @@ def test_simulate_meshcat_html_has_the_scene(simulate_run):
               "/drake_pbds/markers/end_effector"):
         assert p in paths, p
     assert any(p.startswith("/drake/visualizer/iiwa14/iiwa_link_7") for p in paths)
+    # no paths of this machine (StaticHtml names each embedded mesh's file)
+    for host in filter(None, (str(ROOT), cli_env().get("DRAKE_PBDS_MODELS_DIR"), str(out))):
+        assert host not in html, host
 
 
 def test_pacing_sleeps_until_simulated_time_is_wall_time():
@@ -164,9 +167,22 @@ def test_ds_writes_fig4a(tmp_path):
     assert "3 trajectories" in res.stdout
     png = (out / "fig4a_ds.png").read_bytes()
     assert png[:8] == PNG_MAGIC and len(png) > 10_000
+    assert re.search(r"^from rest: ends [0-9.e+-]+ mm from the goal; closest approach to an "
+                     r"obstacle [0-9.]+ mm$", res.stdout, re.M), res.stdout
     data = np.load(out / "ds_trajectories.npz")
     assert data["p"].shape == (3, 201, 3)
     assert np.all(data["obstacle_clearance_min_m"] > 0)
+
+
+def test_ds_without_obstacles_says_so(tmp_path):
+    (tmp_path / "free.yaml").write_text(GOOD)
+    res = run_cli("ds", tmp_path / "free.yaml", "--samples", "2", "--duration", "1",
+                  "--out", tmp_path / "ds")
+    assert res.returncode == 0, res.stderr
+    lines = res.stdout.splitlines()
+    assert lines[0].startswith("2 trajectories") and lines[0].endswith("; no obstacles")
+    assert lines[1].startswith("from rest: ends") and lines[1].endswith("; no obstacles")
+    assert "inf" not in res.stdout
 
 
 # -- graph --------------------------------------------------------------------------------

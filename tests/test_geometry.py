@@ -361,13 +361,14 @@ def test_moving_obstacle_activates_the_barrier_for_a_resting_tool(paper_sphere, 
             ang = (radius + rng.uniform(0.005, 0.05)) / sp.radius
             u = np.cos(ang) * centre_u + np.sin(ang) * t  # the tool, near the obstacle
             st = sp.state(Sphere.coordinates(u, chart), np.zeros(2), chart)
-            at_rest = ObstacleAvoidance(sp, [centre], [radius], a=a, b=b, weight=weight)
+            at_rest = ObstacleAvoidance(sp, [centre], [radius], a=a, b=b, weight=weight,
+                                        length_scale=1.0)  # y in metres
             assert np.array_equal(at_rest.terms(st)[1], [0.0])
             toward = unit(u - (u @ centre_u) * centre_u)  # tangent at the centre
             for sign, active in ((1.0, True), (-1.0, False)):
                 vel = sign * speed * toward + 0.3 * centre_u
                 obs = ObstacleAvoidance(sp, [centre], [radius], a=a, b=b, weight=weight,
-                                        velocities=[vel])
+                                        velocities=[vel], length_scale=1.0)
                 p = obs.defaults
                 assert rel_err(p.velocities[0], sign * speed * toward) < 1e-14
                 y, _, jdv, drift = obs.map.at(st, p.directions_T, p.radii, p.rates_T)
@@ -478,7 +479,8 @@ def test_task_terms_encode_their_ds(paper_sphere, rng):
     att = PointAttractor(sp, goal, stiffness=7.0, damping=0.5, weight=2.0)
     damp = SphereDamping(sp, damping=4.0, weight=3.0)
     cen = sp.center + sp.radius * np.array([unit([-1, 0, 1.1]), unit([1, 1, 0])])
-    obs = ObstacleAvoidance(sp, cen, [0.05, 0.02], a=1.0, b=3.0, weight=1.5)
+    obs = ObstacleAvoidance(sp, cen, [0.05, 0.02], a=1.0, b=3.0, weight=1.5,
+                            length_scale=1.0)  # y in metres, as the formula below
     sd = SpringDamper(SphereSurfaceDistance(sp), 30.0, 8.0, weight=4.0, target=[0.01])
     n_active = 0
     for chart in CHARTS:

@@ -65,7 +65,7 @@ def test_moving_goal_moves_the_goal():
 
 
 # -- README and Makefile ----------------------------------------------------------------
-LEAVES = (C.GainConfig, C.BarrierConfig, C.SpherePoint)
+LEAVES = (C.GainConfig, C.AttractorConfig, C.BarrierConfig, C.SpherePoint)
 
 
 def config_keys(cls=C.ScenarioConfig, prefix: str = "") -> list[str]:

@@ -249,6 +249,33 @@ class HalfSquaredGeodesicDistance:
         return y, J, jdv, None
 
 
+class HalfSquaredChordalDistance:
+    """S^2 -> R: y = |p - goal|^2 / 2 = r^2 (1 - cos theta), smooth everywhere.
+
+    The chordal twin of :class:`HalfSquaredGeodesicDistance`: equal to
+    d^2 / 2 to second order at the goal (same Hessian, the metric), but with
+    no cone at the antipode, where it is maximal and smooth (its gradient
+    vanishes there smoothly instead of jumping). With c = g.u:
+    dy/du = -r^2 g, so J = -r^2 g^T E and y_dd = -r^2 cdd.
+    """
+
+    def __init__(self, sphere: Sphere, goal):
+        self.sphere = sphere
+        self.domain = sphere
+        self.codomain = Euclidean(1)
+        self.goal = unit_directions(sphere, goal, "HalfSquaredChordalDistance", "goal")[0]
+
+    def evaluate(self, state, chart=None):
+        return self.at(state, self.goal)
+
+    def at(self, state, goal: np.ndarray):
+        """The map for the goal in unit direction ``goal`` (from the centre)."""
+        r2 = self.sphere.radius ** 2
+        c, _, cdd, dc0, dc1 = (state.vectors @ goal).tolist()
+        return (np.array([r2 * (1.0 - c)]), np.array([[-r2 * dc0, -r2 * dc1]]),
+                np.array([-r2 * cdd]), None)
+
+
 def unit_directions(sphere: Sphere, points, who: str, what: str = "points") -> np.ndarray:
     """Unit directions from the centre of points that must lie on the sphere.
 

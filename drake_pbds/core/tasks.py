@@ -31,6 +31,7 @@ import numpy as np
 from drake_pbds.core.manifolds import Sphere
 from drake_pbds.core.task_maps import (
     GeodesicDistances,
+    HalfSquaredChordalDistance,
     HalfSquaredGeodesicDistance,
     Identity,
     JointLimitDistances,
@@ -147,23 +148,37 @@ class AttractorParameters:
     weights: np.ndarray  # [weight], the 1x1 diagonal W
 
 
+POTENTIALS = {"geodesic": HalfSquaredGeodesicDistance, "chordal": HalfSquaredChordalDistance}
+
+
 class PointAttractor(Task):
     """Attractor to a goal on S^2 (Table 1, row P).
 
-    Leaf R with metric 1 through y = d(p, goal)^2 / 2
-    (:class:`HalfSquaredGeodesicDistance`), potential phi = k y (the paper's
-    k d^2 / 2) and dissipation d: ydd = -k - d yd. The smooth coordinate keeps
-    the output finite at the goal, where d itself is not differentiable.
-    Parameters: ``goal`` (a point on the sphere), ``stiffness``,
-    ``damping``, ``weight``.
+    Leaf R with metric 1 through y, potential phi = k y and dissipation d:
+    ydd = -k - d yd. ``potential`` chooses y:
+
+    - ``"geodesic"``: y = d(p, goal)^2 / 2 (:class:`HalfSquaredGeodesicDistance`),
+      the paper's k d^2 / 2; a cone at the goal's antipode (its gradient
+      jumps there, and the energy can rise when a trajectory crosses it);
+    - ``"chordal"``: y = |p - goal|^2 / 2 (:class:`HalfSquaredChordalDistance`),
+      the same to second order at the goal and smooth everywhere: the
+      energy never increases, from any start.
+
+    Both keep the output finite at the goal, where d itself is not
+    differentiable. Parameters: ``goal`` (a point on the sphere),
+    ``stiffness``, ``damping``, ``weight``.
     """
 
     parameter_names = ("goal", "stiffness", "damping", "weight")
 
     def __init__(self, sphere: Sphere, goal, stiffness: float, damping: float = 0.0,
-                 weight: float = 1.0, name: str = "attractor"):
+                 weight: float = 1.0, name: str = "attractor", potential: str = "geodesic"):
         self.name = name
-        self.map = HalfSquaredGeodesicDistance(sphere, goal)
+        if potential not in POTENTIALS:
+            raise ValueError(f"{name}: potential must be one of {sorted(POTENTIALS)}, "
+                             f"got {potential!r}")
+        self.potential = potential
+        self.map = POTENTIALS[potential](sphere, goal)
         self.defaults = self._make(goal, stiffness, damping, weight)
 
     def _make(self, goal, stiffness, damping, weight) -> AttractorParameters:
@@ -252,6 +267,11 @@ class ObstacleAvoidance(Task):
     else 0. For moving obstacles, yd_i is the rate of the distance (the
     obstacle's motion included, :meth:`GeodesicDistances.at`), so an obstacle
     approaching a resting tool activates the barrier.
+    Scale-free: the metric reads the distance in units of ``length_scale``
+    L (default the sphere's radius), H(y) = exp(a / (b (y/L)^b)), so that
+    ydd = L sdd(y/L, yd/L) and the same a, b act alike on any sphere (the
+    pure S^2 DS is then exactly similar under scaling). The paper's a, with
+    y in metres, is L = 1.
     Parameters: ``centers`` (points on the sphere), ``radii``,
     ``velocities`` (tangent velocities of the centres, m/s; default at rest),
     ``a``, ``b``, ``weight``.
@@ -259,9 +279,12 @@ class ObstacleAvoidance(Task):
 
     parameter_names = ("centers", "radii", "velocities", "a", "b", "weight")
 
-    def __init__(self, sphere: Sphere, centers, radii, a: float = 1.0, b: float = 3.0,
-                 weight: float = 1.0, name: str = "obstacles", velocities=None):
+    def __init__(self, sphere: Sphere, centers, radii, a: float = 0.04, b: float = 3.0,
+                 weight: float = 1.0, name: str = "obstacles", velocities=None,
+                 length_scale: float | None = None):
         self.sphere, self.name = sphere, name
+        self.length_scale = sphere.radius if length_scale is None else float(length_scale)
+        _positive(name, length_scale=self.length_scale)
         self.defaults = self._make(centers, radii, velocities, a, b, weight)
         d = self.defaults
         self.map = GeodesicDistances(sphere, d.centers, offsets=d.radii)
@@ -311,7 +334,8 @@ class ObstacleAvoidance(Task):
         if drift is not None:
             yd = yd + drift
         w = (yd < 0.0) * p.weight  # np.where's Python wrapper costs more
-        return J, w, barrier_acceleration(y, yd, p.a, p.b) - jdv
+        L = self.length_scale
+        return J, w, L * barrier_acceleration(y / L, yd / L, p.a, p.b) - jdv
 
 
 @dc.dataclass(frozen=True)
@@ -330,15 +354,19 @@ class JointLimitBarrier(Task):
     brake every moving joint (ydd ~ 0 there). The weight is the barrier
     metric's excess over the Euclidean one, W_ii = w (H_ii - 1) =
     w expm1(a / (b y^b)), with the exponent capped at 20 so that A stays
-    well conditioned. Parameters: ``a``, ``b``, ``weight``.
+    well conditioned. y is read in units of ``length_scale`` (rad, default
+    1) as for :class:`ObstacleAvoidance`. Parameters: ``a``, ``b``,
+    ``weight``.
     """
 
     parameter_names = ("a", "b", "weight")
 
     def __init__(self, lower, upper, a: float, b: float, weight: float = 1.0,
-                 name: str = "joint_limits"):
+                 name: str = "joint_limits", length_scale: float = 1.0):
         self.map = JointLimitDistances(lower, upper)
         self.name = name
+        self.length_scale = float(length_scale)
+        _positive(name, length_scale=self.length_scale)
         self.defaults = self._make(a, b, weight)
 
     def _make(self, a, b, weight) -> BarrierParameters:
@@ -348,8 +376,9 @@ class JointLimitBarrier(Task):
     def terms(self, state, p: BarrierParameters | None = None):
         p = self.defaults if p is None else p
         y, J, _, _ = self.map.evaluate(state)  # linear: Jdot = 0
-        y = np.maximum(y, 1e-6)
-        yd = J @ state.xd
-        excess = np.expm1(np.minimum(p.a / p.b * y ** -p.b, 20.0))
-        w = (yd < 0.0) * (p.weight * excess)
-        return J, w, barrier_acceleration(y, yd, p.a, p.b)
+        L = self.length_scale
+        s = np.maximum(y / L, 1e-6)
+        sd = (J @ state.xd) / L
+        excess = np.expm1(np.minimum(p.a / p.b * s ** -p.b, 20.0))
+        w = (sd < 0.0) * (p.weight * excess)
+        return J, w, L * barrier_acceleration(s, sd, p.a, p.b)
