@@ -22,9 +22,11 @@ import json
 import math
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -126,17 +128,26 @@ class OutputDir:
 
 
 def _check_output_file(path: str, option: str) -> Path | None:
-    """An output file given on the command line ('-' is stdout)."""
+    """An output file given on the command line ('-' is stdout); its folder
+    is created when the file is written (:func:`_write_file`)."""
     if path == "-":
         return None
     p = Path(path)
     if p.is_dir():
         raise CliError(f"{option} {path}: is a folder")
-    parent = p.absolute().parent
-    if not parent.is_dir():
-        raise CliError(f"{option} {path}: folder {parent} does not exist")
-    _probe_writable(parent, f"{option} {path}")
+    base = _existing_ancestor(p.absolute().parent)
+    if not base.is_dir():
+        raise CliError(f"{option} {path}: cannot create its folder: {base} is not a folder")
+    _probe_writable(base, f"{option} {path}")
     return p
+
+
+def _write_file(p: Path, text: str, option: str) -> None:
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(text)
+    except OSError as err:
+        raise CliError(f"{option} {p}: cannot write: {err}") from None
 
 
 # -- loading and building -------------------------------------------------------
@@ -195,6 +206,34 @@ def _start_meshcat(announce: bool):
         log.setLevel(level)
 
 
+def provenance(path: Path, config) -> dict:
+    """What produced a run: the scenario file, its fully resolved config,
+    the versions of drake, numpy and drake_pbds, and drake_pbds's git commit
+    when it runs from a checkout."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    from pydrake.common.yaml import yaml_dump_typed, yaml_load_data
+
+    from drake_pbds import __version__
+
+    def installed(name):
+        try:
+            return version(name)
+        except PackageNotFoundError:
+            return None
+
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent,
+                                capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.TimeoutExpired):
+        commit = ""
+    return {"scenario_file": str(path.resolve()),
+            "config": yaml_load_data(yaml_dump_typed(config)),
+            "versions": {"drake": installed("drake"), "numpy": installed("numpy"),
+                         "drake_pbds": __version__},
+            "git_commit": commit or None}
+
+
 def _json_ready(x):
     """Metrics as JSON: non-finite numbers become null, numpy scalars floats."""
     if isinstance(x, dict):
@@ -245,6 +284,11 @@ def cmd_simulate(args) -> int:
     config.duration = duration
     out = OutputDir(args.out)
     json_file = _check_output_file(args.json, "--json") if args.json else None
+    if args.meshcat and args.no_recording:
+        raise CliError("--meshcat and --no-recording: the live viewer needs the Meshcat server "
+                       "that --no-recording leaves out")
+    # with --json -, stdout carries the JSON only
+    human = sys.stderr if args.json == "-" else sys.stdout
 
     # the heavy imports only once the input is known to be good
     import numpy as np
@@ -257,14 +301,16 @@ def cmd_simulate(args) -> int:
     from drake_pbds.metrics import compute_metrics, ds_reference, verdict
     from drake_pbds.core.systems import DIAGNOSTICS
 
-    meshcat = _start_meshcat(announce=args.meshcat)
+    meshcat = None if args.no_recording else _start_meshcat(announce=args.meshcat)
     sim = _build(config, path, meshcat)
     for warning in sim.warnings:
         print(f"warning: {warning}", file=sys.stderr)
-    visualizer = vis_mod.find_visualizer(sim.diagram)
+    visualizer = None if meshcat is None else vis_mod.find_visualizer(sim.diagram)
     if args.meshcat:
-        print(f"Meshcat: {meshcat.web_url()}  (live; the run is paced to real time)", flush=True)
-    visualizer.StartRecording(set_transforms_while_recording=True)
+        print(f"Meshcat: {meshcat.web_url()}  (live; the run is paced to real time)",
+              file=human, flush=True)
+    if visualizer is not None:
+        visualizer.StartRecording(set_transforms_while_recording=True)
 
     bars = []  # the bar starts with the first 0.1 s: no bar before an early error
     wall0 = time.perf_counter()
@@ -287,7 +333,8 @@ def cmd_simulate(args) -> int:
         for bar in bars:
             bar.close()
     wall = time.perf_counter() - wall0
-    visualizer.StopRecording()
+    if visualizer is not None:
+        visualizer.StopRecording()
 
     try:
         ref, failure = ds_reference(sim, logs), None
@@ -299,13 +346,15 @@ def cmd_simulate(args) -> int:
                                      "p99": float(np.percentile(step, 99))}
     metrics["realtime_factor"] = float(logs["t"][-1]) / wall
     metrics = _json_ready(metrics)
+    metrics_file = {**metrics, "provenance": _json_ready(provenance(path, config))}
 
-    markers = {"end_effector": (logs["t"], logs["ee_p"], vis_mod.EE_RGBA)}
-    if ref is not None:  # no reference drawn that is not one
-        vis_mod.draw_paths(meshcat, sim.geometry, logs["ee_p"], ref.p)
-        markers["ds_reference"] = (ref.t, ref.p, vis_mod.DS_RGBA)
-    vis_mod.animate_markers(visualizer, meshcat, markers)
-    visualizer.PublishRecording()
+    if visualizer is not None:
+        markers = {"end_effector": (logs["t"], logs["ee_p"], vis_mod.EE_RGBA)}
+        if ref is not None:  # no reference drawn that is not one
+            vis_mod.draw_paths(meshcat, sim.geometry, logs["ee_p"], ref.p)
+            markers["ds_reference"] = (ref.t, ref.p, vis_mod.DS_RGBA)
+        vis_mod.animate_markers(visualizer, meshcat, markers)
+        visualizer.PublishRecording()
 
     n = sim.q0.size
     t = logs["t"]
@@ -314,7 +363,7 @@ def cmd_simulate(args) -> int:
     stage = out.stage()
     try:
         f = SIMULATE_FILES
-        (stage / f["metrics"]).write_text(json.dumps(metrics, indent=2) + "\n")
+        (stage / f["metrics"]).write_text(json.dumps(metrics_file, indent=2) + "\n")
         np.savez_compressed(
             stage / f["logs"], t=t, q=logs["state"][:, :n], v=logs["state"][:, n:],
             tau=logs["tau"], qdd_desired=logs["qdd_desired"], qdd_qp=logs["qdd_qp"],
@@ -338,19 +387,21 @@ def cmd_simulate(args) -> int:
                      f"Joint positions against their limits: {name}")
         plots.step_time(step, stage / f["step_time"],
                         f"Controller step time, PBDS + QP (wall clock): {name}")
-        (stage / f["html"]).write_text(vis_mod.static_html(meshcat))
+        if meshcat is not None:
+            (stage / f["html"]).write_text(vis_mod.static_html(meshcat))
     except BaseException:
         out.discard()
         raise
     written = out.commit()
     if json_file is not None:
-        json_file.write_text(json.dumps(metrics, indent=2) + "\n")
+        _write_file(json_file, json.dumps(metrics_file, indent=2) + "\n", "--json")
     elif args.json == "-":
-        print(json.dumps(metrics, indent=2))
+        print(json.dumps(metrics_file, indent=2))
 
-    print(summary_table(metrics))
-    print(f"wrote {len(written)} files to {out.path}/: " + ", ".join(p.name for p in written))
-    print(f"verdict: {verdict(metrics)}")
+    print(summary_table(metrics), file=human)
+    print(f"wrote {len(written)} files to {out.path}/: " + ", ".join(p.name for p in written),
+          file=human)
+    print(f"verdict: {verdict(metrics)}", file=human)
     if args.meshcat and sys.stdin is not None and sys.stdin.isatty():
         try:
             input(f"Meshcat is still serving {meshcat.web_url()}; press Enter to quit. ")
@@ -498,8 +549,9 @@ def run_external(name: str, argv: list[str]) -> int:
     # commands' argument errors need not wait for
     module = importlib.import_module(f"drake_pbds.{name}")
     doc = (module.__doc__ or "").strip().splitlines()
-    parser = argparse.ArgumentParser(prog=f"drake-pbds {name}",
-                                     description=doc[0] if doc else EXTERNAL[name])
+    parser = argparse.ArgumentParser(prog=f"drake-pbds {name}",  # plain text, not reST
+                                     description=doc[0].replace("``", "") if doc
+                                     else EXTERNAL[name])
     module.add_arguments(parser)
     args = parser.parse_args(argv)
     rc = module.run(args)
@@ -529,6 +581,8 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("--meshcat", action="store_true",
                    help="print the live Meshcat URL and pace the run to real time")
     s.add_argument("--json", metavar="FILE", help="also write the metrics to FILE ('-': stdout)")
+    s.add_argument("--no-recording", action="store_true",
+                   help="no Meshcat server and no meshcat.html (faster, nothing served)")
     s.add_argument("--strict", action="store_true",
                    help="exit with status 1 when the run did not converge (the verdict line "
                         "says why); without it the exit status is 0 either way")
@@ -554,7 +608,12 @@ def make_parser() -> argparse.ArgumentParser:
     s.set_defaults(handler=cmd_ds)
 
     s = sub.add_parser("graph", help="the Drake diagram (SVG, or .dot without graphviz) and "
-                                     "the PBDS tree (SVG)")
+                                     "the PBDS tree (SVG)",
+                       description="Build DIAGRAM.yaml's closed loop without running it and "
+                                   "write diagram.dot (Diagram.GetGraphvizString), diagram.svg "
+                                   "(rendered by graphviz's dot when it is on PATH) and "
+                                   "pbds_tree.svg (the PBDS tree, drawn without graphviz) "
+                                   "to --out.")
     s.add_argument("diagram", metavar="DIAGRAM.yaml")
     s.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
     s.set_defaults(handler=cmd_graph)
@@ -564,16 +623,23 @@ def make_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _terminate_as_interrupt(signum, frame):
+    # SIGTERM unwinds like Ctrl-C: output folders discard their staged files
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminate_as_interrupt)
     try:
         if argv and argv[0] in EXTERNAL:
             return run_external(argv[0], argv[1:])
         args = make_parser().parse_args(argv)
         return args.handler(args)
-    except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (see _terminate_as_interrupt)
+        print("error: interrupted: nothing written", file=sys.stderr)
+        return EXIT_ERROR
     except Exception as err:
         if not _is_user_error(err):
             raise

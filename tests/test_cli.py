@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import drake_pbds
 from drake_pbds import cli
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -414,3 +415,62 @@ def test_output_dir_commit_replaces_and_discard_leaves_nothing(tmp_path):
     assert (out / "x.txt").read_text() == "new"
     assert [p.name for p in out.iterdir()] == ["x.txt"]
     assert not list(tmp_path.rglob(".drake-pbds-*"))
+
+
+# -- command-line conventions -------------------------------------------------------------------
+@pytest.mark.slow
+def test_json_dash_is_pure_json_with_provenance_and_no_recording(tmp_path):
+    out = tmp_path / "o"
+    res = run_cli("simulate", PAPER, "--duration", "0.2", "--out", out, "--json", "-",
+                  "--no-recording")
+    assert res.returncode == 0, res.stderr
+    metrics = json.loads(res.stdout)  # nothing else on stdout
+    assert "verdict:" in res.stderr and "tracking_rmse_m.y" in res.stderr
+    p = metrics["provenance"]
+    assert p["scenario_file"] == str(PAPER.resolve())
+    assert p["config"]["sphere"]["radius"] == 0.3 and p["config"]["duration"] == 0.2
+    assert p["versions"]["drake"].startswith("1.") and p["versions"]["numpy"]
+    assert p["versions"]["drake_pbds"] == drake_pbds.__version__
+    if (ROOT / ".git").exists():
+        assert re.fullmatch(r"[0-9a-f]{40}", p["git_commit"])
+    assert not (out / "meshcat.html").exists() and (out / "metrics.json").is_file()
+    assert json.loads((out / "metrics.json").read_text()) == metrics
+
+
+@pytest.mark.slow
+def test_json_file_creates_its_folder(tmp_path):
+    target = tmp_path / "new" / "deeper" / "m.json"
+    res = run_cli("simulate", PAPER, "--duration", "0.1", "--out", tmp_path / "o", "--json",
+                  target, "--no-recording")
+    assert res.returncode == 0, res.stderr
+    assert json.loads(target.read_text())["duration_s"] == pytest.approx(0.1)
+
+
+@pytest.mark.slow
+def test_sigterm_leaves_no_partial_files_and_exits_2(tmp_path):
+    out = tmp_path / "o"
+    proc = subprocess.Popen([sys.executable, "-m", "drake_pbds.cli", "simulate", str(PAPER),
+                             "--duration", "30", "--out", str(out), "--no-recording"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=cli_env())
+    # wait until the run is under way (its progress bar is on stderr)
+    buffer = ""
+    while "simulated" not in buffer and proc.poll() is None:
+        buffer += proc.stderr.read(1)
+    proc.send_signal(15)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2
+    assert (buffer + err).strip().splitlines()[-1].split("\r")[-1].startswith(
+        "error: interrupted")
+    assert not out.exists()
+    assert not list(tmp_path.glob(".drake-pbds-*"))
+
+
+@pytest.mark.parametrize("command", ["simulate", "ds", "graph", "benchmark", "campaign",
+                                     "control", "station"])
+def test_every_help_is_complete_plain_text(command):
+    res = run_cli(command, "--help")
+    assert res.returncode == 0, res.stderr
+    assert "``" not in res.stdout and ":func:" not in res.stdout
+    description = res.stdout.split("\n\n")[1]
+    assert len(description) > 40 and description.rstrip().endswith((".", ")")), description
