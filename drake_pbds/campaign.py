@@ -388,8 +388,7 @@ def run_campaign(n: int, seed: int, base: str | os.PathLike = DEFAULT_SCENARIO,
     one that kills that too is reported as a crash. ``runner`` (a picklable
     module-level function of a job, default :func:`run_one`) is for tests."""
     runner = run_one if runner is None else runner
-    jobs = [{"index": i, "seed": run_seed(seed, i), "base": str(base), "duration": duration,
-             "space": dict(space or {})} for i in range(n)]
+    jobs = _jobs(n, seed, base, duration, space)
     results: dict[int, dict] = {}
 
     def done(res):
@@ -421,6 +420,73 @@ def run_campaign(n: int, seed: int, base: str | os.PathLike = DEFAULT_SCENARIO,
             except BrokenProcessPool:
                 done({"index": job["index"], "seed": job["seed"], "converged": False,
                       "crashed": True, "reason": "crash: the worker process died"})
+    return [results[i] for i in range(n)]
+
+
+def _jobs(n, seed, base, duration, space) -> list[dict]:
+    return [{"index": i, "seed": run_seed(seed, i), "base": str(base), "duration": duration,
+             "space": dict(space or {})} for i in range(n)]
+
+
+class EngineError(RuntimeError):
+    """The Ray engine cannot start (Ray missing, no cluster at the address)."""
+
+
+def run_campaign_ray(n: int, seed: int, base: str | os.PathLike = DEFAULT_SCENARIO,
+                     duration: float | None = None, space: dict | None = None,
+                     address: str | None = None, on_result=None, runner=None,
+                     progress: bool = True) -> list[dict]:
+    """:func:`run_campaign` on a Ray cluster: the same jobs, one Ray task
+    each, so the same results for the same seed. ``address`` is an existing
+    cluster's (``ray://head:10001`` or ``auto``); None starts a local
+    instance unless one is already running in this process. Every node needs
+    drake_pbds installed and the base file and DRAKE_PBDS_MODELS_DIR (passed
+    on to the workers) at the same paths. A task whose worker dies is
+    reported as a crash of its run only."""
+    try:
+        import ray
+    except ImportError:
+        raise EngineError("--engine ray needs Ray: pip install 'drake_pbds[cluster]'") from None
+    runner = run_one if runner is None else runner
+    started = not ray.is_initialized()  # a local instance of ours: shut down at the end
+    if started:
+        env = {k: os.environ[k] for k in ("DRAKE_PBDS_MODELS_DIR",) if k in os.environ}
+        try:
+            ray.init(address=address, runtime_env={"env_vars": env}, log_to_driver=False,
+                     **({} if address else {"include_dashboard": False}))
+        except (ConnectionError, RuntimeError, ValueError) as err:
+            raise EngineError(f"--address {address}: cannot connect to a Ray cluster: "
+                              f"{err}") from None
+    try:
+        return _gather_ray(ray, ray.remote(runner), _jobs(n, seed, base, duration, space),
+                           on_result, progress)
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def _gather_ray(ray, task, job_list, on_result, progress) -> list[dict]:
+    from tqdm import tqdm
+
+    n = len(job_list)
+    jobs = {task.remote(job): job for job in job_list}
+    results: dict[int, dict] = {}
+    pending = list(jobs)
+    with tqdm(total=n, desc="campaign (ray)", unit="run", file=sys.stderr,
+              disable=not progress, dynamic_ncols=True) as bar:
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            job = jobs[ready[0]]
+            try:
+                res = ray.get(ready[0])
+            except ray.exceptions.RayError as err:  # the task's worker died
+                res = {"index": job["index"], "seed": job["seed"], "converged": False,
+                       "crashed": True, "reason": f"crash: the Ray task failed: "
+                                                  f"{type(err).__name__}"}
+            results[res["index"]] = res
+            bar.update(1)
+            if on_result is not None:
+                on_result(res, len(results), n)
     return [results[i] for i in range(n)]
 
 
@@ -494,7 +560,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--n", type=int, default=20, help="number of runs [%(default)s]")
     parser.add_argument("--seed", type=int, default=0, help="campaign seed [%(default)s]")
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
-                        help="worker processes; 0 runs in this process [%(default)s]")
+                        help="worker processes of the local engine; 0 runs in this process "
+                             "[%(default)s]")
+    parser.add_argument("--engine", choices=("local", "ray"), default="local",
+                        help="where the runs go: worker processes on this machine, or a Ray "
+                             "cluster (pip install 'drake_pbds[cluster]') [%(default)s]")
+    parser.add_argument("--address", default=None,
+                        help="with --engine ray: the cluster's address (e.g. "
+                             "ray://head:10001, or auto); default: a local Ray instance")
     parser.add_argument("--duration", type=float, default=None,
                         help="simulated seconds per run [the scenario's duration]")
     parser.add_argument("--json", metavar="FILE", default=None,
@@ -565,8 +638,16 @@ def run(args) -> int:
         results = [res]
     else:
         try:
-            results = run_campaign(args.n, args.seed, base, duration, args.workers,
-                                   on_result=on_result)
+            if args.engine == "ray":
+                results = run_campaign_ray(args.n, args.seed, base, duration,
+                                           address=args.address, on_result=on_result,
+                                           progress=not args.quiet)
+            else:
+                results = run_campaign(args.n, args.seed, base, duration, args.workers,
+                                       on_result=on_result)
+        except EngineError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
         except KeyboardInterrupt:
             print("campaign: interrupted; no report written", file=sys.stderr)
             return 130
@@ -576,7 +657,8 @@ def run(args) -> int:
         "replay": args.replay,
         "base_scenario": str(base),
         "duration_s": duration,
-        "workers": args.workers,
+        "engine": args.engine,
+        "workers": args.workers if args.engine == "local" else None,
         "space": dc.asdict(Space()),
         **summarize(results),
         "wall_time_s": time.perf_counter() - t0,

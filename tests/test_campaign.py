@@ -237,3 +237,26 @@ def test_sigterm_stops_the_campaign_cleanly():
     assert proc.returncode == 130
     assert "interrupted; no report written" in err
     assert "[8/8]" not in err  # the runs not started were dropped
+
+
+@pytest.mark.slow
+def test_the_ray_engine_gives_the_local_engine_s_runs():
+    """The same seed on a local Ray instance (2 CPUs, nothing beyond this
+    machine) and in this process: identical per-run results."""
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        on_ray = campaign.run_campaign_ray(3, 5, BASE, 0.3, progress=False)
+    finally:
+        ray.shutdown()
+    here = campaign.run_campaign(3, 5, BASE, 0.3, workers=0)
+    assert [_comparable(r) for r in on_ray] == [_comparable(r) for r in here]
+    assert all(not r["crashed"] for r in on_ray)
+
+
+def test_the_ray_engine_without_a_cluster_is_a_clear_error(capsys):
+    pytest.importorskip("ray")
+    code = campaign.run(parse("--n", "1", "--engine", "ray", "--address", "ray://127.0.0.1:1",
+                              "--quiet"))
+    assert code == 2
+    assert capsys.readouterr().err.startswith("error: --address ray://127.0.0.1:1")
