@@ -253,6 +253,7 @@ class ObstacleParameters:
     a: float
     b: float
     weight: float
+    a_m: float                  # a L^b: the same metric with y in metres (see terms)
     directions_T: np.ndarray    # (3, k) unit directions of the centres
     rates_T: np.ndarray | None  # (3, k) their rates, 1/s (None: all at rest)
 
@@ -316,6 +317,7 @@ class ObstacleAvoidance(Task):
         rates = rates - np.einsum("ij,ij->i", rates, dirs)[:, None] * dirs
         return ObstacleParameters(sphere.center + sphere.radius * dirs, radii,
                                   rates * sphere.radius, float(a), float(b), float(weight),
+                                  float(a) * self.length_scale ** float(b),
                                   np.ascontiguousarray(dirs.T),
                                   np.ascontiguousarray(rates.T) if np.any(rates) else None)
 
@@ -334,8 +336,8 @@ class ObstacleAvoidance(Task):
         if drift is not None:
             yd = yd + drift
         w = (yd < 0.0) * p.weight  # np.where's Python wrapper costs more
-        L = self.length_scale
-        return J, w, L * barrier_acceleration(y / L, yd / L, p.a, p.b) - jdv
+        # L sdd(y/L, yd/L) with a is the metric in metres with a L^b: one formula
+        return J, w, barrier_acceleration(y, yd, p.a_m, p.b) - jdv
 
 
 @dc.dataclass(frozen=True)
@@ -343,6 +345,7 @@ class BarrierParameters:
     a: float
     b: float
     weight: float
+    a_m: float  # a L^b: the same metric with y in the joints' own units (rad)
 
 
 class JointLimitBarrier(Task):
@@ -371,14 +374,15 @@ class JointLimitBarrier(Task):
 
     def _make(self, a, b, weight) -> BarrierParameters:
         _positive(self.name, a=a, b=b, weight=weight)
-        return BarrierParameters(float(a), float(b), float(weight))
+        return BarrierParameters(float(a), float(b), float(weight),
+                                 float(a) * self.length_scale ** float(b))
 
     def terms(self, state, p: BarrierParameters | None = None):
         p = self.defaults if p is None else p
         y, J, _, _ = self.map.evaluate(state)  # linear: Jdot = 0
-        L = self.length_scale
-        s = np.maximum(y / L, 1e-6)
-        sd = (J @ state.xd) / L
-        excess = np.expm1(np.minimum(p.a / p.b * s ** -p.b, 20.0))
-        w = (sd < 0.0) * (p.weight * excess)
-        return J, w, L * barrier_acceleration(s, sd, p.a, p.b)
+        y = np.maximum(y, 1e-6 * self.length_scale)
+        yd = J @ state.xd
+        # a / (b (y/L)^b) = a L^b / (b y^b): the barrier in rad with a_m = a L^b
+        excess = np.expm1(np.minimum(p.a_m / p.b * y ** -p.b, 20.0))
+        w = (yd < 0.0) * (p.weight * excess)
+        return J, w, barrier_acceleration(y, yd, p.a_m, p.b)
