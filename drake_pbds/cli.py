@@ -472,7 +472,8 @@ def cmd_ds(args) -> int:
                      config.tasks.attractor.stiffness, geo.obstacle_centers, geo.obstacle_radii,
                      [tr.p for tr in trajs], stage / DS_FILES["fig4a"], nominal=nominal.p,
                      title=f"Pullback DS on S$^2$ (paper Fig. 4a): {path.name}, "
-                           f"{args.samples} initial velocities of {args.speed:g} m/s")
+                           f"{args.samples} initial velocities of {args.speed:g} m/s",
+                     potential=config.tasks.attractor.potential)
         np.savez_compressed(stage / DS_FILES["trajectories"], t=nominal.t,
                             p=np.array([tr.p for tr in trajs]), v0=np.array(v0s),
                             nominal=nominal.p, goal=geo.goal, start=geo.start,

@@ -106,7 +106,6 @@ class StateCorruption(LeafSystem):
         self.windows = [(float(a), float(b)) for a, b in windows]
         self.value = float(value)
         self.indices = slice(None) if indices is None else np.asarray(indices, int)
-        self.corrupted = 0  # evaluations that returned a corrupted state
         self._in = self.DeclareVectorInputPort("state", size)
         self.DeclareVectorOutputPort("estimated_state", size, self._calc)
 
@@ -117,5 +116,4 @@ class StateCorruption(LeafSystem):
         x = self._in.Eval(context)  # a copy (Port.Eval copies)
         if self.active(context.get_time()):
             x[self.indices] = self.value
-            self.corrupted += 1
         output.SetFromVector(x)

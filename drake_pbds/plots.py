@@ -208,10 +208,12 @@ def _fig4a_view(s0, g) -> np.ndarray:
 
 
 def ds_fan(center, radius, goal, start, stiffness, obstacle_centers, obstacle_radii,
-           trajectories, path, nominal=None, title: str = "") -> Path:
+           trajectories, path, nominal=None, title: str = "",
+           potential: str = "geodesic") -> Path:
     """Paper Fig. 4a: trajectories of the pure S^2 DS from a fan of initial
     velocities at the start, over the colour map of the attractor's
-    potential k d^2 / 2 (d: geodesic distance to the goal), obstacles red.
+    potential k y: y = d^2 / 2 (``"geodesic"``, d the geodesic distance to
+    the goal) or |p - goal|^2 / 2 (``"chordal"``), obstacles red.
 
     ``trajectories``: list of (N, 3) point arrays; ``nominal``: the one from
     rest, drawn thicker."""
@@ -220,8 +222,9 @@ def ds_fan(center, radius, goal, start, stiffness, obstacle_centers, obstacle_ra
     s0 = (np.asarray(start, float) - c) / radius
     X, Y, Z = _sphere_grid(c, radius)
     U = np.stack([X - c[0], Y - c[1], Z - c[2]], axis=-1) / radius
-    d = radius * np.arccos(np.clip(U @ g, -1.0, 1.0))
-    phi = 0.5 * stiffness * d * d
+    cos = np.clip(U @ g, -1.0, 1.0)
+    d = radius * np.arccos(cos)
+    phi = stiffness * (0.5 * d * d if potential == "geodesic" else radius**2 * (1.0 - cos))
     cmap = colormaps["viridis"]
     view = _fig4a_view(s0, g)
     visible = (U @ view) > 0.0
@@ -274,7 +277,8 @@ def ds_fan(center, radius, goal, start, stiffness, obstacle_centers, obstacle_ra
         else:
             axis.set_label_text(f"{name} [m]")
     fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=ax, shrink=0.7, pad=0.08,
-                 label="potential k d$^2$/2 [m$^2$/s$^2$] (dotted: iso-lines)")
+                 label=("potential k d$^2$/2" if potential == "geodesic" else
+                        "potential k |p - goal|$^2$/2") + " [m$^2$/s$^2$] (dotted: iso-lines)")
     ax.legend(loc="upper left", fontsize=8)
     fig.suptitle(title or "Pullback DS on S$^2$ (paper Fig. 4a)")
     return _save(fig, path)

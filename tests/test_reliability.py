@@ -283,18 +283,15 @@ CORRUPTIONS = {
 @pytest.mark.parametrize("name", list(CORRUPTIONS))
 def test_invalid_state_gives_safe_torque_is_flagged_and_resumes(name):
     windows, value, indices, duration, converge = CORRUPTIONS[name]
-    holder = {}
-
     def corrupt(plant):
-        holder["s"] = StateCorruption(plant.num_multibody_states(), windows, value, indices)
-        return holder["s"]
+        return StateCorruption(plant.num_multibody_states(), windows, value, indices)
 
     sim, logs, m = run(scenario(), duration, state_filter=corrupt)
     assert_safe(sim, logs, m)
     t, tau, diag = logs["t"], logs["tau"], logs["diagnostics"]
     flagged = np.flatnonzero(diag[:-1, COL["invalid_state"]] > 0.5)
     steps = sum(int(round((b - a) / sim.config.control_period)) for a, b in windows)
-    assert len(flagged) == steps == holder["s"].corrupted
+    assert len(flagged) == steps
     assert m["invalid_states"] == steps
     dt = sim.config.control_period
     assert all(any(a <= t[i] <= b + 2 * dt for a, b in windows) for i in flagged)
@@ -322,17 +319,15 @@ def test_invalid_state_gives_safe_torque_is_flagged_and_resumes(name):
 def test_invalid_first_states_do_not_crash_and_the_loop_starts_when_valid():
     # no valid state yet: the torque holds the arm at its initial joints
     # against gravity (systems.QpInverseDynamicsController) until then
-    holder = {}
-
     def corrupt(plant):
-        holder["s"] = StateCorruption(plant.num_multibody_states(), [(0.0, 0.01)])
-        return holder["s"]
+        return StateCorruption(plant.num_multibody_states(), [(0.0, 0.01)])
 
     sim, logs, m = run(scenario(), 1.0, state_filter=corrupt)
     assert_safe(sim, logs, m)
     diag, tau = logs["diagnostics"], logs["tau"]
     flagged = np.flatnonzero(diag[:-1, COL["invalid_state"]] > 0.5)
-    assert m["invalid_states"] == holder["s"].corrupted >= 10
+    # every update in [0, 10 ms): the initialization one and the periodic ones
+    assert m["invalid_states"] == 1 + int(round(0.01 / sim.config.control_period))
     hold = gravity_hold(sim, sim.q0)
     assert np.linalg.norm(hold) > 1.0
     assert np.allclose(tau[flagged], hold, rtol=1e-12, atol=1e-12)

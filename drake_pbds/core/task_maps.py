@@ -203,7 +203,21 @@ class GeodesicDistances:
         return r * theta - offsets, (dc * k).T, jdv, drift
 
 
-class HalfSquaredGeodesicDistance:
+class _GoalDistance:
+    """S^2 -> R maps of a distance to a goal: the default goal is set here,
+    ``at(state, goal)`` (a unit direction from the centre) evaluates for any."""
+
+    def __init__(self, sphere: Sphere, goal):
+        self.sphere = sphere
+        self.domain = sphere
+        self.codomain = Euclidean(1)
+        self.goal = unit_directions(sphere, goal, type(self).__name__, "goal")[0]
+
+    def evaluate(self, state, chart=None):
+        return self.at(state, self.goal)
+
+
+class HalfSquaredGeodesicDistance(_GoalDistance):
     """S^2 -> R: y = d(p, goal)^2 / 2, the attractor's coordinate.
 
     The geodesic distance d itself is not differentiable at the goal, and its
@@ -215,15 +229,6 @@ class HalfSquaredGeodesicDistance:
     kappa = (1 - theta cot theta) / sin^2 theta (-> 1/3 at the goal).
     At the goal's antipode (the potential's maximum) J = 0 and Jdot_v = 0.
     """
-
-    def __init__(self, sphere: Sphere, goal):
-        self.sphere = sphere
-        self.domain = sphere
-        self.codomain = Euclidean(1)
-        self.goal = unit_directions(sphere, goal, "HalfSquaredGeodesicDistance", "goal")[0]
-
-    def evaluate(self, state, chart=None):
-        return self.at(state, self.goal)
 
     def at(self, state, goal: np.ndarray):
         """The map for the goal in unit direction ``goal`` (from the centre)."""
@@ -249,7 +254,7 @@ class HalfSquaredGeodesicDistance:
         return y, J, jdv, None
 
 
-class HalfSquaredChordalDistance:
+class HalfSquaredChordalDistance(_GoalDistance):
     """S^2 -> R: y = |p - goal|^2 / 2 = r^2 (1 - cos theta), smooth everywhere.
 
     The chordal twin of :class:`HalfSquaredGeodesicDistance`: equal to
@@ -258,15 +263,6 @@ class HalfSquaredChordalDistance:
     vanishes there smoothly instead of jumping). With c = g.u:
     dy/du = -r^2 g, so J = -r^2 g^T E and y_dd = -r^2 cdd.
     """
-
-    def __init__(self, sphere: Sphere, goal):
-        self.sphere = sphere
-        self.domain = sphere
-        self.codomain = Euclidean(1)
-        self.goal = unit_directions(sphere, goal, "HalfSquaredChordalDistance", "goal")[0]
-
-    def evaluate(self, state, chart=None):
-        return self.at(state, self.goal)
 
     def at(self, state, goal: np.ndarray):
         """The map for the goal in unit direction ``goal`` (from the centre)."""
