@@ -370,17 +370,21 @@ def cmd_simulate(args) -> int:
             task_acceleration=logs["task_acceleration"], ee_p=logs["ee_p"], ee_v=logs["ee_v"],
             diagnostics=logs["diagnostics"], diagnostics_names=np.array(DIAGNOSTICS),
             **({} if ref is None else {"ds_t": ref.t, "ds_p": ref.p, "ds_v": ref.pd}),
-            goal=geo.goal, start=geo.start,
-            sphere_center=geo.sphere.center, sphere_radius=geo.sphere.radius,
-            obstacle_centers=geo.obstacle_centers, obstacle_radii=geo.obstacle_radii,
+            start=geo.start, obstacle_centers=geo.obstacle_centers,
+            obstacle_radii=geo.obstacle_radii, ball_centers=geo.ball_centers,
+            ball_radii=geo.ball_radii,
+            **({} if geo.goal is None else {"goal": geo.goal}),
+            **({} if geo.sphere is None else {"sphere_center": geo.sphere.center,
+                                              "sphere_radius": geo.sphere.radius}),
             tau_max=lim.tau_max, v_max=lim.v_max, q_min=lim.q_min, q_max=lim.q_max)
         name = path.name
         plots.position_velocity(t, logs["ee_p"], logs["ee_v"], geo.goal, stage / f["fig4b"],
                                 f"End-effector position and velocity (paper Fig. 4b): {name}")
         if ref is not None:
+            space = "S$^2$" if geo.sphere is not None else "task-space"
             plots.tracking(t, logs["ee_p"], ref.t, ref.p, metrics["tracking_rmse_m"],
                            stage / f["fig4c"],
-                           f"End-effector tracking of the S$^2$ DS (paper Fig. 4c): {name}")
+                           f"End-effector tracking of the {space} DS (paper Fig. 4c): {name}")
         plots.torques(t, logs["tau"], lim.tau_max, stage / f["torques"],
                       f"Joint torques against their limits: {name}")
         plots.joints(t, logs["state"][:, :n], lim.q_min, lim.q_max, stage / f["joints"],
@@ -440,7 +444,7 @@ def cmd_ds(args) -> int:
     from tqdm import tqdm
 
     from drake_pbds import plots
-    from drake_pbds.ds_rollout import DsIntegrationError, integrate_sphere_ds
+    from drake_pbds.ds_rollout import DsIntegrationError, integrate_node_ds
     from drake_pbds.scenario import S2, geometry, sphere_tree
 
     try:
@@ -455,7 +459,7 @@ def cmd_ds(args) -> int:
 
     def integrate(v0):
         try:
-            return integrate_sphere_ds(tree, S2, geo.start, v0, duration, args.dt, accuracy)
+            return integrate_node_ds(tree, S2, geo.start, v0, duration, args.dt, accuracy)
         except DsIntegrationError as err:  # an error, not a figure
             raise CliError(f"{path}: from the start with velocity "
                            f"{np.round(v0, 4).tolist()} m/s: {err}") from None
@@ -514,7 +518,8 @@ def cmd_graph(args) -> int:
         dot_file = stage / GRAPH_FILES["dot"]
         dot_file.write_text(sim.diagram.GetGraphvizString())
         write_tree_svg(sim.pbds.tree, stage / GRAPH_FILES["tree"],
-                       f"PBDS tree of {path.name} (paper Fig. 3b)", tracked=sim.pbds.tracked)
+                       f"PBDS tree of {path.name}" + (" (paper Fig. 3b)" if config.tree is None
+                                                       else ""), tracked=sim.pbds.tracked)
         dot = shutil.which("dot")
         final_dot = out.path / GRAPH_FILES["dot"]
         if dot is None:

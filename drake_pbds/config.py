@@ -27,8 +27,9 @@ from pydrake.common.yaml import yaml_load_data, yaml_load_typed
 from pydrake.manipulation import IiwaDriver
 
 from drake_pbds.core.manifolds import Sphere
+from drake_pbds.tree_schema import REQUIRED, ObstacleConfig, SpherePoint, TreeConfig
 
-REQUIRED = {"required": True}
+__all__ = ["ObstacleConfig", "SpherePoint", "TreeConfig"]  # re-exported schema types
 
 # The OSQP 1.x settings drake 1.58's OsqpSolver accepts (others are rejected
 # at the first Solve), by the type it insists on: it rejects 10.0 for an
@@ -77,25 +78,9 @@ class RobotConfig:
 
 
 @dc.dataclass
-class SpherePoint:
-    """A point on the sphere: ``direction`` from the centre (any length), or
-    an explicit ``point`` in the world frame (must lie on the sphere)."""
-
-    direction: list[float] | None = None
-    point: list[float] | None = None
-
-
-@dc.dataclass
 class SphereConfig:
     center: list[float] = dc.field(default_factory=lambda: [0.7, 0.0, 0.5])
     radius: float = 0.3
-
-
-@dc.dataclass
-class ObstacleConfig:
-    center: SpherePoint = dc.field(default_factory=SpherePoint, metadata=REQUIRED)
-    radius: float = dc.field(default=0.05, metadata=REQUIRED)
-    """Geodesic radius on the sphere, m."""
 
 
 @dc.dataclass
@@ -150,8 +135,10 @@ class QpConfig:
     and qdd_d shapes the redundancy (the paper uses 1)."""
     tracked_node: str = "ee"
     """Tree node whose DS the task constraint (Eq. 7) tracks."""
-    acceleration_limit: list[float] = dc.field(default_factory=lambda: [10.0] * 7)
-    """rad/s^2 per joint (the iiwa's model has none)."""
+    acceleration_limit: list[float] | None = None
+    """rad/s^2, one per joint or one for all; default: the model's, and
+    :data:`DEFAULT_ACCELERATION_LIMIT` for joints whose model has none (the
+    iiwa's has none; the Panda's URDF has them)."""
     braking_fraction: float = 0.5
     """Viable position bounds assume braking at this fraction of the limit."""
     torque_scale: float = 1.0
@@ -171,9 +158,22 @@ class QpConfig:
 @dc.dataclass
 class InitialConfig:
     q: list[float] = dc.field(default_factory=list)
-    """Initial joints, rad; empty: inverse kinematics of the start pose."""
-    ik_seed: list[float] = dc.field(
-        default_factory=lambda: [0.0, 0.0, 0.0, -math.pi / 4, 0.0, math.pi / 4, 0.0])
+    """Initial joints, rad; empty: inverse kinematics of the start pose
+    (the sphere scene's ``start``, or ``tool_position`` for a ``tree``)."""
+    tool_position: list[float] | None = None
+    """With a ``tree``: where inverse kinematics puts the tool point, m."""
+    tool_axis: list[float] | None = None
+    """With ``tool_position``: the world direction of the tool z-axis
+    (unset: free)."""
+    ik_seed: list[float] | None = None
+    """Seed of the inverse kinematics, rad; default: the middle of the
+    joint ranges with the iiwa's bent elbow and wrist where it has them
+    (:func:`default_ik_seed`)."""
+
+
+# keys of the sphere scene, which a file with its own ``tree`` does not take
+SPHERE_KEYS = ("sphere", "start", "goal", "obstacles", "tasks")
+DEFAULT_ACCELERATION_LIMIT = 10.0  # rad/s^2, where neither the file nor the model has one
 
 
 @dc.dataclass
@@ -188,11 +188,18 @@ class ScenarioConfig:
     """Target accuracy of the error-controlled integration of the pure S^2
     DS that the tracking figures compare against (Drake's RK3)."""
     sphere: SphereConfig = dc.field(default_factory=SphereConfig)
-    start: SpherePoint = dc.field(default_factory=SpherePoint, metadata=REQUIRED)
-    goal: SpherePoint = dc.field(default_factory=SpherePoint, metadata=REQUIRED)
+    """The sphere scene (the paper's): a shorthand that expands to its tree
+    (:func:`drake_pbds.scenario.sphere_tree_config`); ``start`` and ``goal``
+    are required unless the file declares its own ``tree``."""
+    start: SpherePoint = dc.field(default_factory=SpherePoint)
+    goal: SpherePoint = dc.field(default_factory=SpherePoint)
     obstacles: list[ObstacleConfig] = dc.field(default_factory=list)
     initial: InitialConfig = dc.field(default_factory=InitialConfig)
     tasks: TasksConfig = dc.field(default_factory=TasksConfig)
+    tree: TreeConfig | None = None
+    """A PBDS tree declared in full (:mod:`drake_pbds.tree_schema`); it
+    replaces the sphere scene (``sphere``, ``start``, ``goal``,
+    ``obstacles``, ``tasks``)."""
     qp: QpConfig = dc.field(default_factory=QpConfig)
     iiwa_driver: IiwaDriver | None = None
     """Drake's iiwa LCM driver settings for ``drake-pbds control`` and
@@ -216,6 +223,16 @@ def load_scenario(path) -> ScenarioConfig:
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: the top level must be a mapping of keys")
     _check(raw, ScenarioConfig, str(path), "")
+    if raw.get("tree") is not None:
+        for key in SPHERE_KEYS:
+            if key in raw:
+                raise ConfigError(f"{path}: {key}: belongs to the sphere scene, which the "
+                                  "file's own 'tree' replaces: remove one of them")
+    else:
+        for key in ("start", "goal"):
+            if key not in raw:
+                raise ConfigError(f"{path}: {key}: missing required value (the sphere scene "
+                                  "needs it; or declare a 'tree')")
     robot = raw.get("robot") or {}
     if "tool_pose" in robot and "tool_offset" in robot:
         raise ConfigError(f"{path}: robot.tool_pose: give either tool_pose or tool_offset "
@@ -252,8 +269,20 @@ def _check(raw, schema, file: str, where: str) -> None:
     if origin in (typing.Union, types.UnionType):
         if raw is None and type(None) in args:
             return
-        (inner,) = [a for a in args if a is not type(None)]
-        _check(raw, inner, file, where)
+        options = [a for a in args if a is not type(None)]
+        if len(options) == 1:
+            _check(raw, options[0], file, where)
+            return
+        # a choice of types, made by the YAML tag: `key: !Name {...}`
+        names = {a.__name__: a for a in options}
+        tag = raw.get("_tag", "").removeprefix("!") if isinstance(raw, dict) else ""
+        if tag not in names:
+            got = f"!{tag}" if tag else "no tag"
+            last = here.rsplit(".", 1)[-1]
+            what = "task" if last.startswith("tasks[") else last  # map, manifold, ...
+            raise ConfigError(f"{file}: {here}: unknown {what} ({got}); expected one of "
+                              f"{', '.join('!' + n for n in names)}")
+        _check({k: v for k, v in raw.items() if k != "_tag"}, names[tag], file, where)
     elif origin is list:
         if not isinstance(raw, list):
             raise ConfigError(f"{file}: {here}: expected a list, got {raw!r}")
@@ -274,6 +303,9 @@ def _check(raw, schema, file: str, where: str) -> None:
                 float(raw)
             except ValueError:
                 raise ConfigError(f"{file}: {here}: expected a number, got {raw!r}") from None
+    elif schema is int:
+        if isinstance(raw, bool) or not isinstance(raw, int):
+            raise ConfigError(f"{file}: {here}: expected a whole number, got {raw!r}")
     elif schema is Transform:
         if not isinstance(raw, dict):
             raise ConfigError(f"{file}: {here}: expected a mapping (translation, rotation), "
@@ -323,8 +355,8 @@ def sphere_point(p: SpherePoint, center: np.ndarray, radius: float, file: str, w
     return x
 
 
-def validate(c: ScenarioConfig, file: str = "<config>") -> None:
-    """Check the values of a loaded scenario; raises ConfigError."""
+def _checks(file: str):
+    """(positive, non_negative, vector) value checks raising ConfigError."""
     def positive(where, value):
         if not (np.isfinite(value) and value > 0):
             raise ConfigError(f"{file}: {where}: must be positive, got {value!r}")
@@ -339,19 +371,44 @@ def validate(c: ScenarioConfig, file: str = "<config>") -> None:
         if not np.all(np.isfinite(value)):
             raise ConfigError(f"{file}: {where}: must be finite numbers, got {list(value)}")
 
+    return positive, non_negative, vector
+
+
+def validate(c: ScenarioConfig, file: str = "<config>") -> None:
+    """Check the values of a loaded scenario; raises ConfigError. (A
+    declared ``tree`` is checked when it is built, against the model:
+    :mod:`drake_pbds.declared_tree`.)"""
+    positive, non_negative, vector = _checks(file)
     positive("time_step", c.time_step)
     positive("control_period", c.control_period)
     positive("duration", c.duration)
+    positive("reference_accuracy", c.reference_accuracy)
     if c.control_period < c.time_step * (1 - 1e-9):
         raise ConfigError(f"{file}: control_period: {c.control_period} must not be shorter "
                           f"than time_step {c.time_step}")
-    vector("sphere.center", c.sphere.center, 3)
-    positive("sphere.radius", c.sphere.radius)
     vector("robot.tool_offset", c.robot.tool_offset, 3)
     offset, _ = tool_transform(c.robot, file)
     vector("robot.tool_pose.translation", offset, 3)
     positive("robot.controller_mass_scale", c.robot.controller_mass_scale)
     non_negative("robot.payload_kg", c.robot.payload_kg)
+    for key in ("tool_position", "tool_axis"):
+        value = getattr(c.initial, key)
+        if value is not None:
+            vector(f"initial.{key}", value, 3)
+    if c.initial.tool_axis is not None and not np.linalg.norm(c.initial.tool_axis) > 0:
+        raise ConfigError(f"{file}: initial.tool_axis: must be a non-zero direction")
+    if c.tree is None:
+        _validate_sphere_scene(c, file)
+    elif not c.initial.q and c.initial.tool_position is None:
+        raise ConfigError(f"{file}: initial: a file with its own tree needs initial.q or "
+                          "initial.tool_position (where the run starts)")
+    _validate_qp(c, file)
+
+
+def _validate_sphere_scene(c: ScenarioConfig, file: str) -> None:
+    positive, non_negative, vector = _checks(file)
+    vector("sphere.center", c.sphere.center, 3)
+    positive("sphere.radius", c.sphere.radius)
     center, r = np.asarray(c.sphere.center, float), c.sphere.radius
     start = sphere_point(c.start, center, r, file, "start")
     goal = sphere_point(c.goal, center, r, file, "goal")
@@ -365,7 +422,6 @@ def validate(c: ScenarioConfig, file: str = "<config>") -> None:
                 raise ConfigError(f"{file}: {where}: covers the {name} (geodesic distance "
                                   f"{d:.4g} m <= radius {ob.radius:g} m)")
     t = c.tasks
-    positive("reference_accuracy", c.reference_accuracy)
     positive("tasks.attractor.stiffness", t.attractor.stiffness)
     if t.attractor.potential not in ("chordal", "geodesic"):
         raise ConfigError(f"{file}: tasks.attractor.potential: must be 'chordal' or "
@@ -382,11 +438,15 @@ def validate(c: ScenarioConfig, file: str = "<config>") -> None:
             positive(f"tasks.{name}.{key}", getattr(b, key))
         if b.length_scale is not None:
             positive(f"tasks.{name}.length_scale", b.length_scale)
+
+
+def _validate_qp(c: ScenarioConfig, file: str) -> None:
+    positive, non_negative, _ = _checks(file)
     q = c.qp
     positive("qp.q_weight", q.q_weight)
     non_negative("qp.r_weight", q.r_weight)
     positive("qp.slack_weight", q.slack_weight)
-    for i, a in enumerate(q.acceleration_limit):
+    for i, a in enumerate(q.acceleration_limit or ()):
         positive(f"qp.acceleration_limit[{i}]", a)
     for key in ("braking_fraction", "torque_scale", "velocity_scale"):
         positive(f"qp.{key}", getattr(q, key))

@@ -23,13 +23,20 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
-from drake_pbds.config import ConfigError, ScenarioConfig, tool_transform, validate
+from drake_pbds.config import (
+    DEFAULT_ACCELERATION_LIMIT,
+    ConfigError,
+    ScenarioConfig,
+    tool_transform,
+    validate,
+)
+from drake_pbds.declared_tree import build_declared_tree
 from drake_pbds.core.builder import PbdsQpController, add_pbds_qp_controller, plant_limits
 from drake_pbds.core.qp import QpLimits
 from drake_pbds.core.robot import RobotModel
 from drake_pbds.core.systems import PbdsController, QpInverseDynamicsController
 from drake_pbds.models import add_robot
-from drake_pbds.scenario import Geometry, build_tree, geometry
+from drake_pbds.scenario import Geometry, geometry, tree_config
 
 PAYLOAD_RADIUS = 0.03  # m, the unmodelled payload's extent at the tool point
 
@@ -73,6 +80,7 @@ class Simulation:
     loggers: dict = field(default_factory=dict)
     meshcat: object = None
     warnings: list = field(default_factory=list)  # marginal but runnable: say so
+    roles: dict = field(default_factory=dict)  # task name -> TaskRole (declared_tree)
 
     @property
     def pbds(self) -> PbdsController:
@@ -130,11 +138,29 @@ def scenario_limits(plant: MultibodyPlant, config: ScenarioConfig, scaled: bool,
     torque_scale and velocity_scale, else the model's own)."""
     q = config.qp
     try:
-        return plant_limits(plant, q.acceleration_limit, q.torque_scale if scaled else 1.0,
+        return plant_limits(plant, acceleration_limit(plant, config), q.torque_scale if scaled else 1.0,
                             q.velocity_scale if scaled else 1.0, q.braking_fraction)
     except ValueError as err:
         raise ConfigError(f"{file}: qp.acceleration_limit: "
                           f"{str(err).removeprefix('plant_limits: ')}") from None
+
+
+def acceleration_limit(plant: MultibodyPlant, config: ScenarioConfig) -> np.ndarray:
+    """qp.acceleration_limit, or the model's, with DEFAULT_ACCELERATION_LIMIT
+    for the joints the model gives none."""
+    if config.qp.acceleration_limit is not None:
+        return np.asarray(config.qp.acceleration_limit, float)
+    acc = plant.GetAccelerationUpperLimits()
+    return np.where(np.isfinite(acc), acc, DEFAULT_ACCELERATION_LIMIT)
+
+
+def acceleration_notes(plant: MultibodyPlant, config: ScenarioConfig, file: str) -> list[str]:
+    """What the run says of the acceleration limits it had to assume."""
+    missing = np.flatnonzero(~np.isfinite(plant.GetAccelerationUpperLimits())) + 1
+    if config.qp.acceleration_limit is not None or not missing.size:
+        return []
+    return [f"{file}: qp.acceleration_limit: not given, and the model has none for joints "
+            f"{missing.tolist()}: they use the default {DEFAULT_ACCELERATION_LIMIT:g} rad/s^2"]
 
 
 # a start or goal pose whose joints are closer than this to a limit is refused
@@ -142,25 +168,25 @@ def scenario_limits(plant: MultibodyPlant, config: ScenarioConfig, scaled: bool,
 MARGIN_MIN, MARGIN_WARN = 1e-3, 0.05  # rad
 
 
-def pose_joints(plant: MultibodyPlant, config: ScenarioConfig, geo: Geometry, point,
-                seed, axis_exact: bool = True) -> np.ndarray | None:
-    """IK: tool point at ``point`` on the sphere, tool z-axis at the centre
-    (exactly, or with ``axis_exact=False`` as close as the arm allows: the
-    controller holds the axis softly), closest to ``seed`` (None when there
-    is no such pose)."""
+def pose_joints(plant: MultibodyPlant, config: ScenarioConfig, point, axis, seed,
+                axis_exact: bool = True) -> np.ndarray | None:
+    """IK: tool point at ``point``, tool z-axis along the world direction
+    ``axis`` (None: free), exactly or, with ``axis_exact=False``, as close
+    as the arm allows (the controller holds the axis softly); closest to
+    ``seed`` (None when there is no such pose)."""
     n = plant.num_positions()
     frame = plant.GetFrameByName(config.robot.tool_frame)
     offset, R_FT = tool_transform(config.robot)
     ik = InverseKinematics(plant)
     tol = 1e-6
     ik.AddPositionConstraint(frame, offset, plant.world_frame(), point - tol, point + tol)
-    inward = geo.sphere.center - point
-    inward /= np.linalg.norm(inward)
-    if axis_exact:
-        ik.AddAngleBetweenVectorsConstraint(plant.world_frame(), inward, frame, R_FT[:, 2],
-                                            0.0, 1e-4)
-    else:
-        ik.AddAngleBetweenVectorsCost(plant.world_frame(), inward, frame, R_FT[:, 2], 1.0)
+    if axis is not None:
+        axis = np.asarray(axis, float) / np.linalg.norm(axis)
+        if axis_exact:
+            ik.AddAngleBetweenVectorsConstraint(plant.world_frame(), axis, frame, R_FT[:, 2],
+                                                0.0, 1e-4)
+        else:
+            ik.AddAngleBetweenVectorsCost(plant.world_frame(), axis, frame, R_FT[:, 2], 1.0)
     prog = ik.get_mutable_prog()
     prog.AddQuadraticErrorCost(np.eye(n), seed, ik.q())
     prog.SetInitialGuess(ik.q(), seed)
@@ -168,22 +194,48 @@ def pose_joints(plant: MultibodyPlant, config: ScenarioConfig, geo: Geometry, po
     return result.GetSolution(ik.q()) if result.is_success() else None
 
 
+def default_ik_seed(plant: MultibodyPlant) -> np.ndarray:
+    """The IK seed when the file gives none: the middle of each joint's range
+    (0 for an unlimited joint), with the iiwa's elbow and wrist bent (-pi/4,
+    pi/4 on joints 4 and 6) where their ranges allow, as the paper's runs."""
+    lo, hi = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
+    seed = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), 0.0)
+    for j, value in ((3, -np.pi / 4), (5, np.pi / 4)):
+        if j < seed.size and lo[j] < value < hi[j]:
+            seed[j] = value
+    return seed
+
+
+def start_pose(config: ScenarioConfig, geo: Geometry):
+    """(tool point, tool axis or None, where in the file) of the start."""
+    if config.tree is None:
+        return geo.start, geo.sphere.center - geo.start, "start"
+    return (np.asarray(config.initial.tool_position, float), config.initial.tool_axis,
+            "initial.tool_position")
+
+
 def initial_joints(plant: MultibodyPlant, config: ScenarioConfig, geo: Geometry) -> np.ndarray:
-    """Joints from the config, or IK: tool point at the start, z-axis at the centre."""
+    """Joints from the config, or IK of the start pose: the sphere scene's
+    start with the z-axis at the centre, or initial.tool_position (and
+    tool_axis)."""
     n = plant.num_positions()
     if config.initial.q:
         q0 = np.asarray(config.initial.q, float)
         if q0.size != n:
             raise ConfigError(f"initial.q: needs {n} numbers, got {q0.size}")
         return q0
-    seed = np.asarray(config.initial.ik_seed, float)
+    seed = default_ik_seed(plant) if config.initial.ik_seed is None else \
+        np.asarray(config.initial.ik_seed, float)
     if seed.size != n:
         raise ConfigError(f"initial.ik_seed: needs {n} numbers, got {seed.size}")
-    q0 = pose_joints(plant, config, geo, geo.start, seed)
+    point, axis, where = start_pose(config, geo)
+    q0 = pose_joints(plant, config, point, axis, seed)
     if q0 is None:
-        raise ConfigError(f"start: inverse kinematics cannot reach the start pose "
-                          f"{np.round(geo.start, 4).tolist()} with the tool axis at the centre "
-                          f"(seed initial.ik_seed = {seed.tolist()})")
+        how = "" if axis is None else " with the tool axis along " \
+            f"{np.round(np.asarray(axis, float) / np.linalg.norm(axis), 4).tolist()}"
+        raise ConfigError(f"{where}: inverse kinematics cannot put the tool point at "
+                          f"{np.round(point, 4).tolist()}{how} (seed initial.ik_seed = "
+                          f"{np.round(seed, 4).tolist()})")
     return q0
 
 
@@ -200,20 +252,25 @@ def check_poses(plant: MultibodyPlant, model: RobotModel, config: ScenarioConfig
         m = np.minimum(q - limits.q_min, limits.q_max - q)
         return int(np.argmin(m)), float(np.min(m))
 
-    where = "initial.q" if config.initial.q else "start"
-    ws = model.workspace()
-    ws.set_state(q0, np.zeros_like(q0))
-    off = abs(float(np.linalg.norm(ws.tool().p - geo.sphere.center)) - geo.sphere.radius)
-    if off > 1e-3:
-        raise ConfigError(f"{file}: {where}: puts the tool point {off:.4g} m off the sphere "
-                          f"(centre {geo.sphere.center.tolist()}, radius {geo.sphere.radius:g})")
+    where = "initial.q" if config.initial.q else start_pose(config, geo)[2]
+    if geo.sphere is not None and config.tree is None:
+        ws = model.workspace()
+        ws.set_state(q0, np.zeros_like(q0))
+        off = abs(float(np.linalg.norm(ws.tool().p - geo.sphere.center)) - geo.sphere.radius)
+        if off > 1e-3:
+            raise ConfigError(f"{file}: {where}: puts the tool point {off:.4g} m off the "
+                              f"sphere (centre {geo.sphere.center.tolist()}, radius "
+                              f"{geo.sphere.radius:g})")
     j, m = margin_of(q0)
     if m < MARGIN_MIN:
         raise ConfigError(f"{file}: {where}: joint {j + 1} is {m:.3g} rad from its limit at the "
                           f"start (at least {MARGIN_MIN:g} rad needed)")
     if m < MARGIN_WARN:
         warnings.append(f"{file}: {where}: joint {j + 1} starts {m:.3g} rad from its limit")
-    qg = pose_joints(plant, config, geo, geo.goal, q0, axis_exact=False)
+    if geo.goal is None:  # no tool-point goal to check (e.g. an orientation alone)
+        return warnings
+    axis = None if geo.sphere is None else geo.sphere.center - geo.goal
+    qg = pose_joints(plant, config, geo.goal, axis, q0, axis_exact=False)
     if qg is None:
         raise ConfigError(f"{file}: goal: inverse kinematics cannot put the tool point at the "
                           f"goal {np.round(geo.goal, 4).tolist()} (seeded at the start's "
@@ -235,6 +292,7 @@ class ScenarioController:
     limits: QpLimits
     nominal_limits: QpLimits
     warnings: list
+    roles: dict  # task name -> TaskRole (drake_pbds.declared_tree)
 
 
 def add_scenario_controller(builder: DiagramBuilder, config: ScenarioConfig, geo: Geometry,
@@ -251,7 +309,12 @@ def add_scenario_controller(builder: DiagramBuilder, config: ScenarioConfig, geo
     model = RobotModel(controller_plant, config.robot.tool_frame, offset,
                        config.robot.controller_mass_scale, tool_rotation=R_FT)
     q0 = initial_joints(controller_plant, config, geo)
+    if geo.start is None:  # a tree started from initial.q: the tool point is where it is
+        ws = model.workspace()
+        ws.set_state(q0, np.zeros_like(q0))
+        geo.start = ws.tool().p.copy()
     limits = scenario_limits(controller_plant, config, scaled=True, file=file)
+    notes = acceleration_notes(controller_plant, config, file)
     warnings = check_poses(controller_plant, model, config, geo, q0, limits, file)
     ws = model.workspace()
     ws.set_state(q0, np.zeros_like(q0))
@@ -263,10 +326,17 @@ def add_scenario_controller(builder: DiagramBuilder, config: ScenarioConfig, geo
                           f"{j + 1} {limits.tau_max[j]:.3g} N m, but holding the arm at its "
                           f"start against gravity takes {need[j]:.3g} N m "
                           f"({need[j] / nominal:.1%} of its limit)")
-    tree = build_tree(config, model, geo, limits.q_min, limits.q_max, posture=q0)
+    declared = build_declared_tree(tree_config(config), model, limits.q_min, limits.q_max, q0,
+                                   file)
+    tree = declared.tree
     if config.qp.tracked_node not in tree.nodes:
         raise ConfigError(f"{file}: qp.tracked_node: no node named {config.qp.tracked_node!r} "
-                          f"(the tree has {', '.join(sorted(tree.nodes))})")
+                          f"(the tree has {', '.join(tree.nodes)})")
+    tracked = tree.node(config.qp.tracked_node).manifold
+    if not tracked.is_euclidean:
+        raise ConfigError(f"{file}: qp.tracked_node: node {config.qp.tracked_node!r} is "
+                          f"{tracked}, not Euclidean: the QP tracks a Euclidean node's "
+                          "acceleration (e.g. the tool point's R^3)")
     try:
         controller = add_pbds_qp_controller(
             builder, model, tree, limits, config.control_period,
@@ -279,7 +349,7 @@ def add_scenario_controller(builder: DiagramBuilder, config: ScenarioConfig, geo
         raise ConfigError(f"{file}: {key}: {err}") from None
     return ScenarioController(controller, model, q0, limits,
                               scenario_limits(controller_plant, config, scaled=False, file=file),
-                              warnings)
+                              warnings + notes, declared.roles)
 
 
 def build(config: ScenarioConfig, meshcat=None, file: str = "<config>",
@@ -332,7 +402,8 @@ def build(config: ScenarioConfig, meshcat=None, file: str = "<config>",
         add_meshcat(builder, scene_graph, meshcat, geo)
     diagram = builder.Build()
     return Simulation(config, diagram, plant, robot, made.model, controller, geo, made.q0,
-                      made.limits, made.nominal_limits, loggers, meshcat, made.warnings)
+                      made.limits, made.nominal_limits, loggers, meshcat, made.warnings,
+                      made.roles)
 
 
 def simulate(sim: Simulation, duration: float | None = None, on_progress=None):

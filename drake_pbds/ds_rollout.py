@@ -1,11 +1,11 @@
-"""Integration of a node's own flowing DS on S^2, without the robot.
+"""Integration of a node's own flowing DS on S^2 (or R^3), without the robot.
 
 Used for the paper's Fig. 4a (trajectories from a fan of initial
 velocities) and as the reference of Fig. 4c (the end effector against the
 pure S^2 DS from the same initial state).
 
-:func:`integrate_sphere_ds` is the one the figures use: Drake's
-error-controlled third-order Runge-Kutta integrator on :class:`SphereDsSystem`, with an
+:func:`integrate_node_ds` is the one the figures use: Drake's
+error-controlled third-order Runge-Kutta integrator on :class:`NodeDsSystem`, with an
 error estimate, and an error (not a figure) when the DS cannot be
 integrated. :func:`rollout_sphere_ds` is classic fixed-step RK4 with an
 optional fixed chart, for the chart-consistency tests. Both switch the
@@ -22,7 +22,7 @@ from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput
 
-from drake_pbds.core.manifolds import Sphere
+from drake_pbds.core.manifolds import Euclidean, Sphere
 from drake_pbds.core.tree import PbdsTree
 
 
@@ -88,31 +88,39 @@ class DsIntegrationError(RuntimeError):
     or needed a step below the integrator's minimum)."""
 
 
-class SphereDsSystem(LeafSystem):
-    """A sphere node's own flowing DS as a Drake system, for Drake's
-    error-controlled integrators.
+class NodeDsSystem(LeafSystem):
+    """A node's own flowing DS (on S^2, or on R^3: a point) as a Drake
+    system, for Drake's error-controlled integrators.
 
-    Continuous state [x, xd] in the chart held in a discrete state; at every
-    ``check_period`` an unrestricted update moves the state to the other
-    chart when the point has crossed into the other chart's hemisphere
-    (|x| > 1: the chart stays valid far beyond, so nothing is integrated
-    near its pole). Output ``point`` [p, pd], embedded (m, m/s).
+    Continuous state [x, xd]. On a sphere, in the chart held in a discrete
+    state; at every ``check_period`` an unrestricted update moves the state
+    to the other chart when the point has crossed into the other chart's
+    hemisphere (|x| > 1: the chart stays valid far beyond, so nothing is
+    integrated near its pole). Output ``point`` [p, pd], embedded (m, m/s).
     """
 
     def __init__(self, tree: PbdsTree, node: str, check_period: float, parameters=None):
         super().__init__()
         self.tree, self.node, self.parameters = tree, node, parameters
         self.sphere = tree.node(node).manifold
-        self._x = self.DeclareContinuousState(2, 2, 0)
+        n = self.sphere.dim
+        self._x = self.DeclareContinuousState(n, n, 0)
         self._chart = self.DeclareDiscreteState(1)
         self.DeclareVectorOutputPort("point", 6, self._point)
-        self.DeclarePeriodicUnrestrictedUpdateEvent(check_period, 0.0, self._switch)
+        if self.sphere.has_charts:
+            self.DeclarePeriodicUnrestrictedUpdateEvent(check_period, 0.0, self._switch)
+
+    def _chart_of(self, context):
+        if not self.sphere.has_charts:
+            return None
+        return int(context.get_discrete_state(self._chart).get_value()[0])
 
     def DoCalcTimeDerivatives(self, context, derivatives):
         s = context.get_continuous_state_vector().CopyToVector()
-        chart = int(context.get_discrete_state(self._chart).get_value()[0])
-        xdd, _ = self.tree.node_acceleration(self.node, s[:2], s[2:], chart, self.parameters)
-        derivatives.get_mutable_vector().SetFromVector(np.concatenate([s[2:], xdd]))
+        n = self.sphere.dim
+        xdd, _ = self.tree.node_acceleration(self.node, s[:n], s[n:], self._chart_of(context),
+                                             self.parameters)
+        derivatives.get_mutable_vector().SetFromVector(np.concatenate([s[n:], xdd]))
 
     def _switch(self, context, state):
         s = context.get_continuous_state_vector().CopyToVector()
@@ -125,11 +133,16 @@ class SphereDsSystem(LeafSystem):
 
     def _point(self, context, output):
         s = context.get_continuous_state_vector().CopyToVector()
-        chart = int(context.get_discrete_state(self._chart).get_value()[0])
-        st = self.sphere.state(s[:2], s[2:], chart)
+        if not self.sphere.has_charts:
+            output.SetFromVector(s)
+            return
+        st = self.sphere.state(s[:2], s[2:], self._chart_of(context))
         output.SetFromVector(np.concatenate([st.p, self.sphere.radius * st.ud]))
 
     def set_initial(self, context, p0, v0) -> None:
+        if not self.sphere.has_charts:
+            context.SetContinuousState(np.concatenate([p0, v0]))
+            return
         x, chart = self.sphere.chart_point(p0)
         xd = tangent_to_chart(self.sphere, x, chart, v0)
         context.SetContinuousState(np.concatenate([x, xd]))
@@ -143,7 +156,7 @@ class ReferenceTrajectory(SphereTrajectory):
 
 
 def _integrate(tree, node, p0, v0, duration, sample_period, accuracy, parameters):
-    system = SphereDsSystem(tree, node, sample_period, parameters)
+    system = NodeDsSystem(tree, node, sample_period, parameters)
     builder = DiagramBuilder()
     builder.AddSystem(system)
     logger = LogVectorOutput(system.get_output_port(), builder, sample_period)
@@ -171,22 +184,23 @@ def _integrate(tree, node, p0, v0, duration, sample_period, accuracy, parameters
     return t, data, integrator.get_num_steps_taken()
 
 
-def integrate_sphere_ds(tree: PbdsTree, node: str, p0, v0, duration: float,
-                        sample_period: float, accuracy: float = 1e-6,
-                        parameters=None) -> ReferenceTrajectory:
-    """The DS of sphere node ``node`` from point p0, velocity v0, by Drake's
-    error-controlled RungeKutta3Integrator at ``accuracy``, sampled every
-    ``sample_period``; chart switches as in :class:`SphereDsSystem`.
+def integrate_node_ds(tree: PbdsTree, node: str, p0, v0, duration: float,
+                      sample_period: float, accuracy: float = 1e-6,
+                      parameters=None) -> ReferenceTrajectory:
+    """The DS of node ``node`` (a sphere or R^3) from point p0, velocity v0,
+    by Drake's error-controlled RungeKutta3Integrator at ``accuracy``,
+    sampled every ``sample_period``; chart switches as in
+    :class:`NodeDsSystem`.
 
     The error estimate is the largest distance to the same DS integrated
     at accuracy / 100 (sampled 10x less often). DsIntegrationError if the
     integration fails or is non-finite.
     """
     sphere = tree.node(node).manifold
-    if not isinstance(sphere, Sphere):
-        raise ValueError(f"integrate_sphere_ds: node {node!r} is not a sphere")
+    if not (isinstance(sphere, Sphere) or sphere.same_as(Euclidean(3))):
+        raise ValueError(f"integrate_node_ds: node {node!r} is {sphere}, not a sphere or R^3")
     if not (sample_period > 0 and duration > 0 and accuracy > 0):
-        raise ValueError(f"integrate_sphere_ds: sample_period, duration and accuracy must be "
+        raise ValueError(f"integrate_node_ds: sample_period, duration and accuracy must be "
                          f"positive, got {sample_period}, {duration}, {accuracy}")
     t, data, steps = _integrate(tree, node, p0, v0, duration, sample_period, accuracy,
                                 parameters)
@@ -194,6 +208,7 @@ def integrate_sphere_ds(tree: PbdsTree, node: str, p0, v0, duration: float,
     tc, dc, _ = _integrate(tree, node, p0, v0, duration, coarse, accuracy / 100, parameters)
     idx = np.minimum(np.searchsorted(t, tc - 1e-9), len(t) - 1)
     error = float(np.max(np.linalg.norm(data[idx, :3] - dc[:, :3], axis=1)))
-    charts = np.array([sphere.chart_point(p)[1] for p in data[:, :3]])
+    charts = np.array([sphere.chart_point(p)[1] for p in data[:, :3]]) if sphere.has_charts \
+        else np.full(len(t), -1)
     return ReferenceTrajectory(t, data[:, :3], data[:, 3:], charts,
                                int(np.count_nonzero(np.diff(charts))), error, steps)

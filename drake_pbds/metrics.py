@@ -4,7 +4,7 @@ health flags that say when a figure may not mean what it seems.
 The reference of ``tracking_rmse_m`` is the pure S^2 DS (the ``s2`` node's
 subtree, no robot) from the logged initial tool point with zero velocity,
 as in the paper's Fig. 4c, integrated with error control
-(:func:`drake_pbds.ds_rollout.integrate_sphere_ds`) and sampled at the
+(:func:`drake_pbds.ds_rollout.integrate_node_ds`) and sampled at the
 control period. When it cannot be integrated, the tracking figures are
 null and ``reference.failed`` says why: never a figure from a reference that
 blew up.
@@ -25,25 +25,131 @@ import numpy as np
 from drake_pbds.core.qp import LIMIT_KINDS
 from drake_pbds.core.systems import DIAGNOSTICS
 from drake_pbds.diagram import Simulation
-from drake_pbds.ds_rollout import DsIntegrationError, ReferenceTrajectory, integrate_sphere_ds
-from drake_pbds.scenario import S2, sphere_tree
+from drake_pbds.core.manifolds import angle_between
+from drake_pbds.core.robot import BodyPoint, ToolPosition
+from drake_pbds.core.task_maps import SphereRetraction
+from drake_pbds.core.tasks import (
+    BallObstacles,
+    EuclideanAttractor,
+    OrientationAttractor,
+    PointAttractor,
+    SpringDamper,
+    rotation_error_angle,
+)
+from drake_pbds.declared_tree import CLEARANCE, CONSTRAINT, GOAL, ORIENTATION_GOAL, REGULARIZER
+from drake_pbds.ds_rollout import DsIntegrationError, ReferenceTrajectory, integrate_node_ds
 
 GOAL_TOLERANCE_M = 5e-3
+ORIENTATION_TOLERANCE_RAD = 0.01  # an orientation goal is reached within this angle
 SETTLE_S = 0.5            # s within the tolerance at the end, to count as converged
 STALL_SPEED = 1e-3        # m/s: the tool point is at rest below this
 CHATTER_ACCELERATION = 0.5  # rad/s^2: sign changes between values beyond +-this count
 CHATTER_RATE = 20.0       # sign changes per second (mean over the run) that flag chattering
 
 
+def reference_node(sim: Simulation) -> str | None:
+    """The node whose pure DS the tool point is compared with: the tracked
+    node's sphere if the tool point is retracted onto one (the sphere scene:
+    the task's DS lives there, and the tracked node's DS from a point on the
+    sphere is the same DS), else the tracked node if it is the tool point's
+    R^3; None when the tool point tracks no node DS of its own."""
+    tree, tracked = sim.pbds.tree, sim.config.qp.tracked_node
+    node = tree.node(tracked)
+    for child in node.children:
+        if isinstance(child.map, SphereRetraction):
+            return child.name
+    if isinstance(node.map, ToolPosition) or (
+            isinstance(node.map, BodyPoint) and node.map.frame is sim.model.tool):
+        return tracked
+    return None
+
+
 def ds_reference(sim: Simulation, logs: dict) -> ReferenceTrajectory:
-    """The pure S^2 DS from the run's initial tool point, at rest, sampled at
-    the control period (DsIntegrationError if it cannot be integrated)."""
+    """The pure DS of :func:`reference_node` (on S^2 or R^3) from the run's
+    initial tool point, at rest, sampled at the control period
+    (DsIntegrationError if it cannot be integrated, or there is none)."""
+    node = reference_node(sim)
+    if node is None:
+        raise DsIntegrationError("no reference: the tracked node is not the tool point")
     p0 = logs["ee_p"][0]
     duration = float(logs["t"][-1])
-    tree = sphere_tree(sim.config, sim.geometry)
     period = sim.config.control_period
-    return integrate_sphere_ds(tree, S2, p0, np.zeros(3), max(duration, period), period,
-                               sim.config.reference_accuracy)
+    return integrate_node_ds(sim.pbds.tree, node, p0, np.zeros(3), max(duration, period),
+                             period, sim.config.reference_accuracy)
+
+
+def node_states(tree, workspace, q: np.ndarray, v: np.ndarray):
+    """For each sample (q_i, v_i): {node name: its state}, the maps
+    evaluated down the tree from the root (each sphere in the chart its map
+    picks)."""
+    for qi, vi in zip(q, v):
+        root = tree.root.manifold.state(qi, vi)
+        workspace.set_state(qi, vi)
+        root.robot = workspace
+        states = {tree.root.name: root}
+        stack = [tree.root]
+        while stack:
+            node = stack.pop()
+            for child in node.children:
+                y, J, _, chart = child.map.evaluate(states[node.name], child.chart)
+                states[child.name] = child.manifold.state(y, J @ states[node.name].xd, chart)
+                stack.append(child)
+        yield states
+
+
+def task_value(task, kind: str, state) -> float:
+    """The figure of one task (of role ``kind``) at one state: the distance
+    to its goal (m, or the angle in rad for an orientation or a direction),
+    |y - target| of a held distance, or the smallest of its distances
+    (clearance)."""
+    p = task.defaults
+    if isinstance(task, PointAttractor):  # on S^2: the point's distance, or the angle
+        if kind == ORIENTATION_GOAL:
+            return angle_between(state.u, p.direction)
+        return float(np.linalg.norm(state.p - p.goal))
+    if isinstance(task, OrientationAttractor):
+        y = task.map.evaluate(state)[0]
+        # y and the resolved target are vec(R), the columns stacked
+        return rotation_error_angle(y.reshape(3, 3, order="F"), p.target.reshape(3, 3, order="F"))
+    if isinstance(task, EuclideanAttractor):
+        return float(np.linalg.norm(task.map.evaluate(state)[0] - p.goal))
+    if isinstance(task, SpringDamper):
+        return float(np.max(np.abs(task.map.evaluate(state)[0] - p.target)))
+    if isinstance(task, BallObstacles):
+        return float(np.min(task.map.at(state, p.centers, p.radii)[0]))
+    return float(np.min(task.map.evaluate(state)[0]))
+
+
+def task_figures(sim: Simulation, logs: dict) -> dict:
+    """Per task with a figure (:class:`~drake_pbds.declared_tree.TaskRole`):
+    its values over the run, summarised: goals converged / time to goal /
+    final distance; constraints their largest deviation; barriers their
+    smallest distance. Task parameters as declared (not what a source may
+    have sent to the controller's ``task_parameters`` input)."""
+    n = sim.q0.size
+    tree = sim.pbds.tree
+    tasks = tree.tasks
+    roles = {name: r for name, r in sim.roles.items() if r.kind != REGULARIZER}
+    t = logs["t"]
+    values = {name: np.empty(len(t)) for name in roles}
+    states = node_states(tree, sim.model.workspace(), logs["state"][:, :n], logs["state"][:, n:])
+    for i, st in enumerate(states):
+        for name, role in roles.items():
+            values[name][i] = task_value(tasks[name], role.kind, st[role.node])
+    out = {}
+    for name, role in roles.items():
+        x = values[name]
+        if role.kind in (GOAL, ORIENTATION_GOAL):
+            tol = GOAL_TOLERANCE_M if role.kind == GOAL else ORIENTATION_TOLERANCE_RAD
+            converged, time_to_goal = convergence(t, x, tol)
+            out[name] = {"kind": role.kind, "final": float(x[-1]), "tolerance": tol,
+                         "converged": converged, "time_to_goal_s": time_to_goal}
+        elif role.kind == CONSTRAINT:
+            out[name] = {"kind": role.kind, "deviation_max": float(np.max(x)),
+                         "final": float(x[-1])}
+        else:
+            out[name] = {"kind": role.kind, "min": float(np.min(x))}
+    return out
 
 
 def sign_changes_per_second(a: np.ndarray, t: np.ndarray, threshold: float) -> np.ndarray:
@@ -57,9 +163,10 @@ def sign_changes_per_second(a: np.ndarray, t: np.ndarray, threshold: float) -> n
     return out
 
 
-def convergence(t: np.ndarray, distance: np.ndarray) -> tuple[bool, float | None]:
+def convergence(t: np.ndarray, distance: np.ndarray,
+                tolerance: float = GOAL_TOLERANCE_M) -> tuple[bool, float | None]:
     """(converged, time_to_goal_s) of a distance-to-goal signal."""
-    outside = np.flatnonzero(distance > GOAL_TOLERANCE_M)
+    outside = np.flatnonzero(distance > tolerance)
     if outside.size and outside[-1] == len(t) - 1:
         return False, None
     k = 0 if outside.size == 0 else outside[-1] + 1
@@ -82,9 +189,27 @@ def compute_metrics(sim: Simulation, logs: dict, reference: ReferenceTrajectory 
     col = {name: i for i, name in enumerate(DIAGNOSTICS)}
     nominal = sim.nominal_limits
 
-    radial = np.linalg.norm(p - sphere.center, axis=1)
-    distance = np.linalg.norm(p - geo.goal, axis=1)
-    converged, time_to_goal = convergence(t, distance)
+    figures = task_figures(sim, logs)
+    goals = [f for f in figures.values() if f["kind"] == GOAL]
+    orientations = [f for f in figures.values() if f["kind"] == ORIENTATION_GOAL]
+    # the tool point's goal, if a task has one; else every position goal
+    if geo.goal is not None:
+        distance = np.linalg.norm(p - geo.goal, axis=1)
+        reached = [convergence(t, distance)]
+        goal_final = float(distance[-1])
+    else:
+        reached = [(f["converged"], f["time_to_goal_s"]) for f in goals]
+        goal_final = max((f["final"] for f in goals), default=None)
+    reached += [(f["converged"], f["time_to_goal_s"]) for f in orientations]
+    converged = bool(reached) and all(c for c, _ in reached)
+    times = [ttg for _, ttg in reached]
+    time_to_goal = None if not times or None in times else max(times)
+    clearances = [f["min"] for f in figures.values() if f["kind"] == CLEARANCE]
+    if len(geo.obstacle_radii):
+        clearance = geo.clearance(p)
+    else:
+        clearance = min(clearances, default=float("inf"))
+    deviations = [f["deviation_max"] for f in figures.values() if f["kind"] == CONSTRAINT]
     stalled = not converged and float(np.linalg.norm(pd[-1])) < STALL_SPEED
     changes = sign_changes_per_second(logs["qdd_qp"], t, CHATTER_ACCELERATION)
 
@@ -99,13 +224,14 @@ def compute_metrics(sim: Simulation, logs: dict, reference: ReferenceTrajectory 
         err = p[idx] - reference.p
         rmse = np.sqrt(np.mean(err**2, axis=0))
         tracking = {"x": float(rmse[0]), "y": float(rmse[1]), "z": float(rmse[2])}
-        ds_goal = float(np.linalg.norm(reference.p[-1] - geo.goal))
+        goal = reference.p[-1] if geo.goal is None else geo.goal
         ref_info = {"failed": None, "error_estimate_m": reference.error_estimate,
                     "steps": reference.steps,
-                    "goal_distance_final_m": ds_goal,
+                    "goal_distance_final_m": None if geo.goal is None else
+                    float(np.linalg.norm(reference.p[-1] - goal)),
                     "deviation_final_m": float(np.linalg.norm(reference.p[-1] - p[-1])),
-                    "converged": convergence(reference.t,
-                                             np.linalg.norm(reference.p - geo.goal, axis=1))[0]}
+                    "converged": None if geo.goal is None else
+                    convergence(reference.t, np.linalg.norm(reference.p - goal, axis=1))[0]}
     else:
         tracking = {"x": None, "y": None, "z": None}
         ref_info = {"failed": failed, "error_estimate_m": None, "steps": None,
@@ -123,9 +249,12 @@ def compute_metrics(sim: Simulation, logs: dict, reference: ReferenceTrajectory 
         "stalled": stalled,
         "chattering": bool(np.max(changes) > CHATTER_RATE),
         "acceleration_sign_changes_per_s_max": float(np.max(changes)),
-        "goal_distance_final_m": float(distance[-1]),
-        "obstacle_clearance_min_m": geo.clearance(p),
-        "sphere_deviation_max_m": float(np.max(np.abs(radial - sphere.radius))),
+        "goal_distance_final_m": goal_final,
+        "orientation_error_final_rad": max((f["final"] for f in orientations), default=None),
+        "obstacle_clearance_min_m": clearance,
+        "sphere_deviation_max_m": None if sphere is None else
+        float(np.max(np.abs(np.linalg.norm(p - sphere.center, axis=1) - sphere.radius))),
+        "constraint_deviation_max_m": max(deviations, default=None),
         "tracking_rmse_m": tracking,
         "reference": ref_info,
         "torque_ratio_max": float(np.max(np.abs(tau) / nominal.tau_max)),
@@ -141,6 +270,7 @@ def compute_metrics(sim: Simulation, logs: dict, reference: ReferenceTrajectory 
         "qp_failures": int(logs["diagnostics"][-1, col["failures"]]),
         "invalid_states": int(logs["diagnostics"][-1, col["invalid_states"]]),
         "nan_outputs": int(np.count_nonzero(~np.isfinite(tau).all(axis=1))),
+        "tasks": figures,
     }
 
 
@@ -156,12 +286,16 @@ def verdict(metrics: dict) -> str:
         problems.append(f"{metrics['qp_failures']} QP failures")
     if metrics["invalid_states"]:
         problems.append(f"{metrics['invalid_states']} invalid states")
-    d = metrics["goal_distance_final_m"] * 1e3
+    d = metrics["goal_distance_final_m"]
+    angle = metrics["orientation_error_final_rad"]
+    final = ", ".join(([] if d is None else [f"{d * 1e3:.2f} mm"])
+                      + ([] if angle is None else [f"{angle:.4f} rad"])) or "no goal"
     if metrics["converged"]:
-        head = f"converged: within {GOAL_TOLERANCE_M * 1e3:g} mm of the goal from " \
-               f"t = {metrics['time_to_goal_s']:.2f} s (final {d:.2f} mm)"
+        head = f"converged: within {GOAL_TOLERANCE_M * 1e3:g} mm of the goal" \
+               f"{'' if angle is None else f' and {ORIENTATION_TOLERANCE_RAD:g} rad'} from " \
+               f"t = {metrics['time_to_goal_s']:.2f} s (final {final})"
     else:
         how = "stalled" if metrics["stalled"] else "still moving" \
             if metrics["time_to_goal_s"] is None else "not settled"
-        head = f"NOT converged: {d:.1f} mm from the goal at the end ({how})"
+        head = f"NOT converged: {final} from the goal at the end ({how})"
     return "; ".join([head] + problems)

@@ -41,13 +41,14 @@ def _save(fig: Figure, path) -> Path:
 
 def position_velocity(t, p, v, goal, path, title: str = "") -> Path:
     """Paper Fig. 4b: x, y, z position (top) and velocity (bottom) of the
-    tool point against time, the goal's coordinates dashed."""
+    tool point against time, the goal's coordinates dashed (if it has one)."""
     fig = Figure(figsize=(11, 5.6), layout="constrained")
     axs = fig.subplots(2, 3, sharex=True)
     for k, name in enumerate(AXES):
         ax = axs[0, k]
         ax.plot(t, p[:, k], color="tab:blue", lw=1.6, label="end effector")
-        ax.axhline(goal[k], color="tab:green", ls="--", lw=1.2, label="goal")
+        if goal is not None:
+            ax.axhline(goal[k], color="tab:green", ls="--", lw=1.2, label="goal")
         ax.set_ylabel(f"{name} [m]")
         ax.set_title(f"position {name}")
         ax.grid(alpha=0.3)

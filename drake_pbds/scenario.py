@@ -15,10 +15,11 @@ input (e.g. ``{ATTRACTOR: {"goal": point}}`` moves the goal).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from drake_pbds import tree_schema as ts
 from drake_pbds.config import ScenarioConfig, sphere_point
 from drake_pbds.core.robot import RobotModel, ToolAxisAlignment, ToolPosition
 from drake_pbds.core.manifolds import Euclidean, Sphere
@@ -41,13 +42,24 @@ SURFACE, TOOL_AXIS, JOINT_LIMITS, JOINT_DAMPING = (
 
 @dataclass
 class Geometry:
-    """The scenario's points in the world frame."""
+    """The scenario's points and shapes in the world frame, for the checks
+    before a run, the tool-point figures and the pictures.
 
-    sphere: Sphere
-    start: np.ndarray
-    goal: np.ndarray
+    ``sphere``: the sphere the tool point moves on (None if none);
+    ``start``, ``goal``: the tool point's (``goal`` None when no task
+    attracts the tool point); ``obstacle_*``: caps on the sphere; ``balls_*``:
+    balls in R^3 the tool point avoids; ``planes``: (point, normal) of the
+    planes of its distance tasks.
+    """
+
+    sphere: Sphere | None
+    start: np.ndarray | None
+    goal: np.ndarray | None
     obstacle_centers: np.ndarray  # (k, 3)
     obstacle_radii: np.ndarray    # (k,)
+    ball_centers: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    ball_radii: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    planes: list = field(default_factory=list)
 
     def obstacle_gaps(self, points) -> np.ndarray:
         """(N, k) geodesic distances from points (N, 3), radially projected
@@ -66,6 +78,9 @@ class Geometry:
 
 
 def geometry(config: ScenarioConfig, file: str = "<config>") -> Geometry:
+    """The scene's geometry: the sphere scene's, or what a tree declares."""
+    if config.tree is not None:
+        return declared_geometry(config, file)
     c = np.asarray(config.sphere.center, float)
     r = config.sphere.radius
     centers = [sphere_point(o.center, c, r, file, f"obstacles[{i}].center")
@@ -94,28 +109,87 @@ def add_sphere_tasks(tree: PbdsTree, node: str, geo: Geometry, config: ScenarioC
                                               length_scale=t.obstacle.length_scale))
 
 
-def build_tree(config: ScenarioConfig, model: RobotModel, geo: Geometry,
-               q_lower, q_upper, posture) -> PbdsTree:
-    """The robot's PBDS tree for the sphere scenario."""
+def _tool_point_nodes(spec: ts.TreeConfig) -> tuple[set, dict]:
+    """(names of the nodes that are the tool point, {sphere node: its
+    sphere} of the tool point's retractions)."""
+    points = {n.name for n in spec.nodes if n.parent == spec.root
+              and isinstance(n.map, ts.BodyPoint) and n.map.frame == "" and not any(n.map.offset)}
+    spheres = {n.name: Sphere(n.manifold.center, n.manifold.radius) for n in spec.nodes
+               if n.parent in points and isinstance(n.map, ts.SphereRetraction)
+               and isinstance(n.manifold, ts.Sphere)}
+    return points, spheres
+
+
+def declared_geometry(config: ScenarioConfig, file: str = "<config>") -> Geometry:
+    """The tool point's goal, sphere, balls and planes in a declared tree
+    (the start is initial.tool_position, or None until the joints are known)."""
+    spec = config.tree
+    points, spheres = _tool_point_nodes(spec)
+    goal, sphere = None, next(iter(spheres.values()), None)
+    centers, radii, planes, caps, cap_radii = [], [], [], [], []
+    for i, t in enumerate(spec.tasks):
+        if isinstance(t, ts.SphereObstacles) and t.node in spheres:
+            sp = spheres[t.node]
+            caps += [sphere_point(o.center, sp.center, sp.radius, file,
+                                  f"tree.tasks[{i}].obstacles[{j}].center")
+                     for j, o in enumerate(t.obstacles)]
+            cap_radii += [o.radius for o in t.obstacles]
+        on_point = t.node in points
+        task_map = getattr(t, "map", None)
+        if goal is None and isinstance(t, ts.PointAttractor) and on_point \
+                and isinstance(task_map, ts.Identity) and len(t.goal) == 3:
+            goal = np.asarray(t.goal, float)
+        if goal is None and isinstance(t, ts.SphereAttractor) and t.node in spheres:
+            sp = spheres[t.node]
+            goal = sphere_point(t.goal, sp.center, sp.radius, file, f"tree.tasks[{i}].goal")
+        if isinstance(t, ts.BallObstacles) and on_point:
+            centers += [b.center for b in t.balls]
+            radii += [b.radius for b in t.balls]
+        if on_point and isinstance(task_map, ts.BallDistance) and isinstance(t, ts.DistanceBarrier):
+            centers.append(task_map.center)
+            radii.append(task_map.radius)
+        if on_point and isinstance(task_map, ts.PlaneDistance):
+            planes.append((np.asarray(task_map.point, float), np.asarray(task_map.normal, float)))
+    start = None if config.initial.tool_position is None else \
+        np.asarray(config.initial.tool_position, float)
+    return Geometry(sphere, start, goal, np.array(caps, float).reshape(-1, 3),
+                    np.array(cap_radii, float), np.array(centers, float).reshape(-1, 3), np.array(radii, float), planes)
+
+
+def sphere_tree_config(config: ScenarioConfig) -> ts.TreeConfig:
+    """The tree of the sphere scene (the module's diagram), as a file would
+    declare it: the shorthand ``sphere``, ``start``, ``goal``,
+    ``obstacles``, ``tasks`` expands to this, and a file that spells it out
+    builds the same tree (tasks in the same order, so the same sums)."""
     t = config.tasks
-    n = model.nq
-    tree = PbdsTree(Euclidean(n, "Q"), ROOT)
-    tree.add_node(EE, ROOT, ToolPosition(model))
-    tree.add_node(S2, EE, SphereRetraction(geo.sphere))
-    add_sphere_tasks(tree, S2, geo, config)
-    tree.add_task(EE, SpringDamper(SphereSurfaceDistance(geo.sphere), t.surface.stiffness,
-                                   t.surface.damping, t.surface.weight, name=SURFACE))
+    center = list(config.sphere.center)
+    retraction = ts.NodeConfig(S2, EE, ts.Sphere(center, config.sphere.radius),
+                               ts.SphereRetraction())
+    tasks = [
+        ts.SphereAttractor(ATTRACTOR, S2, config.goal, t.attractor.stiffness,
+                           t.attractor.damping, t.attractor.weight, t.attractor.potential),
+        ts.SphereDamping(SPHERE_DAMPING, S2, t.sphere_damping.damping, t.sphere_damping.weight),
+    ]
+    if config.obstacles:
+        tasks.append(ts.SphereObstacles(OBSTACLES, S2, config.obstacles, t.obstacle.a,
+                                        t.obstacle.b, t.obstacle.weight, t.obstacle.length_scale))
+    tasks.append(ts.SpringDamper(SURFACE, EE, ts.BallDistance(center, config.sphere.radius),
+                                 t.surface.stiffness, t.surface.damping, t.surface.weight))
     if t.tool_axis.weight > 0:
-        tree.add_task(ROOT, SpringDamper(ToolAxisAlignment(model, geo.sphere.center),
-                                         t.tool_axis.stiffness, t.tool_axis.damping,
-                                         t.tool_axis.weight, name=TOOL_AXIS))
-    tree.add_task(ROOT, JointLimitBarrier(q_lower, q_upper, t.joint_limits.a, t.joint_limits.b,
-                                          t.joint_limits.weight, name=JOINT_LIMITS,
-                                          length_scale=t.joint_limits.length_scale or 1.0))
-    tree.add_task(ROOT, SpringDamper(Identity(tree.root.manifold), t.joint_damping.stiffness,
-                                     t.joint_damping.damping, t.joint_damping.weight,
-                                     target=posture, name=JOINT_DAMPING))
-    return tree
+        tasks.append(ts.SpringDamper(TOOL_AXIS, ROOT, ts.ToolAxisAlignment(center),
+                                     t.tool_axis.stiffness, t.tool_axis.damping,
+                                     t.tool_axis.weight))
+    tasks.append(ts.JointLimitBarrier(JOINT_LIMITS, ROOT, t.joint_limits.a, t.joint_limits.b,
+                                      t.joint_limits.weight, t.joint_limits.length_scale or 1.0))
+    tasks.append(ts.JointPosture(JOINT_DAMPING, ROOT, t.joint_damping.stiffness,
+                                 t.joint_damping.damping, t.joint_damping.weight))
+    return ts.TreeConfig(ROOT, [ts.NodeConfig(EE, ROOT, ts.Euclidean(3), ts.BodyPoint()),
+                                retraction], tasks)
+
+
+def tree_config(config: ScenarioConfig) -> ts.TreeConfig:
+    """The file's own tree, or the sphere scene's."""
+    return sphere_tree_config(config) if config.tree is None else config.tree
 
 
 def sphere_tree(config: ScenarioConfig, geo: Geometry) -> PbdsTree:

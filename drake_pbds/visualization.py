@@ -34,6 +34,7 @@ from pydrake.geometry import (
 )
 from pydrake.math import RigidTransform
 
+from drake_pbds.core.linalg import tangent_basis
 from drake_pbds.core.manifolds import Sphere
 
 VISUALIZER_NAME = "meshcat_visualizer"
@@ -106,12 +107,17 @@ def camera_pose(geo, base=(0.0, 0.0, 0.0), fov_deg: float = CAMERA_FOV_DEG,
     above. It stands back just far enough for the robot's base and the
     whole sphere to fit into the field of view of a page ``aspect`` times
     wider than high, with CAMERA_MARGIN to spare."""
-    c = np.asarray(geo.sphere.center, float)
-    r = geo.sphere.radius
+    c, r = task_region(geo)
     base = np.asarray(base, float)
-    mid = (geo.start - c) + (geo.goal - c)
-    # start and goal antipodal: any side of the sphere shows the path
-    face = _unit(mid) if np.linalg.norm(mid) > 1e-6 * r else _unit(geo.start - c)
+    goal = geo.start if geo.goal is None else geo.goal
+    mid = (geo.start - c) + (goal - c)
+    if geo.sphere is None:  # a region around the task: look at it from beyond, at the robot
+        away = c - base
+        face = _unit(away) if np.linalg.norm(away) > 1e-6 else np.array([1.0, 0.0, 0.0])
+    elif np.linalg.norm(mid) > 1e-6 * r:
+        face = _unit(mid)
+    else:  # start and goal antipodal: any side of the sphere shows the path
+        face = _unit(geo.start - c)
     target = c + 0.5 * r * face
     z = np.array([0.0, 0.0, 1.0])
     level = face - face[2] * z
@@ -123,7 +129,7 @@ def camera_pose(geo, base=(0.0, 0.0, 0.0), fov_deg: float = CAMERA_FOV_DEG,
     # beyond the path's far end in the last frame, which the recording
     # holds (at t = 0 it hides the path's first centimetres instead)
     side = np.cross(z, level)
-    side = -side if side @ (geo.start - geo.goal) < 0 else side
+    side = -side if side @ (geo.start - goal) < 0 else side
     az, el = np.radians(CAMERA_AZIMUTH_DEG), np.radians(CAMERA_ELEVATION_DEG)
     view = np.cos(el) * (np.cos(az) * level + np.sin(az) * side) + np.sin(el) * z
     up = _unit(z - view[2] * view)
@@ -140,18 +146,56 @@ def camera_pose(geo, base=(0.0, 0.0, 0.0), fov_deg: float = CAMERA_FOV_DEG,
     return target + CAMERA_MARGIN * distance * view, target
 
 
+def task_region(geo) -> tuple[np.ndarray, float]:
+    """(centre, radius) of the region the task happens in: the sphere, or
+    the smallest-centred ball around start, goal and the obstacles (at
+    least 0.15 m)."""
+    if geo.sphere is not None:
+        return np.asarray(geo.sphere.center, float), geo.sphere.radius
+    points = [geo.start] + ([] if geo.goal is None else [geo.goal])
+    c = np.mean(points, axis=0)
+    extent = [np.linalg.norm(p - c) for p in points]
+    extent += [np.linalg.norm(b - c) + r for b, r in zip(geo.ball_centers, geo.ball_radii)]
+    return c, max(max(extent), 0.15)
+
+
 def draw_scene(meshcat: Meshcat, geo) -> None:
-    """The sphere, the obstacles (spherical caps), the start and the goal."""
+    """The sphere, the obstacles (spherical caps on it, balls in space), the
+    planes (a square patch around the task), the start and the goal."""
     sphere = geo.sphere
-    c = np.asarray(sphere.center, float)
-    meshcat.SetObject(f"{PREFIX}/sphere", SphereShape(sphere.radius), SPHERE_RGBA)
-    meshcat.SetTransform(f"{PREFIX}/sphere", RigidTransform(c))
-    for i, (oc, rho) in enumerate(zip(geo.obstacle_centers, geo.obstacle_radii)):
-        V, F = spherical_cap_mesh(c, sphere.radius, oc - c, float(rho))
-        meshcat.SetTriangleMesh(f"{PREFIX}/obstacles/{i}", V, F, OBSTACLE_RGBA)
-    for name, p, rgba in (("goal", geo.goal, GOAL_RGBA), ("start", geo.start, START_RGBA)):
+    if sphere is not None:
+        c = np.asarray(sphere.center, float)
+        meshcat.SetObject(f"{PREFIX}/sphere", SphereShape(sphere.radius), SPHERE_RGBA)
+        meshcat.SetTransform(f"{PREFIX}/sphere", RigidTransform(c))
+        for i, (oc, rho) in enumerate(zip(geo.obstacle_centers, geo.obstacle_radii)):
+            V, F = spherical_cap_mesh(c, sphere.radius, oc - c, float(rho))
+            meshcat.SetTriangleMesh(f"{PREFIX}/obstacles/{i}", V, F, OBSTACLE_RGBA)
+    for i, (bc, rho) in enumerate(zip(geo.ball_centers, geo.ball_radii)):
+        meshcat.SetObject(f"{PREFIX}/balls/{i}", SphereShape(float(rho)), OBSTACLE_RGBA)
+        meshcat.SetTransform(f"{PREFIX}/balls/{i}", RigidTransform(np.asarray(bc, float)))
+    center, size = task_region(geo)
+    for i, (point, normal) in enumerate(geo.planes):
+        V, F = plane_patch_mesh(point, normal, center, 2.0 * size)
+        meshcat.SetTriangleMesh(f"{PREFIX}/planes/{i}", V, F, SPHERE_RGBA)
+    markers = [("start", geo.start, START_RGBA)]
+    if geo.goal is not None:
+        markers.insert(0, ("goal", geo.goal, GOAL_RGBA))
+    for name, p, rgba in markers:
         meshcat.SetObject(f"{PREFIX}/{name}", SphereShape(MARKER_RADIUS), rgba)
         meshcat.SetTransform(f"{PREFIX}/{name}", RigidTransform(np.asarray(p, float)))
+
+
+def plane_patch_mesh(point, normal, around, size: float):
+    """Triangle mesh (3x4 vertices, 3x2 faces) of the square of side
+    ``size`` on the plane (``point``, ``normal``) centred at ``around``'s
+    projection onto it, drawn both ways round (seen from either side)."""
+    n = _unit(normal)
+    e1, e2 = tangent_basis(n)
+    c = np.asarray(around, float) - ((np.asarray(around, float) - point) @ n) * n
+    h = 0.5 * size
+    V = np.array([c + h * (a * e1 + b * e2) for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+    F = np.array([[0, 1, 2], [0, 2, 3], [0, 2, 1], [0, 3, 2]], np.int32)
+    return V.T.copy(), F.T.copy()
 
 
 def _ring_faces(first: int, rings: int, segments: int) -> np.ndarray:
@@ -212,17 +256,24 @@ def tube_mesh(points, normals, radius: float, segments: int = 10):
 
 
 def draw_paths(meshcat: Meshcat, geo, ee_p, ds_p) -> None:
-    """The tool point's path and the S^2 DS reference as tubes (WebGL draws
-    Meshcat's lines 1 pixel wide whatever their width), lifted off the
-    sphere by the wider tube's radius so that both show above it."""
+    """The tool point's path and the DS reference as tubes (WebGL draws
+    Meshcat's lines 1 pixel wide whatever their width); on a sphere, lifted
+    off it by the wider tube's radius so that both show above it."""
     sphere = geo.sphere
-    lift = 1.0 + max(TUBE_RADII.values()) / sphere.radius
     for name, points in (("end_effector", ee_p), ("ds_reference", ds_p)):
         p = spaced(points, TUBE_SPACING)
         if len(p) < 2:  # the point never moved: no path to draw
             continue
-        radial = p - sphere.center
-        V, F = tube_mesh(sphere.center + lift * radial, radial, TUBE_RADII[name])
+        if sphere is not None:
+            lift = 1.0 + max(TUBE_RADII.values()) / sphere.radius
+            radial = p - sphere.center
+            p, normals = sphere.center + lift * radial, radial
+        else:  # ring orientation: any direction off the path
+            tangent = np.gradient(p, axis=0)
+            normals = np.cross(tangent, [0.0, 0.0, 1.0])
+            flat = np.linalg.norm(normals, axis=1) < 1e-9 * np.linalg.norm(tangent, axis=1)
+            normals[flat] = np.cross(tangent[flat], [1.0, 0.0, 0.0])
+        V, F = tube_mesh(p, normals, TUBE_RADII[name])
         meshcat.SetTriangleMesh(f"{PREFIX}/paths/{name}", V, F, TRACE_RGBA[name])
 
 

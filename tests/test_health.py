@@ -16,7 +16,7 @@ from drake_pbds.core.tree import PbdsTree
 from drake_pbds.diagram import build, simulate
 from drake_pbds.ds_rollout import (
     DsIntegrationError,
-    integrate_sphere_ds,
+    integrate_node_ds,
     rollout_sphere_ds,
     tangent_to_chart,
 )
@@ -61,7 +61,7 @@ def _cluttered_tree():
 def test_the_reference_matches_a_fine_fixed_step_where_the_old_10_ms_one_jumps():
     tree, sp, start, goal = _cluttered_tree()
     duration = 3.0
-    ref = integrate_sphere_ds(tree, "S", start, np.zeros(3), duration, 1e-3)
+    ref = integrate_node_ds(tree, "S", start, np.zeros(3), duration, 1e-3)
     fine = rollout_sphere_ds(tree, "S", start, np.zeros(3), 1e-4, duration)
     old = rollout_sphere_ds(tree, "S", start, np.zeros(3), 1e-2, duration)
     at = np.searchsorted(fine.t, ref.t - 1e-9)
@@ -84,7 +84,7 @@ def test_a_ds_that_blows_up_is_an_error_not_a_figure():
                                          length_scale=1.0))
     toward = unit(obstacle - start)
     with pytest.raises(DsIntegrationError, match="cannot be integrated|blew up"):
-        integrate_sphere_ds(tree, "S", start, 5.0 * toward, 1.0, 1e-3)
+        integrate_node_ds(tree, "S", start, 5.0 * toward, 1.0, 1e-3)
 
 
 # -- convergence, stall, chattering --------------------------------------------------------
@@ -190,7 +190,7 @@ def test_the_defaults_reach_the_goal_around_the_obstacle_on_any_sphere(radius):
     tree.add_task("S", SphereDamping(sp, 5.0))
     obstacle = ObstacleAvoidance(sp, [on(sp, [-1, 0, 1.1])], [radius / 6])
     tree.add_task("S", obstacle)
-    tr = integrate_sphere_ds(tree, "S", on(sp, [-1, 1, 1]), np.zeros(3), 6.0, 1e-2)
+    tr = integrate_node_ds(tree, "S", on(sp, [-1, 1, 1]), np.zeros(3), 6.0, 1e-2)
     gaps = [sp.geodesic_distance(p, obstacle.centers[0]) - obstacle.radii[0] for p in tr.p]
     assert min(gaps) > 0.05 * radius
     assert np.linalg.norm(tr.p[-1] - goal) < 1e-3 * radius
@@ -217,7 +217,7 @@ def test_from_the_antipode_the_chordal_energy_never_increases(offset, speed):
     tree = PbdsTree(sp, "S")
     tree.add_task("S", PointAttractor(sp, on(sp, g), 10.0, potential="chordal"))
     tree.add_task("S", SphereDamping(sp, 5.0))
-    tr = integrate_sphere_ds(tree, "S", on(sp, -g + offset * side), -speed * side, 8.0,
+    tr = integrate_node_ds(tree, "S", on(sp, -g + offset * side), -speed * side, 8.0,
                              1e-3, accuracy=1e-8)
     E = _energies(tree, sp, tr)
     assert np.max(np.diff(E)) <= 1e-9 * E[0]
