@@ -123,7 +123,8 @@ def main() -> None:
         t = min(t + 0.5, args.duration)
         simulator.AdvanceTo(t)
         ws.set_state(plant.GetPositions(ctx, robot), plant.GetVelocities(ctx, robot))
-        p, z = ws.tool().p, ws.R[:, 2]
+        k = ws.tool()
+        p, z = k.p, k.R[:, 2]
         axis = np.degrees(np.arccos(np.clip(z @ unit(sphere.center - p), -1.0, 1.0)))
         print(f"t = {t:5.2f} s  distance to goal {1e3 * np.linalg.norm(p - goal):7.2f} mm  "
               f"off the sphere {1e3 * (np.linalg.norm(p - sphere.center) - sphere.radius):+.3f} mm"

@@ -355,9 +355,9 @@ def test_the_controller_shows_the_robot_at_its_last_status_in_meshcat():
                   for k in range(16)]).reshape(4, 4).T
     ws = ctl.scenario.model.workspace()
     ws.set_state(q, np.zeros(N))
-    expected = ctl.scenario.model.frame.CalcPoseInWorld(ws.context).GetAsMatrix4()
+    expected = ctl.scenario.model.tool.frame.CalcPoseInWorld(ws.context).GetAsMatrix4()
     assert np.allclose(X, expected, atol=1e-9)
-    assert not np.allclose(X[:3, 3], ctl.scenario.model.frame.CalcPoseInWorld(
+    assert not np.allclose(X[:3, 3], ctl.scenario.model.tool.frame.CalcPoseInWorld(
         ctl.scenario.model.plant.CreateDefaultContext()).translation())
 
 

@@ -263,7 +263,7 @@ def test_pbds_block_alone_matches_the_hand_computed_two_task_tree(paper_sim):
     ctx = pbds.CreateDefaultContext()
     pbds.GetInputPort("estimated_state").FixValue(ctx, np.concatenate([q, v]))
 
-    p, J, a = _drake_tool(model.plant, q, v, model.offset)
+    p, J, a = _drake_tool(model.plant, q, v, model.tool.offset)
     b1 = -k1 * (p - p_goal) - d1 * (J @ v) - a
     b2 = -k2 * (q - q_rest) - d2 * v
     qdd = np.linalg.solve(w1 * J.T @ J + w2 * np.eye(7), w1 * J.T @ b1 + w2 * b2)

@@ -2,17 +2,22 @@
 the forward kinematics as PBDS task maps.
 
 :class:`RobotModel` describes the model: a controller plant (separate from
-the simulated one), the tool frame (a frame of the plant, optionally offset
-and rotated) and a mass scale for model-error studies. It holds no run
-state: every system that queries the model owns a :class:`ModelWorkspace`
-(a Context of the controller plant and the quantities computed from it at
-the current state), created per system Context by Drake.
+the simulated one), the tool frame (a :class:`BodyFrame`: a frame fixed in
+a frame of the plant) and a mass scale for model-error studies. It holds no
+run state: every system that queries the model owns a
+:class:`ModelWorkspace` (a Context of the controller plant and the
+quantities computed from it at the current state), created per system
+Context by Drake.
 
-The task maps :class:`ToolPosition` and :class:`ToolAxisAlignment` start at
-the configuration space; they read the workspace the tree hands to the root
-state (``state.robot``, set to that state: one Drake query per evaluation
-for every map) and follow the task-map protocol of
-:mod:`drake_pbds.core.task_maps`.
+The task maps out of the configuration space (:class:`BodyPoint`,
+:class:`BodyAxis`, :class:`FrameRotation`, :class:`ToolPosition`,
+:class:`ToolAxisAlignment`) read the workspace the tree hands to the root
+state (``state.robot``, set to that state: one Drake query set per frame
+and state, shared by every map) and follow the task-map protocol of
+:mod:`drake_pbds.core.task_maps`. With omega = Jw v the frame's angular
+velocity and aw its bias (Jdot*v) angular acceleration, a vector r fixed
+in the frame moves as rdot = omega x r, and with vdot = 0
+rddot = aw x r + omega x (omega x r).
 """
 
 from __future__ import annotations
@@ -20,22 +25,67 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from pydrake.math import RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable
+from pydrake.multibody.tree import BodyIndex, FrameIndex, JacobianWrtVariable
 
-from drake_pbds.core.manifolds import Euclidean
+from drake_pbds.core.linalg import as_rotation, cross_matrix
+from drake_pbds.core.manifolds import Euclidean, Sphere
+from drake_pbds.core.task_maps import stereographic_chart
+
+
+class BodyFrame:
+    """A frame T fixed in the frame F of ``plant`` named ``frame``.
+
+    ``offset``: T's origin in F (m); ``rotation``: R_FT (a RotationMatrix or
+    a 3x3 matrix, default identity); ``model_instance``: the model instance
+    of F (a ModelInstanceIndex or its name), needed when the name occurs in
+    several. ValueError (naming the frame) for an unknown frame or instance,
+    a non-finite offset or a matrix that is not a rotation.
+    """
+
+    def __init__(self, plant: MultibodyPlant, frame: str, offset=(0.0, 0.0, 0.0),
+                 rotation=None, model_instance=None):
+        who = f"BodyFrame {frame!r}"
+        if isinstance(model_instance, str):
+            if not plant.HasModelInstanceNamed(model_instance):
+                raise ValueError(f"{who}: no model instance named {model_instance!r}")
+            model_instance = plant.GetModelInstanceByName(model_instance)
+        found = (plant.HasFrameNamed(frame) if model_instance is None
+                 else plant.HasFrameNamed(frame, model_instance))
+        if not found:
+            # the bodies' frames first: the names a user most likely means
+            bodies = [plant.get_body(BodyIndex(i)).body_frame().name()
+                      for i in range(plant.num_bodies())]
+            names = bodies + sorted({plant.get_frame(FrameIndex(i)).name()
+                                     for i in range(plant.num_frames())} - set(bodies))
+            shown = ", ".join(names[:12]) + (", ..." if len(names) > 12 else "")
+            where = "" if model_instance is None else \
+                f" in model instance {plant.GetModelInstanceName(model_instance)!r}"
+            raise ValueError(f"{who}: no frame of that name{where} (the plant has {shown})")
+        try:
+            self.frame = (plant.GetFrameByName(frame) if model_instance is None
+                          else plant.GetFrameByName(frame, model_instance))
+        except RuntimeError as err:  # the name is in several model instances
+            raise ValueError(f"{who}: {err} (give model_instance)") from None
+        self.plant, self.name, self.model_instance = plant, frame, model_instance
+        self.offset = np.asarray(offset, float).reshape(3)
+        if not np.all(np.isfinite(self.offset)):
+            raise ValueError(f"{who}: offset must be 3 finite numbers, got {offset!r}")
+        self.rotation = np.eye(3) if rotation is None else as_rotation(rotation, who)
+
+    def __repr__(self) -> str:
+        return f"BodyFrame({self.name!r}, offset={self.offset.tolist()})"
 
 
 class RobotModel:
     """The controller plant, the tool frame and the mass scale.
 
-    ``tool_frame`` names a frame of ``plant`` (of ``model_instance`` if
-    given); the tool frame T is that frame moved by ``tool_offset`` (m, in
-    the named frame) and rotated by ``tool_rotation`` (a RotationMatrix or
-    3x3 matrix R_FT, default identity): the tool point is T's origin and the
-    tool axis its z-axis. ``mass_scale`` scales every link mass of the
-    controller's model (a model error; the simulated plant is unaffected).
+    The tool frame ``tool`` is the :class:`BodyFrame` in the plant's frame
+    ``tool_frame`` (of ``model_instance`` if given) at ``tool_offset`` (m,
+    in that frame) rotated by ``tool_rotation`` (R_FT, default identity):
+    the tool point is its origin and the tool axis its z-axis.
+    ``mass_scale`` scales every link mass of the controller's model (a
+    model error; the simulated plant is unaffected).
     """
 
     def __init__(self, plant: MultibodyPlant, tool_frame: str, tool_offset=(0.0, 0.0, 0.0),
@@ -45,17 +95,7 @@ class RobotModel:
         if not (math.isfinite(mass_scale) and mass_scale > 0):
             raise ValueError(f"RobotModel: mass_scale must be positive, got {mass_scale!r}")
         self.plant = plant
-        if model_instance is None:
-            self.frame = plant.GetFrameByName(tool_frame)
-        else:
-            self.frame = plant.GetFrameByName(tool_frame, model_instance)
-        self.offset = np.asarray(tool_offset, float).reshape(3)
-        if not np.all(np.isfinite(self.offset)):
-            raise ValueError(f"RobotModel: tool_offset must be finite, got {tool_offset!r}")
-        R = tool_rotation.matrix() if isinstance(tool_rotation, RotationMatrix) else tool_rotation
-        self.rotation = np.eye(3) if R is None else np.asarray(R, float).reshape(3, 3)
-        if not np.allclose(self.rotation @ self.rotation.T, np.eye(3), atol=1e-9):
-            raise ValueError(f"RobotModel: tool_rotation is not a rotation matrix: {R!r}")
+        self.tool = BodyFrame(plant, tool_frame, tool_offset, tool_rotation, model_instance)
         self.mass_scale = float(mass_scale)
         self.nq = plant.num_positions()
         self.nv = plant.num_velocities()
@@ -71,23 +111,31 @@ class RobotModel:
         pd = np.empty((len(q), 3))
         for i in range(len(q)):
             ws.set_state(q[i], v[i])
-            ws.tool()
-            p[i] = ws.p
-            pd[i] = ws.Jv @ v[i]
+            k = ws.tool()
+            p[i] = k.p
+            pd[i] = k.Jv @ v[i]
         return p, pd
+
+
+class FrameKinematics:
+    """A :class:`BodyFrame`'s kinematics at one state, in the world frame:
+    ``p`` its origin, ``R`` = R_WT, ``J6`` the spatial Jacobian w.r.t. v
+    (rows [angular; translational]) with its parts ``Jw, Jv``, ``a6`` the
+    bias spatial acceleration Jdot*v with its parts ``aw, av``."""
+
+    __slots__ = ("p", "R", "J6", "Jw", "Jv", "a6", "aw", "av")
 
 
 class ModelWorkspace:
     """A Context of the controller plant and what was computed at its state.
 
     ``set_state(q, v)`` sets the Context (a no-op for an unchanged state, so
-    the maps of one tree evaluation share one Drake query); ``tool()`` then
-    gives, in the world frame, ``p`` the tool point, ``R`` the tool frame's
-    rotation, ``Jw, Jv`` the angular and translational Jacobians (w.r.t. v;
-    the rows of the spatial Jacobian ``J6``) and ``aw, av`` the bias
-    accelerations Jdot*v (the parts of ``a6``); ``dynamics()`` gives ``M``
-    and ``h`` of M qdd + h = tau (and keeps ``tau_g``, the generalized
-    gravity force, a new array at each state).
+    the maps of one tree evaluation share one Drake query set per frame);
+    ``kinematics(body_frame)`` then gives that frame's
+    :class:`FrameKinematics` (computed once per state and frame), ``tool()``
+    the tool frame's; ``dynamics()`` gives ``M`` and ``h`` of
+    M qdd + h = tau (and keeps ``tau_g``, the generalized gravity force, a
+    new array at each state).
 
     It carries nothing from one state to the next that changes a result, so
     a copy is a fresh workspace (Drake copies it with the system's Context).
@@ -104,7 +152,8 @@ class ModelWorkspace:
                     body.SetMass(self.context, body.default_mass() * model.mass_scale)
         self._world = plant.world_frame()
         self._key = None
-        self._tool_ok = self._dyn_ok = False
+        self._frames: dict = {}  # BodyFrame -> its FrameKinematics at this state
+        self._dyn_ok = False
 
     def __deepcopy__(self, memo) -> "ModelWorkspace":
         return ModelWorkspace(self.model)
@@ -119,25 +168,33 @@ class ModelWorkspace:
             return
         self._key = key
         self.model.plant.SetPositionsAndVelocities(self.context, x)
-        self._tool_ok = self._dyn_ok = False
+        self._frames.clear()
+        self._dyn_ok = False
 
-    def tool(self) -> "ModelWorkspace":
-        if not self._tool_ok:
-            m = self.model
-            plant, ctx, W = m.plant, self.context, self._world
-            X = m.frame.CalcPoseInWorld(ctx).GetAsMatrix34()
+    def kinematics(self, body_frame: BodyFrame) -> FrameKinematics:
+        """``body_frame``'s kinematics at the current state (one Drake query
+        set per frame and state)."""
+        k = self._frames.get(body_frame)
+        if k is None:
+            plant, ctx, W = self.model.plant, self.context, self._world
+            F, offset = body_frame.frame, body_frame.offset
+            k = self._frames[body_frame] = FrameKinematics()
+            X = F.CalcPoseInWorld(ctx).GetAsMatrix34()
             R_WF = X[:, :3]
-            self.R = R_WF @ m.rotation
-            self.p = X[:, 3] + R_WF @ m.offset
+            k.R = R_WF @ body_frame.rotation
+            k.p = X[:, 3] + R_WF @ offset
             # rows [angular; translational], as one block for products with both
-            self.J6 = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, m.frame,
-                                                        m.offset, W, W)
-            self.Jw, self.Jv = self.J6[:3], self.J6[3:]
-            self.a6 = plant.CalcBiasSpatialAcceleration(ctx, JacobianWrtVariable.kV, m.frame,
-                                                        m.offset, W, W).get_coeffs()
-            self.aw, self.av = self.a6[:3], self.a6[3:]  # [angular; translational]
-            self._tool_ok = True
-        return self
+            k.J6 = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, F, offset,
+                                                     W, W)
+            k.Jw, k.Jv = k.J6[:3], k.J6[3:]
+            k.a6 = plant.CalcBiasSpatialAcceleration(ctx, JacobianWrtVariable.kV, F, offset,
+                                                     W, W).get_coeffs()
+            k.aw, k.av = k.a6[:3], k.a6[3:]  # [angular; translational]
+        return k
+
+    def tool(self) -> FrameKinematics:
+        """The tool frame's kinematics at the current state."""
+        return self.kinematics(self.model.tool)
 
     def dynamics(self):
         """(M, h) at the current state: h = C(q, v) v - tau_gravity(q)."""
@@ -155,24 +212,99 @@ class ModelWorkspace:
         return -self.tau_g
 
 
-def _tool_at(state) -> ModelWorkspace:
+def _tool_at(state) -> FrameKinematics:
     """The tool's kinematics from the root state's workspace, which whoever
     made the state has set to it (the tree does, once per evaluation)."""
     return state.robot.tool()
 
 
-class ToolPosition:
-    """Q -> R^3: the tool point in the world frame (the paper's FK to SE(3),
-    position part), J and Jdot*v from Drake."""
+def _frame_of(model: RobotModel, body_frame: BodyFrame, who: str) -> BodyFrame:
+    if not isinstance(body_frame, BodyFrame) or body_frame.plant is not model.plant:
+        raise ValueError(f"{who}: body_frame must be a BodyFrame of the model's plant, "
+                         f"got {body_frame!r}")
+    return body_frame
 
-    def __init__(self, model: RobotModel):
+
+def _world_vectors(k: FrameKinematics, V: np.ndarray, v: np.ndarray):
+    """Vectors fixed in the frame (the columns r_i of V, in the frame) seen
+    in the world: y = [R V_1; R V_2; ...] stacked, with J = dy/dq from
+    rdot_i = omega x r_i and Jdot*v from aw x r_i + omega x (omega x r_i)."""
+    Y = k.R @ V
+    omega = k.Jw @ v
+    W = cross_matrix(omega)  # (np.cross costs ~20 us a call)
+    Yd = W @ Y
+    Ydd = cross_matrix(k.aw) @ Y + W @ Yd
+    J = -(cross_matrix(Y) @ k.Jw)  # block i: -[r_i]x Jw
+    return Y.T.reshape(-1), J, Ydd.T.reshape(-1), Yd.T.reshape(-1)
+
+
+class BodyPoint:
+    """Q -> R^3: the origin of ``body_frame`` in the world frame, J and
+    Jdot*v from Drake (the translational rows)."""
+
+    def __init__(self, model: RobotModel, body_frame: BodyFrame):
         self.model = model
+        self.frame = _frame_of(model, body_frame, "BodyPoint")
         self.domain = Euclidean(model.nq)
         self.codomain = Euclidean(3)
 
     def evaluate(self, state, chart=None):
-        k = _tool_at(state)
+        k = state.robot.kinematics(self.frame)
         return k.p, k.Jv, k.av, None
+
+
+class ToolPosition(BodyPoint):
+    """Q -> R^3: the tool point (the paper's FK to SE(3), position part)."""
+
+    def __init__(self, model: RobotModel):
+        super().__init__(model, model.tool)
+
+
+class BodyAxis:
+    """Q -> S^2: the world direction a = R_WT axis of an axis fixed in
+    ``body_frame`` (default its z-axis), on the unit sphere
+    ``Sphere(0, 1)`` in the stereographic charts of :class:`Sphere`.
+
+    adot = omega x a and, with vdot = 0, addot = aw x a + omega x (omega x a);
+    the chart coordinates are those of :func:`stereographic_chart` (the
+    chart of :class:`~drake_pbds.core.task_maps.SphereRetraction` when
+    ``chart`` is None).
+    """
+
+    def __init__(self, model: RobotModel, body_frame: BodyFrame, axis=(0.0, 0.0, 1.0)):
+        self.model = model
+        self.frame = _frame_of(model, body_frame, "BodyAxis")
+        axis = np.asarray(axis, float).reshape(-1)
+        n = np.linalg.norm(axis) if axis.size == 3 else 0.0
+        if not (np.isfinite(n) and n > 0.0):
+            raise ValueError(f"BodyAxis: axis must be a non-zero finite 3-vector, got {axis!r}")
+        self.axis = axis / n
+        self._V = self.axis[:, None]
+        self.domain = Euclidean(model.nq)
+        self.codomain = Sphere(np.zeros(3), 1.0)
+
+    def evaluate(self, state, chart=None):
+        a, Ja, add, ad = _world_vectors(state.robot.kinematics(self.frame), self._V, state.xd)
+        x, Jc, jdv, chart = stereographic_chart(a.tolist(), ad.tolist(), add.tolist(), chart)
+        return x, Jc @ Ja, jdv, chart
+
+
+class FrameRotation:
+    """Q -> R^9: y = vec(R_WT), the frame's x, y and z axes in the world
+    frame stacked (smooth everywhere, unlike any 3-parameter chart of
+    SO(3)). Block i of J is -[r_i]x Jw (rdot_i = omega x r_i); block i of
+    Jdot*v is aw x r_i + omega x (omega x r_i)."""
+
+    def __init__(self, model: RobotModel, body_frame: BodyFrame):
+        self.model = model
+        self.frame = _frame_of(model, body_frame, "FrameRotation")
+        self.domain = Euclidean(model.nq)
+        self.codomain = Euclidean(9)
+        self._V = np.eye(3)
+
+    def evaluate(self, state, chart=None):
+        y, J, jdv, _ = _world_vectors(state.robot.kinematics(self.frame), self._V, state.xd)
+        return y, J, jdv, None
 
 
 class ToolAxisAlignment:

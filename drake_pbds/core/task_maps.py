@@ -84,12 +84,40 @@ class JointLimitDistances:
         return self.jacobian @ state.x + self._offset, self.jacobian, self._zero, None
 
 
+def stereographic_chart(u, ud, udd, chart=None):
+    """Chart coordinates of a moving unit vector u on S^2 (unit sphere).
+
+    ``u, ud, udd``: u, its rate and its second derivative (3-sequences of
+    floats); ``chart``: NORTH, SOUTH or None (the chart whose pole is in the
+    other hemisphere, :meth:`Sphere.choose_chart`). In the chart with sign s
+    (north +1, south -1), with a = 1 - s u3: x = (u1, u2) / a, so
+    Jc = dx/du = [I/a | s u12 / a^2] and
+    xdd = udd12 / a - 2 ud12 adot / a^2 + u12 (2 adot^2 / a^3 - addot / a^2).
+    Returns ``(x, Jc, xdd, chart)``; a map whose u depends on its input
+    through du/dz has J = Jc du/dz and Jdot*v = xdd (with udd at zdd = 0).
+    """
+    u0, u1, u2 = u
+    d0, d1, d2 = ud
+    a0, a1, a2 = udd
+    if chart is None:
+        chart = NORTH if u2 <= 0.0 else SOUTH
+    s = 1.0 if chart == NORTH else -1.0
+    a = 1.0 - s * u2
+    ad = -s * d2
+    add = -s * a2
+    ia = 1.0 / a
+    c0, c1 = s * u0 * ia * ia, s * u1 * ia * ia
+    k1 = -2.0 * ad * ia * ia
+    k2 = -add * ia * ia + 2.0 * ad * ad * ia * ia * ia
+    return (np.array([u0 * ia, u1 * ia]), np.array([[ia, 0.0, c0], [0.0, ia, c1]]),
+            np.array([a0 * ia + d0 * k1 + u0 * k2, a1 * ia + d1 * k1 + u1 * k2]), chart)
+
+
 class SphereRetraction:
     """R^3 -> S^2: radial retraction p -> c + r (p - c) / |p - c| (paper Sec. 4).
 
-    In the chart with sign s (north +1, south -1), with u = (p - c)/|p - c|
-    and a = 1 - s u3: x = (u1, u2) / a, so dx/du = [I/a | s u12 / a^2] and
-    du/dp = (I - u u^T) / |p - c|.
+    With u = (p - c)/|p - c|: du/dp = (I - u u^T) / |p - c|, and the chart
+    maths of :func:`stereographic_chart`.
     """
 
     def __init__(self, sphere: Sphere):
@@ -106,25 +134,16 @@ class SphereRetraction:
         d0, d1, d2 = (p0 - u0 * up) / n, (p1 - u1 * up) / n, (p2 - u2 * up) / n  # udot
         dp = d0 * p0 + d1 * p1 + d2 * p2
         # uddot with pdd = 0
-        a0, a1, a2 = ((-2.0 * d0 * up - u0 * dp) / n, (-2.0 * d1 * up - u1 * dp) / n,
-                      (-2.0 * d2 * up - u2 * dp) / n)
-        if chart is None:
-            chart = NORTH if u2 <= 0.0 else SOUTH
-        s = 1.0 if chart == NORTH else -1.0
-        a = 1.0 - s * u2
-        ad = -s * d2
-        add = -s * a2
-        ia = 1.0 / a
-        # Jc = dx/du = [I/a | s u12 / a^2]; J = Jc (I - u u^T) / n
-        c0, c1 = s * u0 * ia * ia, s * u1 * ia * ia
+        udd = ((-2.0 * d0 * up - u0 * dp) / n, (-2.0 * d1 * up - u1 * dp) / n,
+               (-2.0 * d2 * up - u2 * dp) / n)
+        x, Jc, jdv, chart = stereographic_chart((u0, u1, u2), (d0, d1, d2), udd, chart)
+        # J = Jc (I - u u^T) / n, in scalars (this runs every control step)
+        (ia, _, c0), (_, _, c1) = Jc.tolist()
         g0 = u0 * ia + c0 * u2  # (Jc u)
         g1 = u1 * ia + c1 * u2
         J = np.array([[(ia - g0 * u0) / n, -g0 * u1 / n, (c0 - g0 * u2) / n],
                       [-g1 * u0 / n, (ia - g1 * u1) / n, (c1 - g1 * u2) / n]])
-        k1 = -2.0 * ad * ia * ia
-        k2 = -add * ia * ia + 2.0 * ad * ad * ia * ia * ia
-        jdv = np.array([a0 * ia + d0 * k1 + u0 * k2, a1 * ia + d1 * k1 + u1 * k2])
-        return np.array([u0 * ia, u1 * ia]), J, jdv, chart
+        return x, J, jdv, chart
 
 
 class SphereSurfaceDistance:
@@ -147,6 +166,96 @@ class SphereSurfaceDistance:
             np.array([(p0 * p0 + p1 * p1 + p2 * p2 - up * up) / n]),
             None,
         )
+
+
+class PlaneDistance:
+    """R^3 -> R: signed distance y = n.(p - p0) to the plane through
+    ``point`` p0 with normal n (``normal`` normalised): positive on the
+    normal's side. J = n^T, Jdot*v = 0."""
+
+    def __init__(self, normal, point):
+        n = _vector3(normal, "PlaneDistance", "normal")
+        norm = np.linalg.norm(n)
+        if not norm > 0.0:
+            raise ValueError(f"PlaneDistance: normal must be non-zero, got {normal!r}")
+        self.normal = n / norm
+        self.point = _vector3(point, "PlaneDistance", "point")
+        self.domain = Euclidean(3)
+        self.codomain = Euclidean(1)
+        self.jacobian = self.normal[None, :]
+        self._offset = self.normal @ self.point
+        self._zero = np.zeros(1)
+
+    def evaluate(self, state, chart=None):
+        return self.jacobian @ state.x - self._offset, self.jacobian, self._zero, None
+
+
+class BallDistances:
+    """R^3 -> R^k: y_i = |p - c_i| - r_i, the signed distances to the
+    surfaces of k balls (centres ``centers`` (k, 3), radii ``radii`` (k,),
+    r_i >= 0; r_i = 0: the distance to a point).
+
+    With w_i = p - c_i and n_i = w_i / |w_i|: J_i = n_i^T. Moving centres
+    (:meth:`at` with velocities v_i, constant): ydot_i = n_i.(pdot - v_i),
+    ``drift`` = -n_i.v_i is the part that does not multiply pdot, and
+    Jdot*v_i = |P_i (pdot - v_i)|^2 / |w_i| (ydd at pdd = 0) with
+    P_i = I - n_i n_i^T. Where |w_i| < 1e-9 (at a centre, where the
+    distance is not differentiable) J_i = 0, Jdot*v_i = 0 and drift_i = 0.
+    """
+
+    def __init__(self, centers, radii):
+        self.centers, self.radii = balls(centers, radii, "BallDistances")
+        if np.any(self.radii < 0.0):
+            raise ValueError(f"BallDistances: radii must be non-negative, got "
+                             f"{self.radii.tolist()}")
+        self.domain = Euclidean(3)
+        self.codomain = Euclidean(len(self.radii))
+
+    def evaluate(self, state, chart=None):
+        y, J, jdv, _ = self.at(state, self.centers, self.radii)
+        return y, J, jdv, None
+
+    @staticmethod
+    def at(state, centers: np.ndarray, radii: np.ndarray, velocities=None):
+        """(y, J, Jdot_v, drift) for balls ``centers`` (k, 3), ``radii`` (k,)
+        whose centres move at ``velocities`` (k, 3; None: at rest, and
+        ``drift`` is None), all k in one pass."""
+        w = state.x - centers
+        dist = np.sqrt(np.einsum("ij,ij->i", w, w))
+        inv = np.divide(1.0, dist, out=np.zeros_like(dist), where=dist >= _TINY)
+        N = w * inv[:, None]  # rows n_i (0 at a centre)
+        if velocities is None:
+            nr, rr, drift = N @ state.xd, state.xd @ state.xd, None
+        else:
+            rel = state.xd - velocities  # pdot relative to each centre
+            nr, rr = np.einsum("ij,ij->i", N, rel), np.einsum("ij,ij->i", rel, rel)
+            drift = -np.einsum("ij,ij->i", N, velocities)
+        # |P (pd - v)|^2 = |pd - v|^2 - (n.(pd - v))^2
+        jdv = (rr - nr * nr) * inv
+        return dist - radii, N, jdv, drift
+
+
+def balls(centers, radii, who: str):
+    """``(centers (k, 3), radii (k,))`` as float arrays (3k numbers are k
+    centres); ValueError naming ``who`` for non-finite values or a count
+    that does not match."""
+    c = np.asarray(centers, dtype=float)
+    if c.ndim == 1 and c.size % 3 == 0:
+        c = c.reshape(-1, 3)
+    r = np.atleast_1d(np.asarray(radii, dtype=float))
+    if c.ndim != 2 or c.shape[1] != 3 or not np.all(np.isfinite(c)):
+        raise ValueError(f"{who}: centers must be finite 3-vectors, got {centers!r}")
+    if r.shape != (len(c),) or not np.all(np.isfinite(r)):
+        raise ValueError(f"{who}: need one finite radius per centre, got {radii!r} for "
+                         f"{len(c)} centres")
+    return c, r
+
+
+def _vector3(value, who: str, what: str) -> np.ndarray:
+    v = np.asarray(value, dtype=float).reshape(-1)
+    if v.shape != (3,) or not np.all(np.isfinite(v)):
+        raise ValueError(f"{who}: {what} must be 3 finite numbers, got {value!r}")
+    return v
 
 
 class GeodesicDistances:

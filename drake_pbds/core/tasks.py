@@ -28,13 +28,16 @@ import dataclasses as dc
 
 import numpy as np
 
+from drake_pbds.core.linalg import as_rotation
 from drake_pbds.core.manifolds import Sphere
 from drake_pbds.core.task_maps import (
+    BallDistances,
     GeodesicDistances,
     HalfSquaredChordalDistance,
     HalfSquaredGeodesicDistance,
     Identity,
     JointLimitDistances,
+    balls,
     unit_directions,
 )
 
@@ -60,6 +63,30 @@ def barrier_acceleration(y: np.ndarray, yd: np.ndarray, a: float, b: float) -> n
     """
     yc = np.maximum(y, 1e-6)
     return 0.5 * a * yc ** (-(b + 1.0)) * yd * yd
+
+
+def approach_barrier_terms(y, J, jdv, drift, xd, p):
+    """``(J, W, b)`` of the barrier DS on distances y (map J, Jdot*v, and
+    ``drift`` the rate of y at zero node velocity, None for none), active
+    only while approaching: W_ii = w while ydot_i < 0, else 0, and
+    ydd_i = :func:`barrier_acceleration` with ``p.a_m`` (a L^b, the metric
+    in the units of y) and ``p.b``."""
+    yd = J @ xd
+    if drift is not None:
+        yd = yd + drift
+    w = (yd < 0.0) * p.weight  # np.where's Python wrapper costs more
+    return J, w, barrier_acceleration(y, yd, p.a_m, p.b) - jdv
+
+
+def _velocities(who: str, velocities, k: int) -> np.ndarray:
+    """(k, 3) velocities of k centres (None: at rest)."""
+    if velocities is None:
+        return np.zeros((k, 3))
+    vel = np.asarray(velocities, float)
+    if vel.size != 3 * k or not np.all(np.isfinite(vel)):
+        raise ValueError(f"{who}: velocities must be one finite 3-vector per centre, "
+                         f"got {velocities!r}")
+    return vel.reshape(k, 3)
 
 
 class Task:
@@ -136,6 +163,135 @@ class SpringDamper(Task):
         yd = J @ state.xd
         e = y - p.target
         return p.weight * 0.5 * (yd @ yd + p.stiffness * (e @ e))
+
+
+def rotation_error_angle(R, R_target) -> float:
+    """The angle (rad, in [0, pi]) of the rotation R_target^T R, from its
+    skew part and its trace by atan2: accurate near 0 and near pi (unlike
+    arccos((tr - 1) / 2)). Either may be a 3x3 array or a RotationMatrix."""
+    E = as_rotation(R_target, "rotation_error_angle", "R_target").T @ \
+        as_rotation(R, "rotation_error_angle", "R")
+    s = np.linalg.norm([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])  # 2 sin
+    return float(np.arctan2(0.5 * s, 0.5 * (np.trace(E) - 1.0)))
+
+
+class OrientationAttractor(SpringDamper):
+    """Orientation attractor: the spring-damper of :class:`SpringDamper` on
+    y = vec(R) in R^9 (map: :class:`~drake_pbds.core.robot.FrameRotation`)
+    toward vec(R*), R* = ``target``.
+
+    H = I, phi = k |R - R*|_F^2 / 2 = 2k (1 - cos theta) with theta the
+    angle of R*^T R (:func:`rotation_error_angle`), D = d I, W = w I, so
+    ydd = -k (y - vec R*) - d yd. phi is smooth everywhere on SO(3) (no
+    chart, no cone); near the target it is k theta^2, and |yd|^2 / 2 =
+    |omega|^2, so the angle follows theta_dd = -k theta - d theta_d
+    (natural frequency sqrt(k), damping ratio d / (2 sqrt(k))). Its other
+    critical points are exactly the rotations at theta = pi from the target
+    (its maxima, one per rotation axis up to sign: a projective plane of
+    them): no smooth potential on SO(3) has a single critical point, so a
+    start there (measure zero) stays unless disturbed.
+    Parameters: ``target`` (3x3 rotation matrix or RotationMatrix; the
+    resolved ``target`` is vec(R*), the columns stacked), ``stiffness``,
+    ``damping``, ``weight``.
+    """
+
+    def __init__(self, task_map, target, stiffness: float, damping: float = 0.0,
+                 weight: float = 1.0, name: str = "orientation_attractor"):
+        if task_map.codomain.dim != 9:
+            raise ValueError(f"{name}: the map must give vec(R) in R^9 (FrameRotation), "
+                             f"got codomain {task_map.codomain}")
+        super().__init__(task_map, stiffness, damping, weight, target, name)
+
+    def _make(self, stiffness, damping, weight, target) -> GainParameters:
+        if not hasattr(target, "matrix") and np.ndim(target) == 1 and np.size(target) == 9:
+            target = np.reshape(target, (3, 3)).T  # vec(R*), as the parameters hold it
+        R = as_rotation(target, self.name, "target")
+        return super()._make(stiffness, damping, weight, R.T.reshape(9))
+
+
+@dc.dataclass(frozen=True)
+class EuclideanAttractorParameters:
+    goal: np.ndarray
+    stiffness: float
+    damping: float
+    weight: float
+    weights: np.ndarray  # the weight per coordinate (diagonal W)
+
+
+ATTRACTOR_POTENTIALS = ("soft_norm", "quadratic")
+
+
+class EuclideanAttractor(Task):
+    """Point attractor on R^n (the codomain of ``task_map``: e.g.
+    Identity(Euclidean(3)) on an R^3 node, or a
+    :class:`~drake_pbds.core.robot.BodyPoint`), e = y - goal.
+
+    H = I, D = d I, W = w I, ydd = -grad phi(e) - d yd, with ``potential``:
+
+    - ``"quadratic"``: phi = k |e|^2 / 2, grad = k e: a linear spring, whose
+      pull (and so the approach speed) grows with the distance;
+    - ``"soft_norm"`` (default): phi = k l^2 (sqrt(1 + |e|^2 / l^2) - 1),
+      grad = k e / sqrt(1 + |e|^2 / l^2), l = ``length_scale``: smooth
+      everywhere, k |e|^2 / 2 near the goal (|e| << l), and |grad| < k l
+      everywhere, so from afar the point approaches at a bounded speed
+      (~ k l / d with damping d) instead of one growing with the distance.
+
+    Use ``"soft_norm"`` for goals that may be far (reaching), ``"quadratic"``
+    for a spring whose force should grow with the error (holding a point).
+    Parameters: ``goal``, ``stiffness``, ``damping``, ``weight``.
+    """
+
+    parameter_names = ("goal", "stiffness", "damping", "weight")
+
+    def __init__(self, task_map, goal, stiffness: float, damping: float = 0.0,
+                 weight: float = 1.0, potential: str = "soft_norm", length_scale: float = 0.1,
+                 name: str = "euclidean_attractor"):
+        if not task_map.codomain.is_euclidean:
+            raise ValueError(f"{name}: codomain must be Euclidean, got {task_map.codomain}")
+        if potential not in ATTRACTOR_POTENTIALS:
+            raise ValueError(f"{name}: potential must be one of {list(ATTRACTOR_POTENTIALS)}, "
+                             f"got {potential!r}")
+        _positive(name, length_scale=length_scale)
+        self.map, self.name, self.potential = task_map, name, potential
+        self.length_scale = float(length_scale)
+        self._m = task_map.codomain.dim
+        self.defaults = self._make(goal, stiffness, damping, weight)
+
+    def _make(self, goal, stiffness, damping, weight) -> EuclideanAttractorParameters:
+        _positive(self.name, stiffness=stiffness, weight=weight)
+        _non_negative(self.name, damping=damping)
+        goal = np.asarray(goal, float).reshape(-1)
+        if goal.size != self._m or not np.all(np.isfinite(goal)):
+            raise ValueError(f"{self.name}: goal must be {self._m} finite numbers, got {goal!r}")
+        return EuclideanAttractorParameters(goal, float(stiffness), float(damping),
+                                            float(weight), np.full(self._m, float(weight)))
+
+    def gradient(self, e: np.ndarray, stiffness: float) -> np.ndarray:
+        """grad phi at the error e."""
+        if self.potential == "quadratic":
+            return stiffness * e
+        return stiffness * e / np.sqrt(1.0 + (e @ e) / self.length_scale ** 2)
+
+    def potential_energy(self, e: np.ndarray, stiffness: float) -> float:
+        """phi at the error e."""
+        if self.potential == "quadratic":
+            return 0.5 * stiffness * (e @ e)
+        l2 = self.length_scale ** 2
+        # l^2 (sqrt(1 + s) - 1) = l^2 s / (sqrt(1 + s) + 1): no cancellation at small s
+        s = (e @ e) / l2
+        return stiffness * l2 * s / (np.sqrt(1.0 + s) + 1.0)
+
+    def terms(self, state, p: EuclideanAttractorParameters | None = None):
+        p = self.defaults if p is None else p
+        y, J, jdv, _ = self.map.evaluate(state)
+        yd = J @ state.xd
+        return J, p.weights, -self.gradient(y - p.goal, p.stiffness) - p.damping * yd - jdv
+
+    def energy(self, state, p: EuclideanAttractorParameters | None = None):
+        p = self.defaults if p is None else p
+        y, J, _, _ = self.map.evaluate(state)
+        yd = J @ state.xd
+        return p.weight * (0.5 * (yd @ yd) + self.potential_energy(y - p.goal, p.stiffness))
 
 
 @dc.dataclass(frozen=True)
@@ -304,14 +460,7 @@ class ObstacleAvoidance(Task):
         if np.any(radii >= np.pi * sphere.radius):
             raise ValueError(f"{name}: radii {radii.tolist()} must be below pi * r = "
                              f"{np.pi * sphere.radius:g} (an obstacle may not cover the sphere)")
-        if velocities is None:
-            vel = np.zeros((len(dirs), 3))
-        else:
-            vel = np.asarray(velocities, float).reshape(-1, 3) if np.size(velocities) else \
-                np.zeros((0, 3))
-            if vel.shape != (len(dirs), 3) or not np.all(np.isfinite(vel)):
-                raise ValueError(f"{name}: velocities must be one finite 3-vector per centre, "
-                                 f"got {velocities!r}")
+        vel = _velocities(name, velocities, len(dirs))
         # only the tangent part moves a centre along the sphere
         rates = vel / sphere.radius
         rates = rates - np.einsum("ij,ij->i", rates, dirs)[:, None] * dirs
@@ -332,12 +481,8 @@ class ObstacleAvoidance(Task):
     def terms(self, state, p: ObstacleParameters | None = None):
         p = self.defaults if p is None else p
         y, J, jdv, drift = self.map.at(state, p.directions_T, p.radii, p.rates_T)
-        yd = J @ state.xd
-        if drift is not None:
-            yd = yd + drift
-        w = (yd < 0.0) * p.weight  # np.where's Python wrapper costs more
         # L sdd(y/L, yd/L) with a is the metric in metres with a L^b: one formula
-        return J, w, barrier_acceleration(y, yd, p.a_m, p.b) - jdv
+        return approach_barrier_terms(y, J, jdv, drift, state.xd, p)
 
 
 @dc.dataclass(frozen=True)
@@ -345,10 +490,45 @@ class BarrierParameters:
     a: float
     b: float
     weight: float
-    a_m: float  # a L^b: the same metric with y in the joints' own units (rad)
+    a_m: float  # a L^b: the same metric with y in its own units (m, rad)
 
 
-class JointLimitBarrier(Task):
+class DistanceBarrier(Task):
+    """The obstacle DS of :class:`ObstacleAvoidance` on any map to distances
+    y in R^k (a half-space: :class:`~drake_pbds.core.task_maps.PlaneDistance`;
+    balls: :class:`~drake_pbds.core.task_maps.BallDistances`; ...).
+
+    Diagonal metric H_ii = exp(a / (b (y_i/L)^b)) with L = ``length_scale``
+    (in the units of y; L = 1 reads a in them, as the paper's a in metres),
+    phi = 0, D = 0, so ydd_i = a L^b / 2 y_i^-(b+1) yd_i^2
+    (:func:`barrier_acceleration`); approach-only weight W_ii = w while
+    yd_i < 0, else 0 (:func:`approach_barrier_terms`).
+    Parameters: ``a``, ``b``, ``weight``.
+    """
+
+    parameter_names = ("a", "b", "weight")
+
+    def __init__(self, task_map, a: float, b: float, weight: float = 1.0,
+                 length_scale: float = 1.0, name: str = "distance_barrier"):
+        if not task_map.codomain.is_euclidean:
+            raise ValueError(f"{name}: codomain must be Euclidean, got {task_map.codomain}")
+        self.map, self.name = task_map, name
+        self.length_scale = float(length_scale)
+        _positive(name, length_scale=self.length_scale)
+        self.defaults = self._make(a, b, weight)
+
+    def _make(self, a, b, weight) -> BarrierParameters:
+        _positive(self.name, a=a, b=b, weight=weight)
+        return BarrierParameters(float(a), float(b), float(weight),
+                                 float(a) * self.length_scale ** float(b))
+
+    def terms(self, state, p: BarrierParameters | None = None):
+        p = self.defaults if p is None else p
+        y, J, jdv, _ = self.map.evaluate(state)
+        return approach_barrier_terms(y, J, jdv, None, state.xd, p)
+
+
+class JointLimitBarrier(DistanceBarrier):
     """Barrier at both ends of every joint: the obstacle DS on y = distances
     to the limits (:class:`JointLimitDistances`), active while approaching.
 
@@ -362,20 +542,9 @@ class JointLimitBarrier(Task):
     ``weight``.
     """
 
-    parameter_names = ("a", "b", "weight")
-
     def __init__(self, lower, upper, a: float, b: float, weight: float = 1.0,
                  name: str = "joint_limits", length_scale: float = 1.0):
-        self.map = JointLimitDistances(lower, upper)
-        self.name = name
-        self.length_scale = float(length_scale)
-        _positive(name, length_scale=self.length_scale)
-        self.defaults = self._make(a, b, weight)
-
-    def _make(self, a, b, weight) -> BarrierParameters:
-        _positive(self.name, a=a, b=b, weight=weight)
-        return BarrierParameters(float(a), float(b), float(weight),
-                                 float(a) * self.length_scale ** float(b))
+        super().__init__(JointLimitDistances(lower, upper), a, b, weight, length_scale, name)
 
     def terms(self, state, p: BarrierParameters | None = None):
         p = self.defaults if p is None else p
@@ -386,3 +555,53 @@ class JointLimitBarrier(Task):
         excess = np.expm1(np.minimum(p.a_m / p.b * y ** -p.b, 20.0))
         w = (yd < 0.0) * (p.weight * excess)
         return J, w, barrier_acceleration(y, yd, p.a_m, p.b)
+
+
+@dc.dataclass(frozen=True)
+class BallObstacleParameters:
+    centers: np.ndarray     # (k, 3) centres, m
+    radii: np.ndarray       # (k,) radii, m
+    velocities: np.ndarray  # (k, 3) velocities of the centres, m/s
+    a: float
+    b: float
+    weight: float
+    a_m: float                 # a L^b: the metric with y in metres
+    moving: np.ndarray | None  # the velocities, None when all are at rest
+
+
+class BallObstacles(Task):
+    """Balls in R^3 for a point (a node on R^3, e.g. through
+    :class:`~drake_pbds.core.robot.BodyPoint`), all of a node in one task.
+
+    Leaf R^k, y_i = |p - c_i| - r_i (:class:`BallDistances`), the barrier
+    DS of :class:`DistanceBarrier` on it (metric exp(a / (b (y/L)^b)),
+    approach-only weight). Moving balls (centres at constant
+    ``velocities``): yd_i is the rate of the distance with the ball's motion
+    included (:meth:`BallDistances.at`), so a ball approaching a resting
+    point activates the barrier. ``length_scale`` L (m, default 1: the
+    paper's a in metres). Parameters: ``centers``, ``radii``,
+    ``velocities`` (m/s, default at rest), ``a``, ``b``, ``weight``.
+    """
+
+    parameter_names = ("centers", "radii", "velocities", "a", "b", "weight")
+
+    def __init__(self, centers, radii, a: float, b: float, weight: float = 1.0,
+                 length_scale: float = 1.0, velocities=None, name: str = "ball_obstacles"):
+        self.name = name
+        self.length_scale = float(length_scale)
+        _positive(name, length_scale=self.length_scale)
+        self.defaults = d = self._make(centers, radii, velocities, a, b, weight)
+        self.map = BallDistances(d.centers, d.radii)
+
+    def _make(self, centers, radii, velocities, a, b, weight) -> BallObstacleParameters:
+        centers, radii = balls(centers, radii, self.name)
+        _positive(self.name, radii=radii, a=a, b=b, weight=weight)
+        vel = _velocities(self.name, velocities, len(radii))
+        return BallObstacleParameters(centers, radii, vel, float(a), float(b), float(weight),
+                                      float(a) * self.length_scale ** float(b),
+                                      vel if np.any(vel) else None)
+
+    def terms(self, state, p: BallObstacleParameters | None = None):
+        p = self.defaults if p is None else p
+        y, J, jdv, drift = self.map.at(state, p.centers, p.radii, p.moving)
+        return approach_barrier_terms(y, J, jdv, drift, state.xd, p)
