@@ -31,6 +31,7 @@ from drake_pbds.core.robot import (
     FrameRotation,
     RobotModel,
     ToolAxisAlignment,
+    ToolPosition,
 )
 from drake_pbds.core.tree import PbdsTree
 
@@ -197,7 +198,8 @@ class _Builder:
             if isinstance(spec, ts.Identity):
                 return task_maps.Identity(domain)
             if isinstance(spec, ts.BodyPoint):
-                return BodyPoint(model, self._frame(spec.frame, f"{where}.frame", spec.offset))
+                frame = self._frame(spec.frame, f"{where}.frame", spec.offset)
+                return ToolPosition(model) if frame is model.tool else BodyPoint(model, frame)
             if isinstance(spec, ts.BodyAxis):
                 return BodyAxis(model, self._frame(spec.frame, f"{where}.frame"), spec.axis)
             if isinstance(spec, ts.FrameRotation):

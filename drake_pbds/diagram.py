@@ -233,7 +233,7 @@ def initial_joints(plant: MultibodyPlant, config: ScenarioConfig, geo: Geometry)
     if q0 is None:
         how = "" if axis is None else " with the tool axis along " \
             f"{np.round(np.asarray(axis, float) / np.linalg.norm(axis), 4).tolist()}"
-        raise ConfigError(f"{where}: inverse kinematics cannot put the tool point at "
+        raise ConfigError(f"{where}: inverse kinematics cannot reach the tool point "
                           f"{np.round(point, 4).tolist()}{how} (seed initial.ik_seed = "
                           f"{np.round(seed, 4).tolist()})")
     return q0
