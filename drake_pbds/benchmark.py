@@ -12,7 +12,15 @@ All figures come from one process:
   produced; ``baseline_ratio`` is our loop's wall time per step over the
   baseline loop's (both whole diagrams at 1 kHz);
 - scaling: the controller step with 1, 5, 20 and 50 obstacles, and the
-  least-squares growth per obstacle.
+  least-squares growth per obstacle;
+- with ``--whole-body``: whole-body avoidance (:mod:`drake_pbds.core.collision`)
+  on a resting iiwa with K collision spheres (1, 3, 12 of
+  ``iiwa14_spheres_collision.urdf``, from the tool inwards) against N static
+  balls (1, 5, 20, 50) scattered within reach of them, the QP's clearance
+  rows on: median and p99 of the controller step (PBDS + QP), the mean number
+  of clearance rows (the pairs within the activation distance, at most
+  ClearanceConstraints.max_pairs) and the per-pair cost (the least-squares
+  slope of the median step over the rows).
 
 Wall-clock figures depend on the machine and its load; the JSON records
 them, nothing asserts them.
@@ -51,6 +59,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scaling-steps", type=int, default=1000,
                         help="control steps of each obstacle-scaling run (default 1000)")
     parser.add_argument("--json", help="write the figures to this JSON file")
+    parser.add_argument("--whole-body", action="store_true",
+                        help="also time whole-body obstacle avoidance, K spheres x N balls")
 
 
 def _closed_loop(config: ScenarioConfig, steps: int):
@@ -144,6 +154,8 @@ def run(args) -> int:
         "obstacle_scaling": scaling,
         "per_obstacle_us": slope,
     }
+    if args.whole_body:
+        result["whole_body"] = whole_body(args.scaling_steps)
     _print_table(result)
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
@@ -171,6 +183,67 @@ def _print_table(r: dict) -> None:
     width = max(len(k) for k, _ in rows)
     for k, v in rows:
         print(f"{k:<{width}}  {v}")
+    wb = r.get("whole_body")
+    if wb:
+        print("whole body (K spheres x N balls): step median / p99, mean clearance rows")
+        for cell in wb["table"]:
+            print(f"  K {cell['spheres']:>2}  N {cell['obstacles']:>2}  "
+                  f"{cell['median_us']:6.0f} / {cell['p99_us']:6.0f} us  "
+                  f"{cell['rows']:6.1f} rows")
+        print(f"  per pair (row) {wb['per_row_us']:.2f} us")
+
+
+WHOLE_BODY_URL = "package://drake_models/iiwa_description/urdf/iiwa14_spheres_collision.urdf"
+SPHERE_COUNTS = (1, 3, 12)
+WHOLE_BODY_Q0 = np.array([0.0, 0.6, 0.0, -1.2, 0.0, 0.8, 0.0])
+WHOLE_BODY_TASK = "obstacles"
+
+
+def whole_body_loop(spheres: int, centers: np.ndarray, radii: np.ndarray, steps: int,
+                    activation: float = 0.2):
+    """``steps`` control steps of a resting iiwa whose controller model
+    keeps its ``spheres`` most distal collision spheres, balls at
+    ``centers``, clearance rows on; returns the diagnostics log."""
+    from pydrake.systems.framework import DiagramBuilder as Builder
+
+    from drake_pbds.core.builder import add_pbds_qp_controller, plant_limits
+    from drake_pbds.core.collision import SceneRobotModel, WholeBodyObstacles, make_scene_plant
+    from drake_pbds.core.manifolds import Euclidean
+    from drake_pbds.core.qp import ClearanceConstraints
+    from drake_pbds.core.task_maps import Identity
+    from drake_pbds.core.tasks import SpringDamper
+    from drake_pbds.core.tree import PbdsTree
+    from drake_pbds.models import add_robot
+
+    def add(plant):
+        return add_robot(plant, WHOLE_BODY_URL, "base")
+
+    # the distal spheres: those of the bodies farthest down the chain first
+    probe = SceneRobotModel(*make_scene_plant(add), "iiwa_link_7").geometry
+    kept = {tuple(probe.names[i].split(":", 1))
+            for i in np.argsort(-probe.body, kind="stable")[:spheres]}
+    diagram, cplant = make_scene_plant(add, keep=lambda body, name: (body.name(), name) in kept)
+    model = SceneRobotModel(diagram, cplant, "iiwa_link_7")
+    builder = Builder()
+    plant = builder.AddSystem(MultibodyPlant(1e-3))
+    robot = add(plant)
+    plant.Finalize()
+    tree = PbdsTree(Euclidean(7), "q")
+    tree.add_task("q", SpringDamper(Identity(Euclidean(7)), 25.0, 10.0, 1.0,
+                                    target=WHOLE_BODY_Q0, name="posture"))
+    tree.add_task("q", WholeBodyObstacles(model, centers, radii, activation=activation,
+                                          name=WHOLE_BODY_TASK))
+    ctrl = add_pbds_qp_controller(builder, model, tree, plant_limits(cplant, 10.0), 1e-3,
+                                  tracked_node="q", plant=plant, model_instance=robot,
+                                  clearance=ClearanceConstraints(WHOLE_BODY_TASK),
+                                  initial_q=WHOLE_BODY_Q0)
+    log = LogVectorOutput(ctrl.diagnostics_output, builder, 1e-3)
+    sim = Simulator(builder.Build())
+    plant.SetPositions(plant.GetMyMutableContextFromRoot(sim.get_mutable_context()), robot,
+                       WHOLE_BODY_Q0)
+    sim.Initialize()
+    sim.AdvanceTo(steps * 1e-3)
+    return log.FindLog(sim.get_context()).data().T
 
 
 def main() -> int:
@@ -181,3 +254,50 @@ def main() -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+def whole_body(steps: int, seed: int = 0) -> dict:
+    """The K x N table of :func:`whole_body_loop` (balls of radius 2-5 cm
+    scattered 5-20 cm from the surface of the kept spheres, at rest)."""
+    from drake_pbds.core.collision import SceneRobotModel, make_scene_plant
+    from drake_pbds.models import add_robot
+
+    rng = np.random.default_rng(seed)
+    geo = SceneRobotModel(*make_scene_plant(lambda p: add_robot(p, WHOLE_BODY_URL, "base")),
+                          "iiwa_link_7")
+    plant, ctx = geo.plant, geo.plant.CreateDefaultContext()
+    plant.SetPositions(ctx, WHOLE_BODY_Q0)
+    g = geo.geometry
+    centres = np.array([plant.CalcPointsPositions(ctx, g.frames[b], p, plant.world_frame())[:, 0]
+                        for b, p in zip(g.body, g.p_BS)])
+    distal = np.argsort(-g.body, kind="stable")
+    table = []
+    for k in SPHERE_COUNTS:
+        for n in OBSTACLE_COUNTS:
+            balls, radii = _scatter(rng, centres, g.radius, distal[:k], n)
+            d = whole_body_loop(k, balls, radii, steps)[1:]
+            step = d[:, _COL["step_time_us"]]
+            table.append({"spheres": k, "obstacles": n, "median_us": float(np.median(step)),
+                          "failures": int(d[-1, _COL["failures"]]),
+                          "iterations": float(np.median(d[:, _COL["iterations"]])),
+                          "p99_us": float(np.percentile(step, 99)),
+                          "rows": float(np.mean(d[:, _COL["clearance_rows"]]))})
+    rows = np.array([c["rows"] for c in table])
+    median = np.array([c["median_us"] for c in table])
+    return {"table": table, "per_row_us": float(np.polyfit(rows, median, 1)[0])}
+
+
+def _scatter(rng, centres, sphere_radii, kept, n):
+    """n balls (radius 2-5 cm) each 5-20 cm from the surface of one of the
+    ``kept`` spheres and at least 5 cm from every robot sphere (so that no
+    clearance row starts violated)."""
+    balls, radii = [], []
+    while len(balls) < n:
+        i = kept[rng.integers(len(kept))]
+        u = rng.normal(size=3)
+        r, gap = rng.uniform(0.02, 0.05), rng.uniform(0.05, 0.2)
+        c = centres[i] + u / np.linalg.norm(u) * (sphere_radii[i] + r + gap)
+        if np.min(np.linalg.norm(centres - c, axis=1) - sphere_radii - r) >= 0.05:
+            balls.append(c)
+            radii.append(r)
+    return np.array(balls), np.array(radii)

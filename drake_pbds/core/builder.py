@@ -25,7 +25,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import Diagram, DiagramBuilder, InputPort, OutputPort
 
 from drake_pbds.core.observer import DisturbanceObserver
-from drake_pbds.core.qp import InverseDynamicsQp, QpLimits
+from drake_pbds.core.qp import ClearanceConstraints, InverseDynamicsQp, QpLimits
 from drake_pbds.core.robot import RobotModel
 from drake_pbds.core.systems import PbdsController, QpInverseDynamicsController
 from drake_pbds.core.tree import PbdsTree
@@ -103,6 +103,7 @@ def add_pbds_qp_controller(builder: DiagramBuilder, model: RobotModel, tree: Pbd
                            slack_weight: float = 1e4, osqp_options: dict | None = None,
                            disturbance_time_constant: float = 0.0, initial_q=None,
                            plant: MultibodyPlant | None = None, model_instance=None,
+                           clearance: ClearanceConstraints | None = None,
                            name: str = "pbds_qp_controller") -> PbdsQpController:
     """Add the hybrid QP-PBDS controller of ``tree`` for ``model`` to ``builder``.
 
@@ -112,8 +113,10 @@ def add_pbds_qp_controller(builder: DiagramBuilder, model: RobotModel, tree: Pbd
     :data:`~drake_pbds.core.qp.DEFAULT_OSQP_OPTIONS`;
     ``disturbance_time_constant`` > 0 adds the estimate of unmodelled joint
     torques (:mod:`drake_pbds.core.observer`); ``initial_q`` sets the hold
-    torque used before the first valid state. ValueError for inconsistent
-    arguments.
+    torque used before the first valid state; ``clearance`` adds the QP's
+    hard clearance rows for the pairs of the tree's task ``clearance.task``
+    (the PBDS block's ``clearance_pairs`` output feeds the QP's input of
+    that name). ValueError for inconsistent arguments.
     """
     if not (math.isfinite(control_period) and control_period > 0):
         raise ValueError(f"add_pbds_qp_controller: control_period must be positive, "
@@ -122,10 +125,11 @@ def add_pbds_qp_controller(builder: DiagramBuilder, model: RobotModel, tree: Pbd
         raise ValueError("add_pbds_qp_controller: give both plant and model_instance, or "
                          "neither")
     inner = DiagramBuilder()
-    pbds = inner.AddSystem(PbdsController(model, tree, tracked_node))
+    pbds = inner.AddSystem(PbdsController(model, tree, tracked_node,
+                                          None if clearance is None else clearance.task))
     pbds.set_name("pbds")
     qp = InverseDynamicsQp(model.nv, pbds.m, limits, control_period, q_weight, r_weight,
-                           slack_weight, osqp_options)
+                           slack_weight, osqp_options, clearance)
     observer = (DisturbanceObserver(model.nv, control_period, disturbance_time_constant)
                 if disturbance_time_constant > 0 else None)
     qpc = inner.AddSystem(QpInverseDynamicsController(model, qp, control_period, observer,
@@ -134,7 +138,7 @@ def add_pbds_qp_controller(builder: DiagramBuilder, model: RobotModel, tree: Pbd
     inner.ExportInput(pbds.GetInputPort("estimated_state"), "estimated_state")
     inner.ConnectInput("estimated_state", qpc.GetInputPort("estimated_state"))
     inner.ExportInput(pbds.GetInputPort("task_parameters"), "task_parameters")
-    for port in _PBDS_TO_QP:
+    for port in _PBDS_TO_QP + (("clearance_pairs",) if clearance is not None else ()):
         inner.Connect(pbds.GetOutputPort(port), qpc.GetInputPort(port))
     blocks = {"pbds": pbds, "qp": qpc}
     for out, block, port in _EXPORTED:

@@ -26,6 +26,16 @@ which also implies q' <= q_max (and symmetrically at q_min). When the state
 is outside the viable set (after a push), acceleration limits win: the box is
 clamped into [-a_max, a_max], i.e. the joint brakes as hard as allowed.
 
+Clearance (optional, :class:`ClearanceConstraints`): per active pair of a
+distance d between the robot and an obstacle (ddd = J_d qdd + bias_d, from
+the PBDS block), the second-order control barrier function row
+
+    ddd + k1 dd + k2 (d - d_min) >= 0,  i.e.  J_d qdd >= -k1 dd - k2 (d - d_min) - bias_d,
+
+hard: if it cannot be met with the limits, OSQP fails and the fallback
+brakes (counted as a failure). ``max_pairs`` rows are allocated once; the
+pairs with the smallest distances fill them, the rest are relaxed to -inf.
+
 S is the tracked node's metric (its A in the PBDS tree) or the paper's I.
 The program is built once; each step only updates the qdd cost, the torque
 and task rows and the acceleration bounds, and OSQP is
@@ -98,6 +108,32 @@ class QpLimits:
             raise ValueError(f"QpLimits: q_max {self.q_max} must exceed q_min {self.q_min}")
 
 
+@dataclass(frozen=True)
+class ClearanceConstraints:
+    """The QP's hard clearance rows (see the module docstring): gains
+    ``k1`` (1/s) and ``k2`` (1/s^2), margin ``d_min`` (m), at most
+    ``max_pairs`` rows, for the pairs of the tree's task named ``task``
+    (a :class:`~drake_pbds.core.collision.WholeBodyObstacles`; the PBDS
+    block reads it). k1 = 2 sqrt(k2) is critically damped."""
+
+    task: str
+    k1: float = 20.0
+    k2: float = 100.0
+    d_min: float = 0.01
+    max_pairs: int = 32
+
+    def __post_init__(self):
+        for key in ("k1", "k2"):
+            if not (math.isfinite(getattr(self, key)) and getattr(self, key) > 0):
+                raise ValueError(f"ClearanceConstraints: {key} must be positive, got "
+                                 f"{getattr(self, key)!r}")
+        if not math.isfinite(self.d_min):
+            raise ValueError(f"ClearanceConstraints: d_min must be finite, got {self.d_min!r}")
+        if int(self.max_pairs) != self.max_pairs or self.max_pairs < 1:
+            raise ValueError(f"ClearanceConstraints: max_pairs must be a positive integer, "
+                             f"got {self.max_pairs!r}")
+
+
 @contextlib.contextmanager
 def _c_stdout_silenced():
     """Send the C library's stdout (file descriptor 1) to /dev/null."""
@@ -138,6 +174,7 @@ class QpSolution:
     iterations: int
     active: np.ndarray = field(default_factory=lambda: np.zeros((4, 0), bool))
     z: np.ndarray | None = None  # OSQP's last finite iterate: the next warm start
+    clearance_rows: int = 0      # clearance rows in use this step
     update_us: float = 0.0       # wall time updating the program
     solve_us: float = 0.0        # wall time of OSQP's Solve (Drake's setup included)
 
@@ -150,7 +187,8 @@ class InverseDynamicsQp:
     """Eq. 5-7 as a Drake MathematicalProgram solved by OSQP."""
 
     def __init__(self, n: int, task_dim: int, limits: QpLimits, dt: float,
-                 q_weight=1.0, r_weight=0.0, slack_weight=1.0, osqp_options=None):
+                 q_weight=1.0, r_weight=0.0, slack_weight=1.0, osqp_options=None,
+                 clearance: ClearanceConstraints | None = None):
         if not dt > 0:
             raise ValueError(f"InverseDynamicsQp: dt must be positive, got {dt!r}")
         if not slack_weight > 0:
@@ -186,6 +224,14 @@ class InverseDynamicsQp:
             self._Atask, np.zeros(task_dim), np.concatenate([self.qdd, self.xi])).evaluator()
         self._qdd_box = prog.AddBoundingBoxConstraint(-limits.qdd_max, limits.qdd_max,
                                                       self.qdd).evaluator()
+        self.clearance = clearance
+        if clearance is not None:
+            k = int(clearance.max_pairs)
+            self._Acbf = np.zeros((k, n), order="F")
+            self._lbcbf = np.full(k, -np.inf)
+            self._ubcbf = np.full(k, np.inf)
+            self._cbf = prog.AddLinearConstraint(self._Acbf, self._lbcbf, self._ubcbf,
+                                                 self.qdd).evaluator()
         self._solver = OsqpSolver()
         self._options = SolverOptions()
         for key, value in {**DEFAULT_OSQP_OPTIONS, **(osqp_options or {})}.items():
@@ -248,7 +294,7 @@ class InverseDynamicsQp:
         return lo, hi, kinds
 
     def solve(self, M, h, J, Jdot_qd, qdd_d, xdd_d, q, v, task_metric=None, guess=None,
-              bounds=None) -> QpSolution:
+              bounds=None, pairs=None) -> QpSolution:
         """One control step.
 
         ``task_metric`` (m x m, symmetric PSD; None: the identity) weights
@@ -256,7 +302,9 @@ class InverseDynamicsQp:
         own metric, so that an infeasible task demand is given up first in
         the directions the tree weights least (along the sphere, not off it).
         ``guess`` warm-starts OSQP (the previous solution's ``z``; None:
-        zeros); ``bounds`` as for :meth:`acceleration_bounds`.
+        zeros); ``bounds`` as for :meth:`acceleration_bounds`; ``pairs``
+        (an :class:`~drake_pbds.core.collision.ObstaclePairs`, or None: no
+        pair) fills the clearance rows, when the QP has them.
         """
         t0 = time.perf_counter()
         c = self.bounds if bounds is None else bounds
@@ -274,6 +322,7 @@ class InverseDynamicsQp:
         self._Atask[:, :self.n] = J
         self._task.UpdateCoefficients(self._Atask, xdd_d - Jdot_qd)
         self._qdd_box.set_bounds(lo, hi)
+        rows = 0 if self.clearance is None else self._update_clearance(pairs)
         n, res = self.n, self._result
         if guess is None:
             guess = np.zeros(n + self.m)
@@ -289,12 +338,30 @@ class InverseDynamicsQp:
             # OSQP meets the torque rows to its tolerance only
             tau = np.maximum(np.minimum(M @ qdd + h, tmax), c.neg_tau_max)
             return QpSolution(qdd, tau, xi, True, False, iterations,
-                              self._active(qdd, tau, lo, hi, kinds, c), z, update_us, solve_us)
+                              self._active(qdd, tau, lo, hi, kinds, c), z, rows, update_us,
+                              solve_us)
         sol = self.fallback(M, h, v, lo, hi, iterations, c)
+        sol.clearance_rows = rows
         # even a failed solve's last iterate is the best warm start
         sol.z = z if finite else guess
         sol.update_us, sol.solve_us = update_us, solve_us
         return sol
+
+    def _update_clearance(self, pairs) -> int:
+        """Fill the clearance rows from ``pairs`` (the nearest first when
+        there are more than max_pairs); returns the number of rows used."""
+        cfg, A, lb = self.clearance, self._Acbf, self._lbcbf
+        P = 0 if pairs is None else len(pairs.d)
+        k = min(P, len(lb))
+        if k:
+            pick = np.argpartition(pairs.d, k - 1)[:k] if P > k else slice(None)
+            A[:k] = pairs.J[pick]
+            lb[:k] = (-cfg.k1 * pairs.dd[pick] - cfg.k2 * (pairs.d[pick] - cfg.d_min)
+                      - pairs.bias[pick])
+        A[k:] = 0.0
+        lb[k:] = -np.inf
+        self._cbf.UpdateCoefficients(A, lb, self._ubcbf)
+        return k
 
     def fallback(self, M, h, v, lo, hi, iterations=0, bounds=None) -> QpSolution:
         """Brake within the acceleration box, torques clipped to their limits."""

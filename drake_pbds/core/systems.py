@@ -37,6 +37,7 @@ from pydrake.systems.framework import (
     ValueProducer,
 )
 
+from drake_pbds.core.collision import ObstaclePairs
 from drake_pbds.core.observer import DisturbanceObserver
 from drake_pbds.core.qp import LIMIT_KINDS, InverseDynamicsQp, QpLimits
 from drake_pbds.core.robot import RobotModel
@@ -58,6 +59,7 @@ DIAGNOSTICS = (
     "pbds_us",            # wall time reading the inputs (the PBDS tree runs there)
     "qp_update_us",       # wall time updating the QP's bounds and coefficients
     "qp_solve_us",        # wall time of OSQP's Solve (Drake's setup included)
+    "clearance_rows",     # QP clearance rows in use this step (pairs within activation)
 )
 _NOT_SOLVED = (0.0, 0.0, 0.0, 0.0)  # success, fallback, iterations, slack_norm
 _NO_MASKS = (0.0,) * len(LIMIT_KINDS)
@@ -88,10 +90,17 @@ class PbdsController(LeafSystem):
     (Jdot v), ``task_metric`` (its accumulated A, row-major: the metric in
     which the QP weighs the task slack) and ``task_state`` [x, xd] of the
     tracked node, for logging.
-    A non-finite state gives NaN outputs: the QP block then holds the arm.
+    With ``clearance_task`` (the name of a tree task with ``pairs``, e.g. a
+    :class:`~drake_pbds.core.collision.WholeBodyObstacles`), the abstract
+    output ``clearance_pairs`` carries that task's
+    :class:`~drake_pbds.core.collision.ObstaclePairs` at the state (the
+    same computation as the tree's), for the QP's clearance rows.
+    A non-finite state gives NaN outputs (and no pair): the QP block then
+    holds the arm.
     """
 
-    def __init__(self, model: RobotModel, tree: PbdsTree, tracked_node: str):
+    def __init__(self, model: RobotModel, tree: PbdsTree, tracked_node: str,
+                 clearance_task: str | None = None):
         super().__init__()
         self.model, self.tree, self.tracked = model, tree, tracked_node
         n = model.nq
@@ -123,6 +132,19 @@ class PbdsController(LeafSystem):
             {self._state_port.ticket(), self._params.ticket()},
         )
         self._track = (tracked_node,)
+        self._clearance = None
+        if clearance_task is not None:
+            task = tree.tasks.get(clearance_task)
+            if not hasattr(task, "pairs"):
+                raise ValueError(f"PbdsController: clearance_task {clearance_task!r} is not a "
+                                 f"task of the tree with pairs (have {sorted(tree.tasks)})")
+            self._clearance = task
+            self._no_pairs = ObstaclePairs.empty(n)
+            self.DeclareAbstractOutputPort(
+                "clearance_pairs", lambda: AbstractValue.Make(self._no_pairs),
+                lambda context, out: out.set_value(self._cache.Eval(context)[2]),
+                {self._cache.ticket()})
+            self._invalid = (*self._invalid, self._no_pairs)
 
         def port(name, size, getter):
             def calc(context, output: BasicVector):
@@ -147,10 +169,17 @@ class PbdsController(LeafSystem):
             value.set_value(self._invalid)
             return
         n = self.n
-        result = self.tree.evaluate(x[:n], x[n:], track=self._track,
-                                    parameters=self._params.Eval(context),
-                                    robot=self._workspace.Eval(context))
-        value.set_value((result.qdd, result.nodes[self.tracked]))
+        params, ws = self._params.Eval(context), self._workspace.Eval(context)
+        result = self.tree.evaluate(x[:n], x[n:], track=self._track, parameters=params,
+                                    robot=ws)
+        if self._clearance is None:
+            value.set_value((result.qdd, result.nodes[self.tracked]))
+            return
+        # the workspace is at this state: the pairs the tree used, memoized there
+        state = self.tree.root.manifold.state(x[:n], x[n:])
+        state.robot = ws
+        pairs = self._clearance.pairs(state, params[self._clearance.name])
+        value.set_value((result.qdd, result.nodes[self.tracked], pairs))
 
 
 class QpInverseDynamicsController(LeafSystem):
@@ -164,6 +193,10 @@ class QpInverseDynamicsController(LeafSystem):
     ``diagnostics`` (fields in :data:`DIAGNOSTICS`). The limits are a
     parameter of the Context (:meth:`set_limits`, e.g. a torque cut at run
     time); the default is the QP's own.
+
+    With clearance rows (``qp.clearance``), the abstract input
+    ``clearance_pairs`` (the PBDS block's output of that name) fills them;
+    unconnected, no pair.
 
     With a :class:`~drake_pbds.core.observer.DisturbanceObserver`, the QP's
     dynamics use h minus the estimated unmodelled torque.
@@ -193,6 +226,10 @@ class QpInverseDynamicsController(LeafSystem):
                                ("task_acceleration", m), ("task_jacobian", m * n),
                                ("task_bias", m), ("task_metric", m * m))
         }
+        self._pairs = None
+        if qp.clearance is not None:
+            self._pairs = self.DeclareAbstractInputPort(
+                "clearance_pairs", AbstractValue.Make(ObstaclePairs.empty(n)))
         self._limits = self.DeclareAbstractParameter(AbstractValue.Make(qp.limits))
         self._bounds = self.DeclareCacheEntry(
             "limit_bounds",
@@ -268,7 +305,7 @@ class QpInverseDynamicsController(LeafSystem):
             qdd = np.zeros(n)
             ref = None  # the reference port keeps the last valid one
             solved, invalid = _NOT_SOLVED, 1.0
-            masks, qp_us = _NO_MASKS, (0.0, 0.0)
+            masks, qp_us, rows = _NO_MASKS, (0.0, 0.0), 0
         else:
             q, v = x[:n], x[n:]
             ws = self._workspace.Eval(context)
@@ -278,8 +315,10 @@ class QpInverseDynamicsController(LeafSystem):
             if observer is not None:
                 estimate = observer.estimate(memory[self._obs], v, M, h)
                 h_qp = h - estimate
+            pairs = (self._pairs.Eval(context)
+                     if self._pairs is not None and self._pairs.HasValue(context) else None)
             sol = self.qp.solve(M, h_qp, J.reshape(m, n), jdv, qdd_d, xdd_d, q, v,
-                                S.reshape(m, m), memory[self._z], bounds)
+                                S.reshape(m, m), memory[self._z], bounds, pairs)
             tau, qdd = sol.tau, sol.qdd
             if observer is not None:
                 observer.remember(memory[self._obs], estimate, v, M, h, tau)
@@ -289,10 +328,11 @@ class QpInverseDynamicsController(LeafSystem):
             ref = np.concatenate([qdd_d, xdd_d])
             solved, invalid = (sol.success, sol.fallback, sol.iterations, sol.slack_norm), 0.0
             masks, qp_us = (sol.active @ self._bits).tolist(), (sol.update_us, sol.solve_us)
+            rows = sol.clearance_rows
         step_us = (time.perf_counter() - t0) * 1e6
         success, fallback, iterations, slack = solved
         diag = np.array((success, fallback, memory[0], iterations, slack, step_us, *masks,
-                         invalid, memory[1], pbds_us, *qp_us))  # in DIAGNOSTICS order
+                         invalid, memory[1], pbds_us, *qp_us, rows))  # in DIAGNOSTICS order
         discrete_state.set_value(self._tau, tau)
         discrete_state.set_value(self._qdd, qdd)
         if ref is not None:

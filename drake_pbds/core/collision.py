@@ -1,0 +1,413 @@
+"""Whole-body avoidance of moving ball obstacles: the robot's own collision
+geometry against world balls, as one PBDS leaf on the configuration space.
+
+The controller's plant is registered with a SceneGraph in a Diagram of the
+two (:func:`make_scene_plant`), so that SceneGraph answers signed-distance
+queries at the controller's state; :class:`SceneRobotModel` is a
+:class:`~drake_pbds.core.robot.RobotModel` of that plant whose workspaces
+(one per system Context) hold a Context of that Diagram.
+
+Pairs. Obstacle j is a ball (centre c, radius r_o, velocity cd, acceleration
+cdd, all world frame). One SceneGraph query per obstacle,
+``ComputeSignedDistanceToPoint(c, activation + r_o)``, gives the robot's
+geometries within the activation distance of its surface; each is a pair.
+For a pair, s is a point fixed on the body and rho the distance from c to
+the body's core, n the unit normal from the obstacle towards the body:
+
+- collision sphere (radius r_s): s its centre, rho = |s - c|,
+  n = (s - c) / rho, d = rho - r_s - r_o, exact to second order:
+- other shapes: s the witness point N on the geometry, n = -grad_W
+  (SceneGraph's gradient at c), d = phi - r_o; the witness point is held
+  fixed on the body over the step, so J is exact (first order) and the
+  geometry's curvature term of the second derivative is dropped.
+
+With the point's Jacobian J_s and bias Jdot_s v from MultibodyPlant and
+e = sd - cd (relative velocity, sd = J_s v):
+
+    dd  = n . e
+    ddd = (n^T J_s) qdd + n . (Jdot_s v - cdd) + (|e|^2 - dd^2) / rho
+
+so the pair's row of the distance map is J = n^T J_s and its velocity
+product (the Jdot*v-like term, obstacle motion included)
+bias = n . (Jdot_s v - cdd) + (|e|^2 - dd^2) / rho (the last term 0 for
+other shapes). An obstacle moving towards a resting arm has dd < 0.
+
+:class:`WholeBodyObstacles` is the leaf: the paper's obstacle metric on each
+pair's distance, H = exp(a / (b (d/L)^b)), phi = 0, D = 0, i.e.
+ddd_desired = :func:`~drake_pbds.core.tasks.barrier_acceleration`, weight w
+while approaching (dd < 0), else 0. Pairs beyond the activation distance
+are not in J at all. :class:`ObstacleTrajectorySource` plays obstacle motion
+from a Drake Trajectory onto the PBDS block's ``task_parameters`` input.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+from typing import Callable
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import GeometrySet, Role, Sphere as SphereShape
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
+from pydrake.multibody.tree import JacobianWrtVariable
+from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
+
+from drake_pbds.core.manifolds import Euclidean
+from drake_pbds.core.robot import ModelWorkspace, RobotModel
+from drake_pbds.core.tasks import Task, _non_negative, _positive, barrier_acceleration
+from drake_pbds.core.tree import TaskParameters
+
+
+def make_scene_plant(add_models: Callable[[MultibodyPlant], object],
+                     keep: Callable[[object, str], bool] | None = None):
+    """A continuous controller plant registered with a SceneGraph, in a
+    Diagram of the two: ``(diagram, plant)``.
+
+    ``add_models(plant)`` adds and welds the robot; the plant is finalized
+    here. Proximity geometry on bodies welded to the world is dropped (it
+    cannot move away from an obstacle: its rows would be zero), and so is
+    any for which ``keep(body, geometry_name)`` is false (e.g. to keep a
+    few spheres).
+    """
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+    add_models(plant)
+    plant.Finalize()
+    inspector = scene_graph.model_inspector()
+    source = plant.get_source_id()
+    for gid in inspector.GetGeometryIds(GeometrySet(inspector.GetAllGeometryIds()),
+                                        Role.kProximity):
+        body = plant.GetBodyFromFrameId(inspector.GetFrameId(gid))
+        if plant.IsAnchored(body) or (keep is not None and not keep(body, inspector.GetName(gid))):
+            scene_graph.RemoveRole(source, gid, Role.kProximity)
+    return builder.Build(), plant
+
+
+class SceneRobotModel(RobotModel):
+    """A :class:`RobotModel` of a plant registered with a SceneGraph in
+    ``diagram`` (from :func:`make_scene_plant`); the other arguments are
+    RobotModel's. Its workspaces answer geometry queries, and ``geometry``
+    describes the robot's proximity geometries (:class:`RobotGeometry`)."""
+
+    def __init__(self, diagram: Diagram, plant: MultibodyPlant, tool_frame: str, **kwargs):
+        super().__init__(plant, tool_frame, **kwargs)
+        self.diagram = diagram
+        self.geometry = RobotGeometry(plant, plant.get_geometry_query_input_port().Eval(
+            plant.GetMyContextFromRoot(diagram.CreateDefaultContext())).inspector())
+
+    def workspace(self) -> "SceneWorkspace":
+        return SceneWorkspace(self)
+
+
+class SceneWorkspace(ModelWorkspace):
+    """A :class:`ModelWorkspace` whose plant Context lives in a Context of
+    the model's Diagram, so that ``query()`` gives SceneGraph's QueryObject
+    at the workspace's state. Pair sets computed at a state are kept until
+    the state changes (``memo``): the PBDS leaf and the clearance port share
+    one computation."""
+
+    def __init__(self, model: SceneRobotModel):
+        super().__init__(model)
+        self._root = model.diagram.CreateDefaultContext()
+        context = model.plant.GetMyMutableContextFromRoot(self._root)
+        context.SetStateAndParametersFrom(self.context)  # the mass scale's parameters
+        self.context = context
+        self._port = model.plant.get_geometry_query_input_port()
+        self._state = None
+        self.memo: dict = {}
+
+    def __deepcopy__(self, memo) -> "SceneWorkspace":
+        return SceneWorkspace(self.model)
+
+    def set_state_vector(self, x: np.ndarray) -> None:
+        key = x.tobytes()
+        if key != self._state:
+            self._state = key
+            self.memo.clear()
+        super().set_state_vector(x)
+
+    def query(self):
+        return self._port.Eval(self.context)
+
+
+class RobotGeometry:
+    """The robot's proximity geometries, in SceneGraph's order: ``body``
+    (body index per geometry), ``sphere`` (whether it is a sphere),
+    ``radius`` (its radius, 0 for other shapes), ``p_BS`` (the sphere's
+    centre in the body frame), ``X_BG`` (the geometry's pose in the body),
+    ``names``; ``body_spheres`` per body index (positions of its spheres
+    here, its frame, their centres 3 x k); ``index`` maps a GeometryId to its position."""
+
+    def __init__(self, plant: MultibodyPlant, inspector):
+        ids = sorted(inspector.GetGeometryIds(GeometrySet(inspector.GetAllGeometryIds()),
+                                              Role.kProximity),
+                     key=lambda g: (int(plant.GetBodyFromFrameId(inspector.GetFrameId(g))
+                                        .index()), g.get_value()))
+        self.ids = ids
+        self.index = {g: i for i, g in enumerate(ids)}
+        bodies = [plant.GetBodyFromFrameId(inspector.GetFrameId(g)) for g in ids]
+        self.body = np.array([int(b.index()) for b in bodies], int)
+        self.frames = {int(b.index()): b.body_frame() for b in bodies}
+        shapes = [inspector.GetShape(g) for g in ids]
+        self.sphere = np.array([isinstance(s, SphereShape) for s in shapes], bool)
+        self.radius = np.array([s.radius() if isinstance(s, SphereShape) else 0.0
+                                for s in shapes])
+        self.X_BG = [inspector.GetPoseInFrame(g) for g in ids]
+        self.p_BS = np.array([X.translation() for X in self.X_BG]).reshape(-1, 3)
+        self.names = [f"{b.name()}:{inspector.GetName(g)}" for b, g in zip(bodies, ids)]
+        # per body: its spheres' positions in this list, frame, centres (3 x k)
+        self.body_spheres = {}
+        for b in set(self.body.tolist()):
+            rows = np.flatnonzero((self.body == b) & self.sphere)
+            self.body_spheres[b] = (rows, self.frames[b], np.asfortranarray(self.p_BS[rows].T))
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+
+@dc.dataclass(frozen=True)
+class ObstaclePairs:
+    """The (geometry, obstacle) pairs within the activation distance at one
+    state: ``geometry`` and ``obstacle`` indices, distance ``d``, its rate
+    ``dd``, the row ``J`` (P x nv) of the distance map and ``bias`` (the
+    Jdot*v-like term, obstacle motion included): ddd = J qdd + bias."""
+
+    geometry: np.ndarray
+    obstacle: np.ndarray
+    d: np.ndarray
+    dd: np.ndarray
+    J: np.ndarray
+    bias: np.ndarray
+
+    @staticmethod
+    def empty(nv: int) -> "ObstaclePairs":
+        z = np.zeros(0)
+        return ObstaclePairs(np.zeros(0, int), np.zeros(0, int), z, z, np.zeros((0, nv)), z)
+
+    def __len__(self) -> int:
+        return len(self.d)
+
+
+class ObstacleDistances:
+    """Q -> R^P: the distances of the pairs within ``activation`` (m) of the
+    robot's geometry (``model.geometry``), with J and the bias as in the
+    module's docstring. P changes with the state: ``at(state, params)``
+    returns :class:`ObstaclePairs` (memoized in the state's workspace)."""
+
+    def __init__(self, model: SceneRobotModel):
+        if not isinstance(model, SceneRobotModel):
+            raise ValueError("ObstacleDistances: the model must be a SceneRobotModel (its "
+                             "plant registered with a SceneGraph, see make_scene_plant)")
+        self.model, self.geometry = model, model.geometry
+        self.domain = Euclidean(model.nq)
+        self._world = model.plant.world_frame()
+
+    def at(self, state, p) -> ObstaclePairs:
+        ws: SceneWorkspace = state.robot
+        memo = ws.memo.get(id(self))
+        if memo is not None and memo[0] is p:
+            return memo[1]
+        pairs = self._pairs(ws, state.xd, p)
+        ws.memo[id(self)] = (p, pairs)
+        return pairs
+
+    def _pairs(self, ws: SceneWorkspace, v: np.ndarray, p) -> ObstaclePairs:
+        geo, nv = self.geometry, self.model.nv
+        query = ws.query()
+        found = [query.ComputeSignedDistanceToPoint(c, t)
+                 for c, t in zip(p.center_list, p.thresholds)]
+        counts = [len(f) for f in found]
+        P = sum(counts)
+        if P == 0:
+            return ObstaclePairs.empty(nv)
+        flat = [r for f in found for r in f]
+        index = geo.index
+        g = np.fromiter((index[r.id_G] for r in flat), int, P)
+        o = np.repeat(np.arange(len(counts)), counts)
+        # the points' kinematics, one Drake call per body and quantity: all
+        # spheres of the bodies in a pair (shared by every obstacle near them)
+        s_G, J_G, a_G = self._sphere_kinematics(ws.context, np.unique(geo.body[g]))
+        s, Js, a = s_G[g], J_G[g], a_G[g]
+        other = ~geo.sphere[g]
+        if other.any():
+            self._witness_kinematics(ws.context, flat, g, other, s, Js, a)
+        delta = s - p.centers[o]
+        rho = np.sqrt(np.einsum("ij,ij->i", delta, delta))
+        n = delta / rho[:, None]
+        e = np.einsum("pij,j->pi", Js, v) - p.velocities[o]  # sd - cd
+        dd = np.einsum("pi,pi->p", n, e)
+        # |P e|^2 / rho, P = I - n n^T: the normal's turning (exact for spheres)
+        curvature = (np.einsum("pi,pi->p", e, e) - dd * dd) / rho
+        if other.any():  # SceneGraph's normal and distance; no curvature term
+            k = np.flatnonzero(other)
+            n[k] = [-flat[i].grad_W for i in k]
+            rho[k] = [flat[i].distance for i in k]
+            dd[k] = np.einsum("pi,pi->p", n[k], e[k])
+            curvature[k] = 0.0
+        J = np.einsum("pi,pij->pj", n, Js)
+        bias = np.einsum("pi,pi->p", n, a - p.accelerations[o]) + curvature
+        return ObstaclePairs(g, o, rho - geo.radius[g] - p.radii[o], dd, J, bias)
+
+    def _sphere_kinematics(self, context, bodies):
+        """World positions s, Jacobians J_s (3 x nv) and biases Jdot_s v of
+        the sphere centres of ``bodies``, by geometry (others left unset)."""
+        geo, plant, W = self.geometry, self.model.plant, self._world
+        G = len(geo)
+        s, J, a = np.empty((G, 3)), np.empty((G, 3, self.model.nv)), np.empty((G, 3))
+        for b in bodies.tolist():
+            rows, frame, pts = geo.body_spheres[b]
+            if rows.size:
+                s[rows], J[rows], a[rows] = _point_kinematics(plant, context, frame, pts, W)
+        return s, J, a
+
+    def _witness_kinematics(self, context, flat, g, other, s, J, a):
+        """The same at the witness points of the pairs ``other`` (not
+        spheres): the point of the geometry nearest the obstacle's centre,
+        fixed on its body; per body one call for all its witness points."""
+        geo, plant, W = self.geometry, self.model.plant, self._world
+        k = np.flatnonzero(other)
+        p_B = np.array([geo.X_BG[g[i]].multiply(flat[i].p_GN) for i in k])
+        bodies = geo.body[g[k]]
+        for b in np.unique(bodies).tolist():
+            mine = bodies == b
+            rows = k[mine]
+            s[rows], J[rows], a[rows] = _point_kinematics(
+                plant, context, geo.frames[b], np.asfortranarray(p_B[mine].T), W)
+
+
+def _point_kinematics(plant, context, frame, p_BP, W):
+    """Positions (k, 3), translational Jacobians (k, 3, nv) and biases
+    Jdot v (k, 3) of the points p_BP (3 x k) of ``frame``, world frame."""
+    k = p_BP.shape[1]
+    s = plant.CalcPointsPositions(context, frame, p_BP, W).T
+    J = plant.CalcJacobianTranslationalVelocity(context, JacobianWrtVariable.kV, frame, p_BP,
+                                                W, W).reshape(k, 3, -1)
+    a = plant.CalcBiasTranslationalAcceleration(context, JacobianWrtVariable.kV, frame, p_BP,
+                                                W, W).T
+    return s, J, a
+
+
+@dc.dataclass(frozen=True)
+class BallParameters:
+    centers: np.ndarray        # (N, 3) world, m
+    radii: np.ndarray          # (N,) m
+    velocities: np.ndarray     # (N, 3) m/s
+    accelerations: np.ndarray  # (N, 3) m/s^2
+    activation: float          # m: pairs farther apart cost nothing
+    a: float
+    b: float
+    weight: float
+    a_m: float                 # a L^b: the metric with d in metres
+    center_list: list          # the centres as Drake takes them
+    thresholds: list           # activation + radius per obstacle
+
+
+class WholeBodyObstacles(Task):
+    """Every (robot geometry, ball obstacle) pair within ``activation`` of
+    each other as a leaf on the configuration space (the map
+    :class:`ObstacleDistances`): H_ii = exp(a / (b (d_i/L)^b)), phi = 0,
+    D = 0, so ddd_i = a L^b / 2 d_i^-(b+1) dd_i^2 (barrier_acceleration),
+    W_ii = w while approaching (dd_i < 0), else 0; b_i = ddd_i - bias_i.
+
+    Parameters (through ``task_parameters``): ``centers`` (N x 3 or 3N),
+    ``radii`` (N), ``velocities`` and ``accelerations`` (N x 3, default
+    zero: at rest), ``activation`` (m), ``a``, ``b``, ``weight``. With
+    a = 1, b = 3 and L = 1 m (the paper's metric in metres) the barrier's
+    acceleration at 5 cm and 0.3 m/s approach is 0.5 * 0.05^-4 * 0.09 =
+    7200 m/s^2, at 15 cm 89 m/s^2: it acts within ~0.1-0.2 m.
+    ``pairs(state, params)`` gives the :class:`ObstaclePairs` (for the QP's
+    clearance rows).
+    """
+
+    parameter_names = ("centers", "radii", "velocities", "accelerations", "activation",
+                       "a", "b", "weight")
+
+    def __init__(self, model: SceneRobotModel, centers=(), radii=(), velocities=None,
+                 accelerations=None, activation: float = 0.2, a: float = 1.0, b: float = 3.0,
+                 weight: float = 1.0, length_scale: float = 1.0,
+                 name: str = "whole_body_obstacles"):
+        self.name = name
+        self.map = ObstacleDistances(model)
+        self.length_scale = float(length_scale)
+        _positive(name, length_scale=self.length_scale)
+        self.defaults = self._make(centers, radii, velocities, accelerations, activation, a, b,
+                                   weight)
+
+    def _make(self, centers, radii, velocities, accelerations, activation, a, b,
+              weight) -> BallParameters:
+        name = self.name
+        c = np.asarray(centers, float).reshape(-1, 3)
+        r = np.asarray(radii, float).reshape(-1)
+        if r.shape != (len(c),) or not np.all(np.isfinite(c)):
+            raise ValueError(f"{name}: need finite centres and one radius per centre, got "
+                             f"{len(c)} centres and {r.size} radii")
+        _non_negative(name, radii=r)
+        _positive(name, activation=activation, a=a, b=b, weight=weight)
+
+        def motion(value, what):
+            if value is None:
+                return np.zeros_like(c)
+            m = np.asarray(value, float).reshape(-1, 3)
+            if m.shape != c.shape or not np.all(np.isfinite(m)):
+                raise ValueError(f"{name}: {what} must be one finite 3-vector per centre, "
+                                 f"got {value!r}")
+            return m
+
+        activation = float(activation)
+        return BallParameters(c, r, motion(velocities, "velocities"),
+                              motion(accelerations, "accelerations"), activation, float(a),
+                              float(b), float(weight), float(a) * self.length_scale ** float(b),
+                              list(c), (r + activation).tolist())
+
+    def resolve(self, overrides=None):
+        """As :meth:`Task.resolve`; new ``centers`` without velocities or
+        accelerations are at rest (the defaults' may count other balls)."""
+        if overrides and "centers" in overrides:
+            overrides = {"velocities": None, "accelerations": None, **overrides}
+        return super().resolve(overrides)
+
+    def pairs(self, state, p: BallParameters | None = None) -> ObstaclePairs:
+        return self.map.at(state, self.defaults if p is None else p)
+
+    def terms(self, state, p: BallParameters | None = None):
+        pairs = self.pairs(state, p)
+        p = self.defaults if p is None else p
+        w = (pairs.dd < 0.0) * p.weight
+        return pairs.J, w, barrier_acceleration(pairs.d, pairs.dd, p.a_m, p.b) - pairs.bias
+
+
+class ObstacleTrajectorySource(LeafSystem):
+    """Ball obstacles moving along a Drake ``Trajectory`` (3N rows: the
+    centres stacked, e.g. a PiecewisePolynomial), as the
+    :class:`~drake_pbds.core.tree.TaskParameters` of the task ``task``:
+    centres, velocities and accelerations (the trajectory's first two
+    derivatives) at the Context's time, and the fixed ``radii``. Its output
+    ``task_parameters`` drives the PBDS block's input; ``extra`` (task
+    parameters, e.g. of other tasks or this one's gains) is merged in.
+    """
+
+    def __init__(self, task: str, radii, trajectory, extra: TaskParameters | None = None):
+        super().__init__()
+        self.radii = np.asarray(radii, float).reshape(-1)
+        if trajectory.rows() != 3 * self.radii.size or trajectory.cols() != 1:
+            raise ValueError(f"ObstacleTrajectorySource: the trajectory needs 3 x "
+                             f"{self.radii.size} rows and one column, has "
+                             f"{trajectory.rows()} x {trajectory.cols()}")
+        self.task, self.trajectory = task, trajectory
+        self._extra = TaskParameters(extra or {})
+        self._velocity = trajectory.MakeDerivative(1)
+        self._acceleration = self._velocity.MakeDerivative(1)
+        self.DeclareAbstractOutputPort("task_parameters",
+                                       lambda: AbstractValue.Make(TaskParameters()), self._calc)
+
+    def motion(self, t: float):
+        """Centres, velocities and accelerations (N x 3 each) at time t."""
+        return tuple(f.value(t).reshape(-1, 3)
+                     for f in (self.trajectory, self._velocity, self._acceleration))
+
+    def _calc(self, context, output):
+        c, v, a = self.motion(context.get_time())
+        values = TaskParameters(self._extra)
+        values[self.task] = {**self._extra.get(self.task, {}), "centers": c,
+                             "radii": self.radii, "velocities": v, "accelerations": a}
+        output.set_value(values)
