@@ -298,7 +298,7 @@ def cmd_simulate(args) -> int:
     from drake_pbds import visualization as vis_mod
     from drake_pbds.diagram import simulate
     from drake_pbds.ds_rollout import DsIntegrationError
-    from drake_pbds.metrics import compute_metrics, ds_reference, verdict
+    from drake_pbds.metrics import compute_metrics, ds_reference, reference_node, verdict
     from drake_pbds.core.systems import DIAGNOSTICS
 
     meshcat = None if args.no_recording else _start_meshcat(announce=args.meshcat)
@@ -381,10 +381,12 @@ def cmd_simulate(args) -> int:
         plots.position_velocity(t, logs["ee_p"], logs["ee_v"], geo.goal, stage / f["fig4b"],
                                 f"End-effector position and velocity (paper Fig. 4b): {name}")
         if ref is not None:
-            space = "S$^2$" if geo.sphere is not None else "task-space"
+            on_sphere = sim.pbds.tree.node(reference_node(sim)).manifold.has_charts
+            label = "S$^2$ DS" if on_sphere else "task-space DS"
             plots.tracking(t, logs["ee_p"], ref.t, ref.p, metrics["tracking_rmse_m"],
                            stage / f["fig4c"],
-                           f"End-effector tracking of the {space} DS (paper Fig. 4c): {name}")
+                           f"End-effector tracking of the {label} (paper Fig. 4c): {name}",
+                           ds_label=label)
         plots.torques(t, logs["tau"], lim.tau_max, stage / f["torques"],
                       f"Joint torques against their limits: {name}")
         plots.joints(t, logs["state"][:, :n], lim.q_min, lim.q_max, stage / f["joints"],

@@ -27,7 +27,7 @@ from pydrake.common.yaml import yaml_load_data, yaml_load_typed
 from pydrake.manipulation import IiwaDriver
 
 from drake_pbds.core.manifolds import Sphere
-from drake_pbds.tree_schema import REQUIRED, ObstacleConfig, SpherePoint, TreeConfig
+from drake_pbds.tree_schema import ObstacleConfig, SpherePoint, TreeConfig
 
 __all__ = ["ObstacleConfig", "SpherePoint", "TreeConfig"]  # re-exported schema types
 

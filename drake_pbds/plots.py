@@ -64,29 +64,32 @@ def position_velocity(t, p, v, goal, path, title: str = "") -> Path:
     return _save(fig, path)
 
 
-def tracking(t, p, ref_t, ref_p, rmse: dict, path, title: str = "") -> Path:
-    """Paper Fig. 4c: per axis, the tool point (dashed) against the pure S^2
-    DS from the same initial state (solid), the RMSE in the legend; bottom:
-    the distance between the two."""
+def tracking(t, p, ref_t, ref_p, rmse: dict, path, title: str = "",
+             ds_label: str = "S$^2$ DS") -> Path:
+    """Paper Fig. 4c: per axis, the tool point (dashed) against the pure DS
+    (``ds_label``: the S^2 DS, or a tree's task-space DS) from the same
+    initial state (solid), the RMSE in the legend; bottom: the distance
+    between the two."""
     fig = Figure(figsize=(8.5, 9), layout="constrained")
     axs = fig.subplots(4, 1, sharex=True)
     idx = np.minimum(np.searchsorted(t, ref_t - 1e-9), len(t) - 1)
     for k, name in enumerate(AXES):
         ax = axs[k]
-        ax.plot(ref_t, ref_p[:, k], label="S$^2$ DS", **DS_STYLE)
+        ax.plot(ref_t, ref_p[:, k], label=ds_label, **DS_STYLE)
         ax.plot(t, p[:, k], label=f"end effector (RMSE {1e3 * rmse[name]:.3g} mm)", **EE_STYLE)
         ax.set_ylabel(f"{name} [m]")
+        ax.ticklabel_format(axis="y", useOffset=False)  # a held coordinate reads as itself
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize=8)
     err_mm = 1e3 * np.linalg.norm(p[idx] - ref_p, axis=1)
     ax = axs[3]
-    ax.plot(ref_t, err_mm, color="tab:purple", lw=1.4, label="|end effector - S$^2$ DS|")
+    ax.plot(ref_t, err_mm, color="tab:purple", lw=1.4, label=f"|end effector - {ds_label}|")
     ax.set_ylabel("tracking error [mm]")
     ax.set_xlabel("time [s]")
     ax.set_ylim(bottom=0.0)
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
-    fig.suptitle(title or "End-effector tracking of the S$^2$ DS (paper Fig. 4c)")
+    fig.suptitle(title or f"End-effector tracking of the {ds_label} (paper Fig. 4c)")
     return _save(fig, path)
 
 

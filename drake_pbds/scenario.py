@@ -9,6 +9,12 @@
 The retraction alone leaves the radial direction free; the surface task on
 ``ee`` holds the tool point on the sphere. The QP tracks node ``ee``.
 
+The scene's keys (``sphere``, ``start``, ``goal``, ``obstacles``, ``tasks``)
+are a shorthand: :func:`sphere_tree_config` expands them to the tree a file
+would declare (:mod:`drake_pbds.tree_schema`), which
+:mod:`drake_pbds.declared_tree` builds. :func:`geometry` gives the scene's
+points and shapes, of the sphere scene or of a declared tree.
+
 The task names below are the keys of the controller's ``task_parameters``
 input (e.g. ``{ATTRACTOR: {"goal": point}}`` moves the goal).
 """
@@ -21,16 +27,8 @@ import numpy as np
 
 from drake_pbds import tree_schema as ts
 from drake_pbds.config import ScenarioConfig, sphere_point
-from drake_pbds.core.robot import RobotModel, ToolAxisAlignment, ToolPosition
-from drake_pbds.core.manifolds import Euclidean, Sphere
-from drake_pbds.core.task_maps import Identity, SphereRetraction, SphereSurfaceDistance
-from drake_pbds.core.tasks import (
-    JointLimitBarrier,
-    ObstacleAvoidance,
-    PointAttractor,
-    SphereDamping,
-    SpringDamper,
-)
+from drake_pbds.core.manifolds import Sphere
+from drake_pbds.core.tasks import ObstacleAvoidance, PointAttractor, SphereDamping
 from drake_pbds.core.tree import PbdsTree
 
 ROOT, EE, S2 = "q", "ee", "s2"

@@ -92,6 +92,24 @@ def test_readme_documents_every_config_key():
     assert not missing, f"README.md lacks these ScenarioConfig keys: {missing}"
 
 
+def test_readme_documents_every_tree_map_and_task():
+    """Each manifold, map and task of a declared tree has its row in the
+    README's tables, which names every one of its parameters."""
+    from drake_pbds import tree_schema as ts
+
+    lines = (ROOT / "README.md").read_text().splitlines()
+    missing = []
+    for union in (ts.ManifoldConfig, ts.MapConfig, ts.TaskConfig):
+        for cls in typing.get_args(union):
+            rows = [line for line in lines if line.startswith(f"| `!{cls.__name__}` |")]
+            if not rows:
+                missing.append(f"!{cls.__name__}")
+                continue
+            missing += [f"!{cls.__name__}.{f.name}" for f in dc.fields(cls)
+                        if f.name not in ("name", "node") and f"`{f.name}`" not in rows[0]]
+    assert not missing, f"README.md's task-tree tables lack: {missing}"
+
+
 def test_readme_quickstart_and_makefile_demo():
     readme = (ROOT / "README.md").read_text()
     assert "make demo" in readme and "make test" in readme

@@ -84,22 +84,26 @@ def test_the_panda_limits_come_from_its_model():
     assert sim.plant.HasBodyNamed("panda_link8")
 
 
-def test_a_missing_acceleration_limit_is_named(tmp_path):
-    """A model without acceleration limits: the run says which default it used."""
-    from drake_pbds.diagram import acceleration_notes
+def test_a_missing_acceleration_limit_is_named():
+    """A model without acceleration limits: the run says which default it
+    used, for which joints; a file that gives them says nothing."""
     from pydrake.multibody.plant import MultibodyPlant
+    from pydrake.multibody.tree import RevoluteJoint, SpatialInertia
 
-    from drake_pbds.models import add_robot
+    from drake_pbds.diagram import acceleration_limit, acceleration_notes
 
     plant = MultibodyPlant(0.0)
-    add_robot(plant, "package://drake_models/iiwa_description/urdf/"
-              "iiwa14_spheres_collision.urdf", "iiwa_link_0")
+    body = plant.AddRigidBody("link", SpatialInertia.SolidSphereWithMass(1.0, 0.1))
+    plant.AddJoint(RevoluteJoint("joint", plant.world_frame(), body.body_frame(), [0, 0, 1]))
     plant.Finalize()
     config = load_scenario(DIAGRAMS / "iiwa_sphere_obstacles.yaml")
-    if np.all(np.isfinite(plant.GetAccelerationUpperLimits())):
-        pytest.skip("this iiwa model has acceleration limits")
     (note,) = acceleration_notes(plant, config, "f.yaml")
-    assert "qp.acceleration_limit" in note and "10 rad/s^2" in note
+    assert note == ("f.yaml: qp.acceleration_limit: not given, and the model has none for "
+                    "joints [1]: they use the default 10 rad/s^2")
+    np.testing.assert_array_equal(acceleration_limit(plant, config), [10.0])
+    config.qp.acceleration_limit = [3.0]
+    assert acceleration_notes(plant, config, "f.yaml") == []
+    np.testing.assert_array_equal(acceleration_limit(plant, config), [3.0])
 
 
 BAD_TREES = {
@@ -171,7 +175,7 @@ def test_graph_draws_the_declared_tree(tmp_path):
 
     assert main(["graph", str(TABLE), "--out", str(tmp_path)]) == 0
     svg = (tmp_path / "pbds_tree.svg").read_text()
-    for label in ("ee", "axis", "BodyPoint", "BodyAxis", "reach (EuclideanAttractor)",
+    for label in ("ee", "axis", "ToolPosition", "BodyAxis", "reach (EuclideanAttractor)",
                   "table (SpringDamper)", "disc (BallObstacles)", "PlaneDistance"):
         assert label in svg, label
 
