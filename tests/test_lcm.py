@@ -152,7 +152,8 @@ def lcm_metrics(run: Lockstep) -> dict:
             "qdd_qp": lg["controller.qdd_qp"][:m], "ee_p": p[:m], "ee_v": pd[:m]}
     s = run.controller.scenario
     view = SimpleNamespace(config=run.config, geometry=run.controller.geometry, q0=s.q0,
-                           nominal_limits=s.nominal_limits)
+                           nominal_limits=s.nominal_limits, pbds=s.controller.pbds,
+                           model=s.model, roles=s.roles)
     return compute_metrics(view, logs)
 
 

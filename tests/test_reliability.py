@@ -225,8 +225,9 @@ def test_effort_limits_cut_mid_run_then_restored():
 
 @pytest.fixture(scope="module")
 def stiff_attractor():
-    # attractor stiffness 1000 (100x): accelerations far above the limits
-    return run(scenario(tasks__attractor__stiffness=1000.0), 2.0)
+    # attractor stiffness 1000 (100x): accelerations far above the limits (the
+    # model's own, 8.6-15.7 rad/s^2: it settles within 5 mm after ~2.2 s)
+    return run(scenario(tasks__attractor__stiffness=1000.0), 2.5)
 
 
 @pytest.mark.slow
