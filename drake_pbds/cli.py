@@ -50,6 +50,7 @@ SIMULATE_FILES = {
     "step_time": "step_time.png",
     "html": "meshcat.html",
 }
+WHOLE_BODY_FILES = {"body_clearance": "body_clearance.png"}  # with a !WholeBodyObstacles task
 DS_FILES = {"fig4a": "fig4a_ds.png", "trajectories": "ds_trajectories.npz"}
 GRAPH_FILES = {"dot": "diagram.dot", "svg": "diagram.svg", "tree": "pbds_tree.svg"}
 
@@ -354,6 +355,8 @@ def cmd_simulate(args) -> int:
             vis_mod.draw_paths(meshcat, sim.geometry, logs["ee_p"], ref.p)
             markers["ds_reference"] = (ref.t, ref.p, vis_mod.DS_RGBA)
         vis_mod.animate_markers(visualizer, meshcat, markers)
+        if "body_ball_centers" in logs:
+            vis_mod.animate_body_balls(visualizer, meshcat, logs["t"], logs["body_ball_centers"])
         visualizer.PublishRecording()
 
     n = sim.q0.size
@@ -376,7 +379,9 @@ def cmd_simulate(args) -> int:
             **({} if geo.goal is None else {"goal": geo.goal}),
             **({} if geo.sphere is None else {"sphere_center": geo.sphere.center,
                                               "sphere_radius": geo.sphere.radius}),
-            tau_max=lim.tau_max, v_max=lim.v_max, q_min=lim.q_min, q_max=lim.q_max)
+            tau_max=lim.tau_max, v_max=lim.v_max, q_min=lim.q_min, q_max=lim.q_max,
+            **{key: logs[key] for key in ("body_ball_centers", "body_ball_radii", "body_names",
+                                          "body_clearance") if key in logs})
         name = path.name
         plots.position_velocity(t, logs["ee_p"], logs["ee_v"], geo.goal, stage / f["fig4b"],
                                 f"End-effector position and velocity (paper Fig. 4b): {name}")
@@ -391,6 +396,12 @@ def cmd_simulate(args) -> int:
                      f"Joint positions against their limits: {name}")
         plots.step_time(step, stage / f["step_time"],
                         f"Controller step time, PBDS + QP (wall clock): {name}")
+        whole = metrics.get("whole_body")
+        if whole is not None:
+            plots.body_clearance(t, logs["body_clearance"], logs["body_names"], whole["d_min_m"],
+                                 stage / WHOLE_BODY_FILES["body_clearance"],
+                                 f"Clearance of each body to the nearest ball: {name}",
+                                 whole["hard_constraint"])
         if meshcat is not None:
             (stage / f["html"]).write_text(vis_mod.static_html(meshcat))
     except BaseException:

@@ -303,6 +303,9 @@ def _check(raw, schema, file: str, where: str) -> None:
                 float(raw)
             except ValueError:
                 raise ConfigError(f"{file}: {here}: expected a number, got {raw!r}") from None
+    elif schema is bool:
+        if not isinstance(raw, bool):
+            raise ConfigError(f"{file}: {here}: expected true or false, got {raw!r}")
     elif schema is int:
         if isinstance(raw, bool) or not isinstance(raw, int):
             raise ConfigError(f"{file}: {here}: expected a whole number, got {raw!r}")

@@ -23,6 +23,7 @@ from pydrake.common.schema import Rotation
 from drake_pbds import tree_schema as ts
 from drake_pbds.config import ConfigError, sphere_point
 from drake_pbds.core import manifolds, task_maps, tasks
+from drake_pbds.core.collision import SceneRobotModel, WholeBodyObstacles
 from drake_pbds.core.manifolds import NORTH, SOUTH
 from drake_pbds.core.robot import (
     BodyAxis,
@@ -34,12 +35,13 @@ from drake_pbds.core.robot import (
     ToolPosition,
 )
 from drake_pbds.core.tree import PbdsTree
+from drake_pbds.obstacle_paths import check_path
 
 CHARTS = {"north": NORTH, "south": SOUTH}
 
 # what a task is for, by the figure the metrics give of it
-GOAL, ORIENTATION_GOAL, CONSTRAINT, CLEARANCE, REGULARIZER = (
-    "goal", "orientation_goal", "constraint", "clearance", "regularizer")
+GOAL, ORIENTATION_GOAL, CONSTRAINT, CLEARANCE, BODY_CLEARANCE, REGULARIZER = (
+    "goal", "orientation_goal", "constraint", "clearance", "body_clearance", "regularizer")
 
 
 @dataclass
@@ -47,7 +49,9 @@ class TaskRole:
     """What the metrics report of a task: ``kind`` (GOAL: the distance to
     its goal, m; ORIENTATION_GOAL: the angle to its target, rad;
     CONSTRAINT: |y - target| of a distance held at a value, m; CLEARANCE:
-    its smallest distance, m; REGULARIZER: nothing) and its node."""
+    its smallest distance, m; BODY_CLEARANCE: the signed distance of each
+    robot body to each ball, m (:mod:`drake_pbds.body_clearance`);
+    REGULARIZER: nothing) and its node."""
 
     kind: str
     node: str
@@ -280,11 +284,43 @@ class _Builder:
                 return tasks.BallObstacles(centers, [b.radius for b in spec.balls], spec.a,
                                            spec.b, spec.weight, length_scale=spec.length_scale,
                                            name=spec.name), CLEARANCE
+            if isinstance(spec, ts.WholeBodyObstacles):
+                need("the root (the joints)", root)
+                return self._whole_body(spec, where), BODY_CLEARANCE
         except ConfigError:
             raise
         except ValueError as err:
             raise self.error(where, str(err)) from None
         raise self.error(where, f"unknown task !{ts.tag(spec)}")
+
+    def _whole_body(self, spec: ts.WholeBodyObstacles, where: str) -> WholeBodyObstacles:
+        if not isinstance(self.model, SceneRobotModel) or not len(self.model.geometry):
+            raise self.error(where, "!WholeBodyObstacles needs the robot's collision geometry, "
+                             "but robot.model_url has none on its moving bodies (e.g. use "
+                             "iiwa14_spheres_collision.urdf)")
+        if not spec.balls:
+            raise self.error(f"{where}.balls", "needs at least one ball")
+        for i, ball in enumerate(spec.balls):
+            at = f"{where}.balls[{i}]"
+            if len(ball.center) != 3 or not np.all(np.isfinite(ball.center)):
+                raise self.error(f"{at}.center", f"must be 3 finite numbers, got {ball.center}")
+            if not (np.isfinite(ball.radius) and ball.radius > 0):
+                raise self.error(f"{at}.radius", f"must be positive (m), got {ball.radius!r}")
+            problem = check_path(ball)
+            if problem is not None:
+                key, what = problem.split(": ", 1)
+                raise self.error(f"{at}.path.{key}", f"!{ts.tag(ball.path)}: {what}")
+        c = spec.clearance
+        for key in ("k1", "k2", "max_pairs"):
+            if not (np.isfinite(getattr(c, key)) and getattr(c, key) > 0):
+                raise self.error(f"{where}.clearance.{key}",
+                                 f"must be positive, got {getattr(c, key)!r}")
+        if not np.isfinite(c.d_min):
+            raise self.error(f"{where}.clearance.d_min", f"must be finite, got {c.d_min!r}")
+        return WholeBodyObstacles(self.model, [b.center for b in spec.balls],
+                                  [b.radius for b in spec.balls], activation=spec.activation,
+                                  a=spec.a, b=spec.b, weight=spec.weight,
+                                  length_scale=spec.length_scale, name=spec.name)
 
     def _sphere_task(self, spec, sphere, where: str):
         c, r = sphere.center, sphere.radius

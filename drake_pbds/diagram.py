@@ -32,11 +32,12 @@ from drake_pbds.config import (
 )
 from drake_pbds.declared_tree import build_declared_tree
 from drake_pbds.core.builder import PbdsQpController, add_pbds_qp_controller, plant_limits
-from drake_pbds.core.qp import QpLimits
+from drake_pbds.core.collision import ObstacleTrajectorySource, SceneRobotModel, make_scene_plant
+from drake_pbds.core.qp import ClearanceConstraints, QpLimits
 from drake_pbds.core.robot import RobotModel
 from drake_pbds.core.systems import PbdsController, QpInverseDynamicsController
 from drake_pbds.models import add_robot
-from drake_pbds.scenario import Geometry, geometry, tree_config
+from drake_pbds.scenario import Geometry, geometry, tree_config, whole_body_task
 
 PAYLOAD_RADIUS = 0.03  # m, the unmodelled payload's extent at the tool point
 
@@ -81,6 +82,7 @@ class Simulation:
     meshcat: object = None
     warnings: list = field(default_factory=list)  # marginal but runnable: say so
     roles: dict = field(default_factory=dict)  # task name -> TaskRole (declared_tree)
+    obstacle_source: ObstacleTrajectorySource | None = None  # plays the whole-body balls
 
     @property
     def pbds(self) -> PbdsController:
@@ -109,12 +111,20 @@ class Simulation:
         out["task_acceleration"] = out.pop("reference")[:, n:]
         out["ee_p"], out["ee_v"] = self.model.tool_trajectory(out["state"][:, :n],
                                                               out["state"][:, n:])
+        if self.obstacle_source is not None:  # whole-body balls: where, and how clear
+            from drake_pbds.body_clearance import body_clearances
+            source = self.obstacle_source
+            out["body_ball_centers"] = np.array([source.motion(t)[0] for t in out["t"]])
+            out["body_ball_radii"] = source.radii.copy()
+            out["body_names"], out["body_clearance"] = body_clearances(
+                self.model, out["state"][:, :n], out["body_ball_centers"], source.radii)
         return out
 
 
 def make_plant(config: ScenarioConfig, plant: MultibodyPlant, payload: bool,
-               file: str = "<config>"):
-    """Add and weld the robot (and the payload, if asked) and finalize."""
+               file: str = "<config>", finalize: bool = True):
+    """Add and weld the robot (and the payload, if asked) and finalize
+    (unless ``finalize`` is false: :func:`make_scene_plant` does)."""
     try:
         robot = add_robot(plant, config.robot.model_url, config.robot.base_frame)
     except ValueError as err:
@@ -128,7 +138,8 @@ def make_plant(config: ScenarioConfig, plant: MultibodyPlant, payload: bool,
             config.robot.payload_kg, PAYLOAD_RADIUS))
         plant.WeldFrames(plant.GetFrameByName(config.robot.tool_frame, robot), body.body_frame(),
                          RigidTransform(np.asarray(config.robot.tool_offset, float)))
-    plant.Finalize()
+    if finalize:
+        plant.Finalize()
     return robot
 
 
@@ -293,6 +304,7 @@ class ScenarioController:
     nominal_limits: QpLimits
     warnings: list
     roles: dict  # task name -> TaskRole (drake_pbds.declared_tree)
+    whole_body: object = None  # the file's !WholeBodyObstacles task (tree_schema), if any
 
 
 def add_scenario_controller(builder: DiagramBuilder, config: ScenarioConfig, geo: Geometry,
@@ -303,11 +315,20 @@ def add_scenario_controller(builder: DiagramBuilder, config: ScenarioConfig, geo
     builder's subsystem. :func:`build` and the LCM controller
     (:mod:`drake_pbds.lcm_control`) both use it, so both run the same
     controller."""
-    controller_plant = MultibodyPlant(0.0)
-    make_plant(config, controller_plant, payload=False, file=file)
     offset, R_FT = tool_transform(config.robot, file)
-    model = RobotModel(controller_plant, config.robot.tool_frame, offset,
-                       config.robot.controller_mass_scale, tool_rotation=R_FT)
+    whole_body = whole_body_task(config, file)
+    if whole_body is None:
+        controller_plant = MultibodyPlant(0.0)
+        make_plant(config, controller_plant, payload=False, file=file)
+        model = RobotModel(controller_plant, config.robot.tool_frame, offset,
+                           config.robot.controller_mass_scale, tool_rotation=R_FT)
+    else:  # registered with a SceneGraph: its collision geometry meets the balls
+        scene, controller_plant = make_scene_plant(
+            lambda p: make_plant(config, p, payload=False, file=file, finalize=False))
+        model = SceneRobotModel(scene, controller_plant, config.robot.tool_frame,
+                                tool_offset=offset,
+                                mass_scale=config.robot.controller_mass_scale,
+                                tool_rotation=R_FT)
     q0 = initial_joints(controller_plant, config, geo)
     if geo.start is None:  # a tree started from initial.q: the tool point is where it is
         ws = model.workspace()
@@ -343,13 +364,23 @@ def add_scenario_controller(builder: DiagramBuilder, config: ScenarioConfig, geo
             tracked_node=config.qp.tracked_node, q_weight=config.qp.q_weight,
             r_weight=config.qp.r_weight, slack_weight=config.qp.slack_weight,
             osqp_options=config.qp.osqp_options(),
-            disturbance_time_constant=config.qp.disturbance_time_constant, initial_q=q0)
+            disturbance_time_constant=config.qp.disturbance_time_constant, initial_q=q0,
+            clearance=clearance_constraints(whole_body))
     except ValueError as err:
         key = "qp.osqp" if "OSQP" in str(err) else "qp.tracked_node"
         raise ConfigError(f"{file}: {key}: {err}") from None
     return ScenarioController(controller, model, q0, limits,
                               scenario_limits(controller_plant, config, scaled=False, file=file),
-                              warnings + notes, declared.roles)
+                              warnings + notes, declared.roles, whole_body)
+
+
+def clearance_constraints(task) -> ClearanceConstraints | None:
+    """The QP's hard clearance rows of a ``!WholeBodyObstacles`` task (None
+    without one, or with ``clearance.enabled: false``)."""
+    if task is None or not task.clearance.enabled:
+        return None
+    c = task.clearance
+    return ClearanceConstraints(task.name, c.k1, c.k2, c.d_min, int(c.max_pairs))
 
 
 def build(config: ScenarioConfig, meshcat=None, file: str = "<config>",
@@ -391,6 +422,18 @@ def build(config: ScenarioConfig, meshcat=None, file: str = "<config>",
     builder.Connect(controller.actuation_output, plant.get_actuation_input_port(robot))
     if task_parameters is not None:
         builder.Connect(task_parameters(builder), controller.task_parameters_input)
+    source = None
+    if made.whole_body is not None:  # the balls' scripted paths drive their task
+        if task_parameters is not None:
+            raise ValueError("build: task_parameters and a !WholeBodyObstacles task both "
+                             "drive the controller's task_parameters input")
+        from drake_pbds.obstacle_paths import balls_trajectory
+        balls = made.whole_body.balls
+        source = builder.AddSystem(ObstacleTrajectorySource(
+            made.whole_body.name, [b.radius for b in balls],
+            balls_trajectory(balls, config.duration)))
+        source.set_name("obstacle_paths")
+        builder.Connect(source.get_output_port(), controller.task_parameters_input)
 
     loggers = {}
     for name, port in LOGGED.items():
@@ -403,7 +446,7 @@ def build(config: ScenarioConfig, meshcat=None, file: str = "<config>",
     diagram = builder.Build()
     return Simulation(config, diagram, plant, robot, made.model, controller, geo, made.q0,
                       made.limits, made.nominal_limits, loggers, meshcat, made.warnings,
-                      made.roles)
+                      made.roles, source)
 
 
 def simulate(sim: Simulation, duration: float | None = None, on_progress=None):

@@ -36,7 +36,15 @@ from drake_pbds.core.tasks import (
     SpringDamper,
     rotation_error_angle,
 )
-from drake_pbds.declared_tree import CLEARANCE, CONSTRAINT, GOAL, ORIENTATION_GOAL, REGULARIZER
+from drake_pbds.declared_tree import (
+    BODY_CLEARANCE,
+    CLEARANCE,
+    CONSTRAINT,
+    GOAL,
+    ORIENTATION_GOAL,
+    REGULARIZER,
+)
+from drake_pbds.scenario import whole_body_task
 from drake_pbds.ds_rollout import DsIntegrationError, ReferenceTrajectory, integrate_node_ds
 
 GOAL_TOLERANCE_M = 5e-3
@@ -129,7 +137,9 @@ def task_figures(sim: Simulation, logs: dict) -> dict:
     n = sim.q0.size
     tree = sim.pbds.tree
     tasks = tree.tasks
-    roles = {name: r for name, r in sim.roles.items() if r.kind != REGULARIZER}
+    # the whole-body balls' figures come from the logs (whole_body_figures)
+    roles = {name: r for name, r in sim.roles.items()
+             if r.kind not in (REGULARIZER, BODY_CLEARANCE)}
     t = logs["t"]
     values = {name: np.empty(len(t)) for name in roles}
     states = node_states(tree, sim.model.workspace(), logs["state"][:, :n], logs["state"][:, n:])
@@ -150,6 +160,19 @@ def task_figures(sim: Simulation, logs: dict) -> dict:
         else:
             out[name] = {"kind": role.kind, "min": float(np.min(x))}
     return out
+
+
+def whole_body_figures(sim: Simulation, logs: dict) -> dict | None:
+    """The clearances of the robot's bodies to the ``!WholeBodyObstacles``
+    balls (:func:`drake_pbds.body_clearance.summary`, from the logs'
+    ``body_clearance``), or None without such a task."""
+    task = whole_body_task(sim.config)
+    if task is None or "body_clearance" not in logs:
+        return None
+    from drake_pbds.body_clearance import summary
+    return summary(logs["body_names"], logs["body_clearance"], task.clearance.enabled,
+                   task.clearance.d_min, logs["diagnostics"],
+                   {name: i for i, name in enumerate(DIAGNOSTICS)})
 
 
 def sign_changes_per_second(a: np.ndarray, t: np.ndarray, threshold: float) -> np.ndarray:
@@ -204,7 +227,10 @@ def compute_metrics(sim: Simulation, logs: dict, reference: ReferenceTrajectory 
     converged = bool(reached) and all(c for c, _ in reached)
     times = [ttg for _, ttg in reached]
     time_to_goal = None if not times or None in times else max(times)
+    whole_body = whole_body_figures(sim, logs)
     clearances = [f["min"] for f in figures.values() if f["kind"] == CLEARANCE]
+    if whole_body is not None:
+        clearances.append(whole_body["min_m"])
     if len(geo.obstacle_radii):
         clearance = geo.clearance(p)
     else:
@@ -271,6 +297,7 @@ def compute_metrics(sim: Simulation, logs: dict, reference: ReferenceTrajectory 
         "invalid_states": int(logs["diagnostics"][-1, col["invalid_states"]]),
         "nan_outputs": int(np.count_nonzero(~np.isfinite(tau).all(axis=1))),
         "tasks": figures,
+        "whole_body": whole_body,
     }
 
 

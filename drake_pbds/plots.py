@@ -12,6 +12,7 @@ directly (no pyplot, no GUI backend), so they work headless whatever
            torques          joint torques against their limits
            joints           joint positions against their limits
            step_time        histogram of the controller's step time
+           body_clearance   each body's clearance to the nearest whole-body ball
 """
 
 from __future__ import annotations
@@ -166,6 +167,29 @@ def step_time(step_us, path, title: str = "") -> Path:
     ax.set_ylabel("updates")
     ax.grid(alpha=0.3)
     fig.suptitle(title or "Controller step time (wall clock)")
+    return _save(fig, path)
+
+
+def body_clearance(t, d, names, d_min, path, title: str = "", hard: bool = True) -> Path:
+    """Per body (``names``, B), its clearance to the nearest ball over time
+    (``d`` (T, B, N) m, shown in mm), the margin ``d_min`` dashed (the hard
+    rows' when ``hard``, else for comparison) and contact (0) solid."""
+    nearest = np.asarray(d, float).min(axis=2) * 1e3
+    fig = Figure(figsize=(11, 5.6), layout="constrained")
+    ax = fig.subplots()
+    colors = colormaps["tab10"]
+    for k, name in enumerate(names):
+        ax.plot(t, nearest[:, k], color=colors(k % 10), lw=1.5,
+                label=f"{name} (min {nearest[:, k].min():.1f} mm)")
+    ax.axhline(d_min * 1e3, color="k", ls="--", lw=1.2,
+               label=f"d_min {d_min * 1e3:g} mm ({'hard rows on' if hard else 'hard rows off'})")
+    ax.axhline(0.0, color="0.3", lw=2.0, label="contact")
+    ax.set_ylim(min(-5.0, nearest.min() - 5.0), min(max(nearest.max(), 50.0), 300.0))
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("clearance to the nearest ball [mm]")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8, ncol=2)
+    fig.suptitle(title or "Clearance of each body to the obstacles")
     return _save(fig, path)
 
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from drake_pbds import tree_schema as ts
-from drake_pbds.config import ScenarioConfig, sphere_point
+from drake_pbds.config import ConfigError, ScenarioConfig, sphere_point
 from drake_pbds.core.robot import RobotModel, ToolAxisAlignment, ToolPosition
 from drake_pbds.core.manifolds import Euclidean, Sphere
 from drake_pbds.core.task_maps import Identity, SphereRetraction, SphereSurfaceDistance
@@ -49,7 +49,8 @@ class Geometry:
     ``start``, ``goal``: the tool point's (``goal`` None when no task
     attracts the tool point); ``obstacle_*``: caps on the sphere; ``balls_*``:
     balls in R^3 the tool point avoids; ``planes``: (point, normal) of the
-    planes of its distance tasks.
+    planes of its distance tasks; ``body_ball_*``: the balls the whole arm
+    avoids (``!WholeBodyObstacles``), centres at t = 0.
     """
 
     sphere: Sphere | None
@@ -60,6 +61,8 @@ class Geometry:
     ball_centers: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     ball_radii: np.ndarray = field(default_factory=lambda: np.zeros(0))
     planes: list = field(default_factory=list)
+    body_ball_centers: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    body_ball_radii: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def obstacle_gaps(self, points) -> np.ndarray:
         """(N, k) geodesic distances from points (N, 3), radially projected
@@ -152,8 +155,25 @@ def declared_geometry(config: ScenarioConfig, file: str = "<config>") -> Geometr
             planes.append((np.asarray(task_map.point, float), np.asarray(task_map.normal, float)))
     start = None if config.initial.tool_position is None else \
         np.asarray(config.initial.tool_position, float)
+    whole = whole_body_task(config, file)
+    balls = [] if whole is None else whole.balls
     return Geometry(sphere, start, goal, np.array(caps, float).reshape(-1, 3),
-                    np.array(cap_radii, float), np.array(centers, float).reshape(-1, 3), np.array(radii, float), planes)
+                    np.array(cap_radii, float), np.array(centers, float).reshape(-1, 3),
+                    np.array(radii, float), planes,
+                    np.array([b.center for b in balls], float).reshape(-1, 3),
+                    np.array([b.radius for b in balls], float))
+
+
+def whole_body_task(config: ScenarioConfig, file: str = "<config>") \
+        -> ts.WholeBodyObstacles | None:
+    """The file's ``!WholeBodyObstacles`` task, if it has one (at most one:
+    the QP's clearance rows serve one task)."""
+    found = [(i, t) for i, t in enumerate(tree_config(config).tasks)
+             if isinstance(t, ts.WholeBodyObstacles)]
+    if len(found) > 1:
+        raise ConfigError(f"{file}: tree.tasks[{found[1][0]}]: a second !WholeBodyObstacles "
+                          f"task (merge its balls into {found[0][1].name!r})")
+    return found[0][1] if found else None
 
 
 def sphere_tree_config(config: ScenarioConfig) -> ts.TreeConfig:

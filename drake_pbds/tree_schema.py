@@ -291,9 +291,81 @@ class BallObstacles:
     length_scale: float = 0.1
 
 
+# -- whole-body obstacles (drake_pbds.obstacle_paths plays their paths) ---------
+@dc.dataclass
+class Static:
+    """The ball stays at its ``center``."""
+
+
+@dc.dataclass
+class Linear:
+    """Back and forth between the ball's ``center`` and ``to`` (m) at
+    ``speed`` (m/s), from ``start_time`` (s; at rest at ``center`` before)."""
+
+    to: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
+    speed: float = dc.field(default=0.0, metadata=REQUIRED)
+    start_time: float = 0.0
+
+
+@dc.dataclass
+class Circle:
+    """Around the circle through the ball's ``center``, centred at
+    ``center`` (m) in the plane normal to ``axis`` (right-handed about it),
+    at ``speed`` (m/s), from ``start_time`` (s)."""
+
+    center: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
+    axis: list[float] = _vector(0.0, 0.0, 1.0)
+    speed: float = dc.field(default=0.0, metadata=REQUIRED)
+    start_time: float = 0.0
+
+
+PathConfig = Static | Linear | Circle
+
+
+@dc.dataclass
+class MovingBall:
+    """A ball obstacle: ``center`` at t = 0 (m), ``radius`` (m), ``path``."""
+
+    center: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
+    radius: float = dc.field(default=0.0, metadata=REQUIRED)
+    path: PathConfig = dc.field(default_factory=Static)
+
+
+@dc.dataclass
+class ClearanceConfig:
+    """The QP's hard clearance rows (drake_pbds.core.qp.ClearanceConstraints):
+    per pair within the activation distance, dd' + k1 dd + k2 (d - d_min) >= 0;
+    k1 in 1/s, k2 in 1/s^2, d_min in m, at most ``max_pairs`` rows."""
+
+    enabled: bool = True
+    k1: float = 20.0
+    k2: float = 100.0
+    d_min: float = 0.01
+    max_pairs: int = 32
+
+
+@dc.dataclass
+class WholeBodyObstacles:
+    """Balls avoided by every collision geometry of the robot (root node
+    only; the model needs collision geometry): each (geometry, ball) pair
+    within ``activation`` (m) is a leaf with the barrier
+    exp(a / (b (d/L)^b)) on its distance d, approach-only, L = length_scale
+    (m); ``clearance`` adds the QP's hard clearance rows."""
+
+    name: str = dc.field(default="", metadata=REQUIRED)
+    node: str = dc.field(default="", metadata=REQUIRED)
+    balls: list[MovingBall] = dc.field(default_factory=list, metadata=REQUIRED)
+    activation: float = 0.2
+    a: float = 1.0
+    b: float = 3.0
+    weight: float = 1.0
+    length_scale: float = 1.0
+    clearance: ClearanceConfig = dc.field(default_factory=ClearanceConfig)
+
+
 TaskConfig = (SpringDamper | JointPosture | JointLimitBarrier | SphereAttractor | SphereDamping
               | SphereObstacles | PointAttractor | OrientationAttractor | DistanceBarrier
-              | BallObstacles)
+              | BallObstacles | WholeBodyObstacles)
 
 
 @dc.dataclass

@@ -39,6 +39,7 @@ from drake_pbds.core.manifolds import Sphere
 
 VISUALIZER_NAME = "meshcat_visualizer"
 PREFIX = "/drake_pbds"
+BODY_BALLS = f"{PREFIX}/body_balls"  # the whole-body obstacles, moved in the recording
 
 SPHERE_RGBA = Rgba(0.55, 0.7, 0.95, 0.25)
 OBSTACLE_RGBA = Rgba(0.85, 0.15, 0.1, 0.85)
@@ -173,6 +174,9 @@ def draw_scene(meshcat: Meshcat, geo) -> None:
     for i, (bc, rho) in enumerate(zip(geo.ball_centers, geo.ball_radii)):
         meshcat.SetObject(f"{PREFIX}/balls/{i}", SphereShape(float(rho)), OBSTACLE_RGBA)
         meshcat.SetTransform(f"{PREFIX}/balls/{i}", RigidTransform(np.asarray(bc, float)))
+    for i, (bc, rho) in enumerate(zip(geo.body_ball_centers, geo.body_ball_radii)):
+        meshcat.SetObject(f"{BODY_BALLS}/{i}", SphereShape(float(rho)), OBSTACLE_RGBA)
+        meshcat.SetTransform(f"{BODY_BALLS}/{i}", RigidTransform(np.asarray(bc, float)))
     center, size = task_region(geo)
     for i, (point, normal) in enumerate(geo.planes):
         V, F = plane_patch_mesh(point, normal, center, 2.0 * size)
@@ -283,18 +287,33 @@ def animate_markers(visualizer: MeshcatVisualizer, meshcat: Meshcat, tracks: dic
     track in the visualizer's recording (call before PublishRecording).
     Outside the animation (a viewer that has not played it) each marker
     stands at its track's end, where the recording leaves the robot."""
-    animation = visualizer.get_mutable_recording()
-    fps = frames_per_second or animation.frames_per_second()
     for name, (t, points, rgba) in tracks.items():
         path = f"{PREFIX}/markers/{name}"
         meshcat.SetObject(path, SphereShape(MARKER_RADII.get(name, MARKER_RADIUS)), rgba)
-        t = np.asarray(t, float)
-        points = np.asarray(points, float)
-        meshcat.SetTransform(path, RigidTransform(points[-1]))
-        last = int(np.floor(t[-1] * fps + 1e-9))
-        idx = np.minimum(np.searchsorted(t, np.arange(last + 1) / fps - 1e-9), len(t) - 1)
-        for frame, k in enumerate(idx):
-            animation.SetTransform(frame, path, RigidTransform(points[k]))
+        _animate(visualizer, meshcat, path, t, points, frames_per_second)
+
+
+def animate_body_balls(visualizer: MeshcatVisualizer, meshcat: Meshcat, t, centers,
+                       frames_per_second: float | None = None) -> None:
+    """Move the whole-body balls that :func:`draw_scene` drew along their
+    logged centres ``centers`` (T, N, 3) at times ``t`` in the recording."""
+    centers = np.asarray(centers, float)
+    for i in range(centers.shape[1]):
+        _animate(visualizer, meshcat, f"{BODY_BALLS}/{i}", t, centers[:, i], frames_per_second)
+
+
+def _animate(visualizer, meshcat, path: str, t, points, frames_per_second) -> None:
+    """Key frames of the object at ``path`` at ``points`` (T, 3), times
+    ``t``; it stands at the last point outside the animation."""
+    animation = visualizer.get_mutable_recording()
+    fps = frames_per_second or animation.frames_per_second()
+    t = np.asarray(t, float)
+    points = np.asarray(points, float)
+    meshcat.SetTransform(path, RigidTransform(points[-1]))
+    last = int(np.floor(t[-1] * fps + 1e-9))
+    idx = np.minimum(np.searchsorted(t, np.arange(last + 1) / fps - 1e-9), len(t) - 1)
+    for frame, k in enumerate(idx):
+        animation.SetTransform(frame, path, RigidTransform(points[k]))
 
 
 # StaticHtml() puts a comment with each embedded mesh's file name on this
