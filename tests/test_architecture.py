@@ -200,7 +200,7 @@ def test_a_goal_from_a_drake_source_moves_the_tool_to_it():
 SCENARIO_SIDE = {"config", "scenario", "cli", "metrics", "campaign", "diagram", "benchmark",
                  "plots", "visualization", "disturbances", "models", "ds_rollout",
                  "tree_graph", "control", "station", "lcm_control", "tree_schema",
-                 "declared_tree"}
+                 "declared_tree", "obstacle_paths", "body_clearance"}
 
 
 def _imports(path: Path):
