@@ -36,6 +36,6 @@ tree:
       length_scale: 1.0
       clearance: {enabled: true, k1: 20.0, k2: 100.0, d_min: 0.02, max_pairs: 32}
     - !JointLimitBarrier {name: joint_limits, node: q}
-    - !JointPosture {name: posture, node: q, stiffness: 0.0, damping: 2.0}
+    - !JointPosture {name: posture, node: q, stiffness: 1.0, damping: 5.0}
 qp:
   tracked_node: ee

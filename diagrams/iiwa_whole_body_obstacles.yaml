@@ -14,8 +14,8 @@ tree:
   nodes:
     - {name: ee, parent: q, manifold: !Euclidean {dim: 3}, map: !BodyPoint {}}
   tasks:
-    - !PointAttractor {name: reach, node: ee, goal: [0.45, 0.3, 0.45], stiffness: 20.0,
-                       damping: 8.0, potential: soft_norm, length_scale: 0.15}
+    - !PointAttractor {name: reach, node: ee, goal: [0.45, 0.3, 0.45], stiffness: 10.0,
+                       damping: 6.0, potential: soft_norm, length_scale: 0.15}
     - !WholeBodyObstacles
       name: balls
       node: q
@@ -32,6 +32,6 @@ tree:
       length_scale: 1.0
       clearance: {enabled: true, k1: 20.0, k2: 100.0, d_min: 0.02, max_pairs: 32}
     - !JointLimitBarrier {name: joint_limits, node: q}
-    - !JointPosture {name: posture, node: q, stiffness: 0.0, damping: 2.0}
+    - !JointPosture {name: posture, node: q, stiffness: 1.0, damping: 5.0}
 qp:
   tracked_node: ee
