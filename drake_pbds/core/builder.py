@@ -30,9 +30,8 @@ from drake_pbds.core.robot import RobotModel
 from drake_pbds.core.systems import PbdsController, QpInverseDynamicsController
 from drake_pbds.core.tree import PbdsTree
 
-# PBDS outputs the QP block reads
-_PBDS_TO_QP = ("desired_acceleration", "task_acceleration", "task_jacobian", "task_bias",
-               "task_metric")
+# PBDS outputs the QP block reads: its references as one value (TaskReference)
+_PBDS_TO_QP = ("task_reference",)
 # outputs of the controller subsystem: (its name, block, the block's port)
 _EXPORTED = (
     ("actuation", "qp", "actuation"),

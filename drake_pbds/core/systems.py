@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -67,6 +68,23 @@ _sum = np.add.reduce  # ndarray.sum without its Python wrapper (~1 us per call i
 assert list(DIAGNOSTICS[6:10]) == [f"{k}_active" for k in LIMIT_KINDS]
 
 
+@dataclass(frozen=True)
+class TaskReference:
+    """What the QP block needs of the PBDS block in one step, as one value:
+    ``qdd_d`` (the tree's desired joint acceleration, Eq. 8), ``xdd_d`` (the
+    tracked node's own DS), its Jacobian ``J`` (m x n, w.r.t. v), ``Jdot_qd``
+    and its metric ``A`` (m x m; the slack's weight). The value type of the
+    PBDS block's ``task_reference`` output and of the QP block's input of
+    that name: one port read per step instead of five (each vector port is
+    a Python call and a copy)."""
+
+    qdd_d: np.ndarray
+    xdd_d: np.ndarray
+    J: np.ndarray
+    Jdot_qd: np.ndarray
+    A: np.ndarray
+
+
 def _declare_workspace(system: LeafSystem, model: RobotModel):
     """A cache entry holding this Context's ModelWorkspace: allocated with
     the Context (and copied with it), never out of date (it is scratch)."""
@@ -89,7 +107,8 @@ class PbdsController(LeafSystem):
     xdd_d), ``task_jacobian`` (its J w.r.t. v, row-major), ``task_bias``
     (Jdot v), ``task_metric`` (its accumulated A, row-major: the metric in
     which the QP weighs the task slack) and ``task_state`` [x, xd] of the
-    tracked node, for logging.
+    tracked node, for logging; ``task_reference`` carries the first five as
+    one :class:`TaskReference` (what the builder connects to the QP block).
     With ``clearance_task`` (the name of a tree task with ``pairs``, e.g. a
     :class:`~drake_pbds.core.collision.WholeBodyObstacles`), the abstract
     output ``clearance_pairs`` carries that task's
@@ -151,12 +170,21 @@ class PbdsController(LeafSystem):
                 output.SetFromVector(getter(self._cache.Eval(context)))
             self.DeclareVectorOutputPort(name, size, calc, {self._cache.ticket()})
 
+        self.DeclareAbstractOutputPort(
+            "task_reference", lambda: AbstractValue.Make(self._reference(self._invalid)),
+            lambda context, out: out.set_value(self._reference(self._cache.Eval(context))),
+            {self._cache.ticket()})
         port("desired_acceleration", n, lambda r: r[0])
         port("task_acceleration", m, lambda r: r[1].xdd)
         port("task_jacobian", m * n, lambda r: r[1].J.reshape(-1))
         port("task_bias", m, lambda r: r[1].Jdot_qd)
         port("task_metric", m * m, lambda r: r[1].A.reshape(-1))
         port("task_state", 2 * m, lambda r: np.concatenate([r[1].x, r[1].xd]))
+
+    @staticmethod
+    def _reference(result) -> TaskReference:
+        qdd, node = result[0], result[1]
+        return TaskReference(qdd, node.xdd, node.J, node.Jdot_qd, node.A)
 
     def _resolve(self, context, value):
         port = self._params_port
@@ -185,9 +213,12 @@ class PbdsController(LeafSystem):
 class QpInverseDynamicsController(LeafSystem):
     """The QP block (Eq. 5-7).
 
-    Inputs ``estimated_state``, ``desired_acceleration``,
-    ``task_acceleration``, ``task_jacobian``, ``task_bias`` and, optionally,
-    ``task_metric`` (unconnected: the paper's isotropic slack). Outputs
+    Inputs ``estimated_state`` and the PBDS references: either the
+    abstract ``task_reference`` (a :class:`TaskReference`, one value; the
+    builder connects it) or, when that is unconnected, the vector inputs
+    ``desired_acceleration``, ``task_acceleration``, ``task_jacobian``,
+    ``task_bias`` and, optionally, ``task_metric`` (unconnected: the paper's
+    isotropic slack). Outputs
     ``actuation`` (tau, held between updates), ``qp_acceleration`` (the
     QP's qdd), ``reference`` ([qdd_d, xdd_d] it was given) and
     ``diagnostics`` (fields in :data:`DIAGNOSTICS`). The limits are a
@@ -226,6 +257,9 @@ class QpInverseDynamicsController(LeafSystem):
                                ("task_acceleration", m), ("task_jacobian", m * n),
                                ("task_bias", m), ("task_metric", m * m))
         }
+        self._reference = self.DeclareAbstractInputPort(
+            "task_reference", AbstractValue.Make(TaskReference(
+                np.zeros(n), np.zeros(m), np.zeros((m, n)), np.zeros(m), np.eye(m))))
         self._pairs = None
         if qp.clearance is not None:
             self._pairs = self.DeclareAbstractInputPort(
@@ -284,13 +318,18 @@ class QpInverseDynamicsController(LeafSystem):
         # numpy.copy's Python wrapper), valid during this update only: the
         # QP, the model and the observer copy what they read later
         x = ports["estimated_state"].EvalBasicVector(context).get_value()
-        qdd_d = ports["desired_acceleration"].EvalBasicVector(context).get_value()
-        xdd_d = ports["task_acceleration"].EvalBasicVector(context).get_value()
-        J = ports["task_jacobian"].EvalBasicVector(context).get_value()
-        jdv = ports["task_bias"].EvalBasicVector(context).get_value()
-        metric_port = ports["task_metric"]
-        S = (metric_port.EvalBasicVector(context).get_value()
-             if metric_port.HasValue(context) else self._identity)
+        if self._reference.HasValue(context):
+            r = self._reference.Eval(context)
+            qdd_d, xdd_d, J, jdv, S = r.qdd_d, r.xdd_d, r.J.reshape(-1), r.Jdot_qd, \
+                r.A.reshape(-1)
+        else:
+            qdd_d = ports["desired_acceleration"].EvalBasicVector(context).get_value()
+            xdd_d = ports["task_acceleration"].EvalBasicVector(context).get_value()
+            J = ports["task_jacobian"].EvalBasicVector(context).get_value()
+            jdv = ports["task_bias"].EvalBasicVector(context).get_value()
+            metric_port = ports["task_metric"]
+            S = (metric_port.EvalBasicVector(context).get_value()
+                 if metric_port.HasValue(context) else self._identity)
         pbds_us = (time.perf_counter() - t0) * 1e6
         # updated in place: Drake starts discrete_state as a copy of the current one
         memory = discrete_state.get_mutable_vector(self._memory).get_mutable_value()
