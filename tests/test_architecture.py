@@ -229,3 +229,32 @@ def test_every_public_name_resolves():
         assert getattr(drake_pbds, name) is not None, name
     with pytest.raises(AttributeError):
         drake_pbds.not_a_name  # noqa: B018
+
+
+def test_the_qp_block_reads_the_same_references_from_either_input():
+    """The builder connects the PBDS block's one-value ``task_reference``;
+    the QP block's vector inputs, fed the PBDS block's vector outputs at the
+    same state, give the same torque to the last bit."""
+    from drake_pbds.core.systems import TaskReference
+
+    sim = build(load_scenario(PAPER))
+    pbds, qp = sim.pbds, sim.qp
+    rng = np.random.default_rng(7)
+    x = np.concatenate([sim.q0 + rng.uniform(-0.2, 0.2, 7), rng.uniform(-0.5, 0.5, 7)])
+    pctx = pbds.CreateDefaultContext()
+    pbds.GetInputPort("estimated_state").FixValue(pctx, x)
+    ref = pbds.GetOutputPort("task_reference").Eval(pctx)
+    assert isinstance(ref, TaskReference)
+    torques = []
+    for route in ("abstract", "vectors"):
+        ctx = qp.CreateDefaultContext()
+        qp.GetInputPort("estimated_state").FixValue(ctx, x)
+        if route == "abstract":
+            qp.GetInputPort("task_reference").FixValue(ctx, ref)
+        else:
+            for name in ("desired_acceleration", "task_acceleration", "task_jacobian",
+                         "task_bias", "task_metric"):
+                qp.GetInputPort(name).FixValue(ctx, pbds.GetOutputPort(name).Eval(pctx))
+        torques.append(qp.EvalUniquePeriodicDiscreteUpdate(ctx).get_vector(0).get_value().copy())
+    assert np.array_equal(torques[0], torques[1])
+    np.testing.assert_array_equal(ref.qdd_d, pbds.GetOutputPort("desired_acceleration").Eval(pctx))
