@@ -348,6 +348,44 @@ def inspect(context, html: Path, expected: Expected, shots: Path) -> dict[str, s
     return problems
 
 
+@pytest.mark.slow
+def test_the_whole_body_balls_move_in_the_recording(browser, tmp_path):
+    """The moving scene's recording: each ball is where its scripted path
+    puts it, at t = 0 and at the end (the crossing one has moved 0.6 m)."""
+    from drake_pbds.config import load_scenario
+    from drake_pbds.obstacle_paths import balls_trajectory
+    from drake_pbds.scenario import whole_body_task
+
+    scene = ROOT / "diagrams" / "iiwa_moving_obstacles.yaml"
+    duration = 2.0
+    out = tmp_path / "out"
+    env = dict(os.environ)
+    if not env.get("DRAKE_PBDS_MODELS_DIR") and SHARED_MODELS.is_dir():
+        env["DRAKE_PBDS_MODELS_DIR"] = str(SHARED_MODELS)
+    res = subprocess.run([sys.executable, "-m", "drake_pbds.cli", "simulate", str(scene),
+                          "--duration", str(duration), "--out", str(out)],
+                         capture_output=True, text=True, env=env, timeout=300)
+    assert res.returncode == 0, res.stderr
+    balls = whole_body_task(load_scenario(scene)).balls
+    motion = balls_trajectory(balls, duration)
+    paths = [f"{vis.BODY_BALLS}/{i}" for i in range(len(balls))]
+    page = browser.new_page()
+    try:
+        page.goto((out / "meshcat.html").as_uri())
+        settle(page)
+        click_control(page, "pause")
+        seen = {}
+        for t in (0.0, duration):
+            set_time(page, t)
+            seen[t] = np.array(page.evaluate(JS_POSITIONS, paths), float)
+    finally:
+        page.close()
+    for t, points in seen.items():
+        expected = motion.value(t).reshape(-1, 3)
+        assert np.allclose(points, expected, atol=5e-3), (t, points, expected)
+    assert np.linalg.norm(seen[duration][0] - seen[0.0][0]) > 0.5
+
+
 # -- the good recording ---------------------------------------------------------------
 @pytest.mark.slow
 @needs_browser
