@@ -458,21 +458,27 @@ def cmd_ds(args) -> int:
 
     from drake_pbds import plots
     from drake_pbds.ds_rollout import DsIntegrationError, integrate_node_ds
-    from drake_pbds.scenario import S2, geometry, sphere_tree
+    from drake_pbds.core.tasks import PointAttractor
+    from drake_pbds.scenario import geometry, sphere_tree
 
     try:
         geo = geometry(config, str(path))
-        tree = sphere_tree(config, geo)
+        tree = sphere_tree(config, str(path))
     except ValueError as err:
         msg = str(err)
         raise CliError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
+    attractor = next((t for t in tree.root.tasks if isinstance(t, PointAttractor)), None)
+    if attractor is None or geo.start is None:
+        raise CliError(f"{path}: tree: the S^2 DS fan needs a !SphereAttractor on the tool "
+                       "point's sphere and initial.tool_position on it (the start)")
 
     v0s = fan_velocities(geo.start, geo.sphere.center, args.samples, args.speed)
     accuracy = config.reference_accuracy if args.accuracy is None else args.accuracy
 
     def integrate(v0):
         try:
-            return integrate_node_ds(tree, S2, geo.start, v0, duration, args.dt, accuracy)
+            return integrate_node_ds(tree, tree.root.name, geo.start, v0, duration, args.dt,
+                                     accuracy)
         except DsIntegrationError as err:  # an error, not a figure
             raise CliError(f"{path}: from the start with velocity "
                            f"{np.round(v0, 4).tolist()} m/s: {err}") from None
@@ -486,11 +492,11 @@ def cmd_ds(args) -> int:
     stage = out.stage()
     try:
         plots.ds_fan(geo.sphere.center, geo.sphere.radius, geo.goal, geo.start,
-                     config.tasks.attractor.stiffness, geo.obstacle_centers, geo.obstacle_radii,
+                     attractor.defaults.stiffness, geo.obstacle_centers, geo.obstacle_radii,
                      [tr.p for tr in trajs], stage / DS_FILES["fig4a"], nominal=nominal.p,
                      title=f"Pullback DS on S$^2$ (paper Fig. 4a): {path.name}, "
                            f"{args.samples} initial velocities of {args.speed:g} m/s",
-                     potential=config.tasks.attractor.potential)
+                     potential=attractor.potential)
         np.savez_compressed(stage / DS_FILES["trajectories"], t=nominal.t,
                             p=np.array([tr.p for tr in trajs]), v0=np.array(v0s),
                             nominal=nominal.p, goal=geo.goal, start=geo.start,

@@ -79,11 +79,33 @@ def _named(manifold) -> str:
     return name
 
 
+def build_subtree(spec: ts.TreeConfig, node: str, file: str = "<config>") -> DeclaredTree:
+    """The declared tree's subtree at ``node`` as a tree of its own, rooted
+    there, without the robot: the node's own flowing DS (e.g. the sphere
+    scene's pure S^2 DS of Fig. 4a). ConfigError if the node is the root or
+    not declared."""
+    names = [n.name for n in spec.nodes]
+    if node not in names:
+        raise ConfigError(f"{file}: tree: no node named {node!r} below the root "
+                          f"(nodes: {', '.join(names) or 'none'})")
+    below = {node}
+    for _ in spec.nodes:  # descendants, whatever the order of the file
+        below |= {n.name for n in spec.nodes if n.parent in below}
+    here = spec.nodes[names.index(node)]
+    sub = ts.TreeConfig(node, [n for n in spec.nodes if n.parent in below],
+                        [t for t in spec.tasks if t.node in below])
+    builder = _Builder(sub, None, None, None, (), file)
+    builder.tree = PbdsTree(builder._manifold(here.manifold, f"nodes[{names.index(node)}]"
+                                              ".manifold", node), node)
+    return builder.build()
+
+
 class _Builder:
     def __init__(self, spec, model, q_lower, q_upper, q0, file):
         self.spec, self.model, self.file = spec, model, file
         self.q_lower, self.q_upper, self.q0 = q_lower, q_upper, np.asarray(q0, float)
-        self.tree = PbdsTree(manifolds.Euclidean(model.nq, "Q"), spec.root)
+        self.tree = None if model is None else \
+            PbdsTree(manifolds.Euclidean(model.nq, "Q"), spec.root)
         self.frames: dict = {}
 
     def error(self, where: str, what: str) -> ConfigError:

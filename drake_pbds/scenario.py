@@ -27,8 +27,8 @@ import numpy as np
 
 from drake_pbds import tree_schema as ts
 from drake_pbds.config import ConfigError, ScenarioConfig, sphere_point
+from drake_pbds.declared_tree import build_subtree
 from drake_pbds.core.manifolds import Sphere
-from drake_pbds.core.tasks import ObstacleAvoidance, PointAttractor, SphereDamping
 from drake_pbds.core.tree import PbdsTree
 
 ROOT, EE, S2 = "q", "ee", "s2"
@@ -93,21 +93,6 @@ def geometry(config: ScenarioConfig, file: str = "<config>") -> Geometry:
         np.array(centers).reshape(-1, 3),
         np.array([o.radius for o in config.obstacles], float),
     )
-
-
-def add_sphere_tasks(tree: PbdsTree, node: str, geo: Geometry, config: ScenarioConfig) -> None:
-    """Attractor, damping and obstacles on the S^2 node (Table 1)."""
-    t = config.tasks
-    tree.add_task(node, PointAttractor(geo.sphere, geo.goal, t.attractor.stiffness,
-                                       t.attractor.damping, t.attractor.weight,
-                                       name=ATTRACTOR, potential=t.attractor.potential))
-    tree.add_task(node, SphereDamping(geo.sphere, t.sphere_damping.damping,
-                                      t.sphere_damping.weight, name=SPHERE_DAMPING))
-    if len(geo.obstacle_radii):
-        tree.add_task(node, ObstacleAvoidance(geo.sphere, geo.obstacle_centers,
-                                              geo.obstacle_radii, t.obstacle.a, t.obstacle.b,
-                                              t.obstacle.weight, name=OBSTACLES,
-                                              length_scale=t.obstacle.length_scale))
 
 
 def _tool_point_nodes(spec: ts.TreeConfig) -> tuple[set, dict]:
@@ -210,8 +195,12 @@ def tree_config(config: ScenarioConfig) -> ts.TreeConfig:
     return sphere_tree_config(config) if config.tree is None else config.tree
 
 
-def sphere_tree(config: ScenarioConfig, geo: Geometry) -> PbdsTree:
-    """The pure S^2 DS (no robot): the ``s2`` node's subtree on its own."""
-    tree = PbdsTree(geo.sphere, S2)
-    add_sphere_tasks(tree, S2, geo, config)
-    return tree
+def sphere_tree(config: ScenarioConfig, file: str = "<config>") -> PbdsTree:
+    """The pure DS of the tool point's sphere (no robot): the subtree of the
+    file's tree (or the sphere scene's) at that sphere node, on its own."""
+    spec = tree_config(config)
+    _, spheres = _tool_point_nodes(spec)
+    if not spheres:
+        raise ConfigError(f"{file}: tree: the tool point moves on no sphere (no "
+                          "!SphereRetraction of it): there is no S^2 DS to draw")
+    return build_subtree(spec, next(iter(spheres)), file).tree

@@ -194,3 +194,21 @@ def test_a_tree_file_builds_the_tree_it_declares():
         {"reach": "goal", "table": "constraint", "disc": "clearance",
          "tool_down": "orientation_goal", "joint_limits": "regularizer",
          "posture": "regularizer"})
+
+
+def test_the_ds_fan_uses_the_declared_tree(tmp_path, capsys):
+    """`drake-pbds ds` integrates the tool point's sphere subtree of the
+    file's own tree: the spelled-out file and the shorthand give the same
+    trajectories; a tree without a sphere is a one-line error."""
+    from drake_pbds.cli import main
+
+    runs = {}
+    for name in ("iiwa_sphere_obstacles.yaml", "iiwa_sphere_obstacles_tree.yaml"):
+        out = tmp_path / name
+        assert main(["ds", str(DIAGRAMS / name), "--samples", "3", "--duration", "2",
+                     "--out", str(out)]) == 0
+        runs[name] = np.load(out / "ds_trajectories.npz")["p"]
+    np.testing.assert_allclose(*runs.values(), rtol=0, atol=1e-9)
+    capsys.readouterr()
+    assert main(["ds", str(TABLE), "--out", str(tmp_path / "no")]) == 2
+    assert "tree: the tool point moves on no sphere" in capsys.readouterr().err
