@@ -49,8 +49,10 @@ demo: $(STAMP)
 	$(VENV)/bin/drake-pbds ds $(DEMO) --out out
 	$(VENV)/bin/drake-pbds graph $(DEMO) --out out
 
-# Controller cost per step, real-time factor, the C++ baseline and obstacle
-# scaling, in one run (figures in out/benchmark.json; nothing is asserted).
+# Controller cost per step and its jitter (median, p99, p99.9, max, steps
+# over 1 ms per 10k), the loop's, real-time factor, the C++ baseline, Python
+# calls per step and obstacle scaling, in one run (figures in
+# out/benchmark.json; nothing is asserted).
 bench: $(STAMP)
 	@mkdir -p out
 	$(VENV)/bin/drake-pbds benchmark --json out/benchmark.json

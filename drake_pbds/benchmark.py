@@ -22,6 +22,24 @@ All figures come from one process:
   ClearanceConstraints.max_pairs) and the per-pair cost (the least-squares
   slope of the median step over the rows).
 
+Every per-step time series (the controller step from the diagnostics'
+``step_time_us``; the whole loop's wall time per simulator step, from a
+Simulator monitor) is summed up by :func:`latency`: median, p99, p99.9, max
+and the steps over 1 ms per 10 000. ``python_calls_per_step`` is cProfile's
+``total_calls`` (Python functions and the C functions Python calls) over
+``--call-steps`` steps of a fresh run, per step: deterministic for a code
+version. ``--realtime`` (with ``--priority``, ``--cpu``) sets the process up
+as ``drake-pbds control --realtime`` does (:class:`~drake_pbds.lcm_control.RealTime`)
+and reports the cyclic garbage a full collection finds at the end.
+
+``--compare VERSION [VERSION ...] --rounds N``: each VERSION is a folder
+holding ``drake_pbds/`` or a git revision of this checkout (exported with
+``git archive``); rounds of the paper's scene (:func:`paper_round`) alternate
+between them (ABBA order), each in a subprocess running this file with
+PYTHONPATH at the version's tree, so that every version's library is
+measured by the same benchmark code; it prints each figure's median over
+the rounds per version.
+
 Wall-clock figures depend on the machine and its load; the JSON records
 them, nothing asserts them.
 """
@@ -30,7 +48,16 @@ from __future__ import annotations
 
 import argparse
 import copy
+import cProfile
+import gc
+import io
 import json
+import os
+import pstats
+import subprocess
+import sys
+import tarfile
+import tempfile
 import time
 from pathlib import Path
 
@@ -38,22 +65,27 @@ import numpy as np
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.controllers import InverseDynamicsController
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import DiagramBuilder, EventStatus
 from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
+from drake_pbds.cli import CliError
 from drake_pbds.config import ObstacleConfig, ScenarioConfig, SpherePoint, load_scenario
 from drake_pbds.diagram import build, make_plant
 from drake_pbds.core.systems import DIAGNOSTICS
 
-DEFAULT_DIAGRAM = Path(__file__).resolve().parents[1] / "diagrams" / "iiwa_sphere_obstacles.yaml"
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_DIAGRAM = ROOT / "diagrams" / "iiwa_sphere_obstacles.yaml"
 OBSTACLE_COUNTS = (1, 5, 20, 50)
+LATENCY_LIMIT_US = 1000.0  # a step over this misses a 1 kHz tick
+CALLS_WARMUP_STEPS = 10    # steps run before cProfile counts
 _COL = {name: i for i, name in enumerate(DIAGNOSTICS)}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("diagram", nargs="?", default=str(DEFAULT_DIAGRAM),
-                        help="scenario YAML (default: the paper's scenario)")
+    parser.add_argument("diagram", nargs="?",
+                        help="scenario YAML (default: the paper's scenario; with --compare, "
+                             "each version's own copy of it)")
     parser.add_argument("--steps", type=int, default=5000,
                         help="control steps of the main run (default 5000)")
     parser.add_argument("--scaling-steps", type=int, default=1000,
@@ -61,17 +93,43 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", help="write the figures to this JSON file")
     parser.add_argument("--whole-body", action="store_true",
                         help="also time whole-body obstacle avoidance, K spheres x N balls")
+    parser.add_argument("--call-steps", type=int, default=1000, metavar="N",
+                        help="control steps cProfile counts the Python calls over (default "
+                             "1000)")
+    parser.add_argument("--compare", nargs="+", metavar="VERSION",
+                        help="interleave rounds of the paper's scene between these versions "
+                             "(folders holding drake_pbds/, or git revisions)")
+    parser.add_argument("--rounds", type=int, default=3, metavar="N",
+                        help="with --compare: rounds per version (default 3)")
+    # imported here and in run(): a --compare worker runs this file against
+    # versions of drake_pbds that may not have them
+    from drake_pbds.lcm_control import add_realtime_arguments
+
+    add_realtime_arguments(parser)
 
 
 def _closed_loop(config: ScenarioConfig, steps: int):
-    """Run ``steps`` control steps; returns (sim, logs, wall seconds)."""
+    """Run ``steps`` control steps; returns (logs, wall seconds, the wall
+    time of each simulator step in us)."""
     sim = build(config)
     simulator = sim.simulator()
-    duration = steps * config.control_period
-    t0 = time.perf_counter()
-    simulator.AdvanceTo(duration)
-    wall = time.perf_counter() - t0
-    return sim, sim.logs(simulator), wall
+    clock, stamps, succeeded = time.perf_counter, [], EventStatus.Succeeded()
+    simulator.set_monitor(lambda context: stamps.append(clock()) or succeeded)
+    t0 = clock()
+    simulator.AdvanceTo(steps * config.control_period)
+    wall = clock() - t0
+    simulator.clear_monitor()
+    return sim.logs(simulator), wall, np.diff([t0, *stamps]) * 1e6
+
+
+def latency(us) -> dict:
+    """Jitter of per-step times ``us``: median, p99, p99.9, max, and the
+    steps over :data:`LATENCY_LIMIT_US` per 10 000 steps."""
+    us = np.asarray(us, float)
+    p99, p99_9 = np.percentile(us, (99, 99.9))
+    return {"median": float(np.median(us)), "p99": float(p99), "p99_9": float(p99_9),
+            "max": float(np.max(us)),
+            "over_1ms_per_10k": float(np.count_nonzero(us > LATENCY_LIMIT_US) * 1e4 / us.size)}
 
 
 def _step_stats(diag: np.ndarray) -> dict:
@@ -80,11 +138,41 @@ def _step_stats(diag: np.ndarray) -> dict:
     parts = {k: d[:, _COL[k]] for k in ("pbds_us", "qp_update_us", "qp_solve_us")}
     rest = step - sum(parts.values())
     return {
-        "controller_step_us": {"median": float(np.median(step)),
-                               "p99": float(np.percentile(step, 99)),
-                               "max": float(np.max(step))},
+        "controller_step_us": latency(step),
         **{k: float(np.median(v)) for k, v in parts.items()},
         "system_overhead_us": float(np.median(rest)),
+    }
+
+
+def calls_per_step(config: ScenarioConfig, steps: int) -> float:
+    """cProfile's ``total_calls`` per control step over ``steps`` steps of
+    a fresh closed loop, after its first :data:`CALLS_WARMUP_STEPS`."""
+    sim = build(config)
+    simulator = sim.simulator()
+    simulator.AdvanceTo(CALLS_WARMUP_STEPS * config.control_period)
+    profile = cProfile.Profile()
+    profile.enable()
+    simulator.AdvanceTo((CALLS_WARMUP_STEPS + steps) * config.control_period)
+    profile.disable()
+    return pstats.Stats(profile).total_calls / steps
+
+
+def paper_round(config: ScenarioConfig, steps: int, call_steps: int) -> dict:
+    """The closed loop's figures for ``steps`` control steps: the
+    controller step (:func:`latency`) and its parts, the loop's per-step
+    jitter and real-time factor, the C++ baseline, the Python calls per step."""
+    logs, wall, loop = _closed_loop(config, steps)
+    loop_us = wall / steps * 1e6
+    baseline_us = _baseline(config, logs["t"], logs["state"], steps)
+    return {
+        **_step_stats(logs["diagnostics"]),
+        "steps": steps,
+        "loop_step_us": loop_us,
+        "loop_jitter_us": latency(loop),
+        "realtime_factor": steps * config.control_period / wall,
+        "baseline_step_us": baseline_us,
+        "baseline_ratio": loop_us / baseline_us,
+        "python_calls_per_step": calls_per_step(config, call_steps),
     }
 
 
@@ -128,34 +216,35 @@ def _with_obstacles(config: ScenarioConfig, count: int, seed: int = 0) -> Scenar
 
 
 def run(args) -> int:
-    config = load_scenario(args.diagram)
     steps = int(args.steps)
     if steps < 10:
-        raise SystemExit("error: --steps must be at least 10")
-    print(f"benchmark: {args.diagram}, {steps} steps at {1e3 * config.control_period:g} ms")
-    sim, logs, wall = _closed_loop(config, steps)
-    stats = _step_stats(logs["diagnostics"])
-    loop_us = wall / steps * 1e6
-    sim_time = steps * config.control_period
-    baseline_us = _baseline(config, logs["t"], logs["state"], steps)
+        raise CliError("--steps: must be at least 10")
+    if args.call_steps < 1:
+        raise CliError("--call-steps: must be at least 1")
+    from drake_pbds.lcm_control import RealTime, realtime_request
+
+    request = realtime_request(args)
+    if args.compare:
+        if request is not None or args.whole_body:
+            raise CliError("--compare: measures the paper's scene of each version alone "
+                           "(no --realtime, no --whole-body)")
+        return compare(args)
+    diagram = args.diagram or str(DEFAULT_DIAGRAM)
+    config = load_scenario(diagram)
+    print(f"benchmark: {diagram}, {steps} steps at {1e3 * config.control_period:g} ms")
+    realtime = RealTime(*request, log=print) if request is not None else None
+    result = paper_round(config, steps, args.call_steps)
     scaling = {}
     for count in OBSTACLE_COUNTS:
-        _, slogs, _ = _closed_loop(_with_obstacles(config, count), args.scaling_steps)
+        slogs, _, _ = _closed_loop(_with_obstacles(config, count), args.scaling_steps)
         scaling[str(count)] = _step_stats(slogs["diagnostics"])["controller_step_us"]["median"]
-    slope = float(np.polyfit(np.array(OBSTACLE_COUNTS, float),
-                             np.array(list(scaling.values())), 1)[0])
-    result = {
-        **stats,
-        "steps": steps,
-        "loop_step_us": loop_us,
-        "realtime_factor": sim_time / wall,
-        "baseline_step_us": baseline_us,
-        "baseline_ratio": loop_us / baseline_us,
-        "obstacle_scaling": scaling,
-        "per_obstacle_us": slope,
-    }
+    result["obstacle_scaling"] = scaling
+    result["per_obstacle_us"] = float(np.polyfit(np.array(OBSTACLE_COUNTS, float),
+                                                 np.array(list(scaling.values())), 1)[0])
     if args.whole_body:
         result["whole_body"] = whole_body(args.scaling_steps)
+    if realtime is not None:
+        result["realtime"] = {"setup": realtime.lines, "cyclic_garbage_objects": gc.collect()}
     _print_table(result)
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
@@ -163,17 +252,22 @@ def run(args) -> int:
     return 0
 
 
+def _jitter(s: dict) -> str:
+    return (f"median {s['median']:.0f} us   p99 {s['p99']:.0f}   p99.9 {s['p99_9']:.0f}   "
+            f"max {s['max']:.0f}   > 1 ms: {s['over_1ms_per_10k']:.1f} per 10k steps")
+
+
 def _print_table(r: dict) -> None:
-    s = r["controller_step_us"]
     rows = [
-        ("controller step (PBDS + QP)", f"median {s['median']:.0f} us   p99 {s['p99']:.0f} us   "
-                                        f"max {s['max']:.0f} us"),
+        ("controller step (PBDS + QP)", _jitter(r["controller_step_us"])),
         ("  PBDS evaluation", f"median {r['pbds_us']:.0f} us"),
         ("  QP assembly/update", f"median {r['qp_update_us']:.0f} us"),
         ("  QP solve (OSQP)", f"median {r['qp_solve_us']:.0f} us"),
         ("  system overhead", f"median {r['system_overhead_us']:.0f} us"),
         ("closed loop per step", f"{r['loop_step_us']:.0f} us   real-time factor "
                                  f"{r['realtime_factor']:.2f}"),
+        ("  wall time per step", _jitter(r["loop_jitter_us"])),
+        ("Python calls per step (cProfile)", f"{r['python_calls_per_step']:.1f}"),
         ("baseline (C++ InverseDynamicsController)", f"{r['baseline_step_us']:.0f} us per step"),
         ("ratio ours / baseline", f"{r['baseline_ratio']:.1f}x"),
         ("obstacle scaling (median step)", "   ".join(
@@ -191,6 +285,10 @@ def _print_table(r: dict) -> None:
                   f"{cell['median_us']:6.0f} / {cell['p99_us']:6.0f} us  "
                   f"{cell['rows']:6.1f} rows")
         print(f"  per pair (row) {wb['per_row_us']:.2f} us")
+    rt = r.get("realtime")
+    if rt:
+        print(f"realtime: cyclic garbage found at the end: {rt['cyclic_garbage_objects']} "
+              "objects")
 
 
 WHOLE_BODY_URL = "package://drake_models/iiwa_description/urdf/iiwa14_spheres_collision.urdf"
@@ -246,14 +344,113 @@ def whole_body_loop(spheres: int, centers: np.ndarray, radii: np.ndarray, steps:
     return log.FindLog(sim.get_context()).data().T
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(prog="drake-pbds benchmark", description=__doc__)
-    add_arguments(parser)
-    return run(parser.parse_args())
+# -- --compare ---------------------------------------------------------------------
+COMPARED = (  # the table's rows: (label, key path in paper_round's figures)
+    ("step median, us", "controller_step_us.median"),
+    ("step p99, us", "controller_step_us.p99"),
+    ("step p99.9, us", "controller_step_us.p99_9"),
+    ("step max, us", "controller_step_us.max"),
+    ("steps > 1 ms per 10k", "controller_step_us.over_1ms_per_10k"),
+    ("PBDS, us", "pbds_us"),
+    ("QP update, us", "qp_update_us"),
+    ("OSQP solve, us", "qp_solve_us"),
+    ("loop per step, us", "loop_step_us"),
+    ("loop step max, us", "loop_jitter_us.max"),
+    ("loop steps > 1 ms per 10k", "loop_jitter_us.over_1ms_per_10k"),
+    ("real-time factor", "realtime_factor"),
+    ("ratio to the C++ baseline", "baseline_ratio"),
+    ("Python calls per step", "python_calls_per_step"),
+)
 
 
-if __name__ == "__main__":
-    raise SystemExit(main())
+def _tree(version: str, dest: Path) -> tuple[Path, str]:
+    """The source tree of a --compare version and what it is: a folder
+    holding drake_pbds/, else a git revision of this checkout exported
+    into ``dest``."""
+    folder = Path(version)
+    if (folder / "drake_pbds" / "__init__.py").is_file():
+        return folder.resolve(), str(folder.resolve())
+    git = ["git", "-C", str(ROOT)]
+    rev = subprocess.run(git + ["rev-parse", "--verify", "--quiet", f"{version}^{{commit}}"],
+                         capture_output=True, text=True)
+    if rev.returncode:
+        raise CliError(f"--compare {version}: neither a folder holding drake_pbds/ nor a git "
+                       f"revision of {ROOT}")
+    sha = rev.stdout.strip()
+    archive = subprocess.run(git + ["archive", "--format=tar", sha], capture_output=True,
+                             check=True)
+    dest.mkdir(parents=True)
+    with tarfile.open(fileobj=io.BytesIO(archive.stdout)) as tar:
+        tar.extractall(dest, filter="data")
+    return dest, f"{version} = {sha[:10]}"
+
+
+def _round_in(tree: Path, diagram: Path, steps: int, call_steps: int, out: Path) -> dict:
+    """:func:`paper_round` in a subprocess importing ``tree``'s drake_pbds."""
+    res = subprocess.run([sys.executable, "-P", __file__, str(diagram), str(steps),
+                          str(call_steps), str(out)],
+                         env={**os.environ, "PYTHONPATH": str(tree)},
+                         capture_output=True, text=True)
+    if res.returncode:
+        raise CliError(f"--compare: the round in {tree} failed:\n{res.stderr.strip()[-3000:]}")
+    got = json.loads(out.read_text())
+    if not Path(got["drake_pbds"]).resolve().is_relative_to(tree):
+        raise CliError(f"--compare: the round in {tree} imported {got['drake_pbds']}")
+    return got["round"]
+
+
+def _median(rounds: list):
+    """The median over rounds of every figure of a (nested) figures dict."""
+    if isinstance(rounds[0], dict):
+        return {k: _median([r[k] for r in rounds]) for k in rounds[0]}
+    return float(np.median(rounds))
+
+
+def _figure(figures: dict, path: str) -> float:
+    for part in path.split("."):
+        figures = figures[part]
+    return figures
+
+
+def compare(args) -> int:
+    """``--compare``: see the module's docstring."""
+    if args.rounds < 1:
+        raise CliError("--rounds: must be at least 1")
+    with tempfile.TemporaryDirectory(prefix="drake-pbds-compare-") as tmp:
+        tmp = Path(tmp)
+        versions = []
+        for i, version in enumerate(args.compare):
+            tree, what = _tree(version, tmp / f"v{i}")
+            diagram = Path(args.diagram).resolve() if args.diagram else \
+                tree / DEFAULT_DIAGRAM.relative_to(ROOT)
+            versions.append({"version": what, "tree": tree, "diagram": diagram, "rounds": []})
+        print(f"benchmark --compare: {args.rounds} rounds of {args.steps} steps, "
+              f"{len(versions)} versions interleaved")
+        for r in range(args.rounds):
+            for v in versions if r % 2 == 0 else versions[::-1]:
+                figures = _round_in(v["tree"], v["diagram"], args.steps, args.call_steps,
+                                    tmp / "round.json")
+                v["rounds"].append(figures)
+                print(f"  round {r + 1}: {v['version']}: step median "
+                      f"{figures['controller_step_us']['median']:.0f} us, real-time factor "
+                      f"{figures['realtime_factor']:.2f}", flush=True)
+    for v in versions:
+        v["median"] = _median(v["rounds"])
+    width = max(len(label) for label, _ in COMPARED)
+    print(f"median over {args.rounds} rounds")
+    for i, v in enumerate(versions):
+        print(f"  [{i + 1}] {v['version']}")
+    print(f"{'':<{width}}" + "".join(f"{f'[{i + 1}]':>12}" for i in range(len(versions))))
+    for label, path in COMPARED:
+        print(f"{label:<{width}}" + "".join(f"{_figure(v['median'], path):12.1f}"
+                                            for v in versions))
+    if args.json:
+        Path(args.json).write_text(json.dumps(
+            {"rounds": args.rounds, "versions": [
+                {k: str(x) if isinstance(x, Path) else x for k, x in v.items() if k != "tree"}
+                for v in versions]}, indent=2) + "\n")
+        print(f"wrote {args.json}")
+    return 0
 
 
 def whole_body(steps: int, seed: int = 0) -> dict:
@@ -301,3 +498,19 @@ def _scatter(rng, centres, sphere_radii, kept, n):
             balls.append(c)
             radii.append(r)
     return np.array(balls), np.array(radii)
+
+
+def _worker(argv: list[str]) -> int:
+    """``python -P benchmark.py DIAGRAM STEPS CALL_STEPS OUT.json``: one
+    :func:`paper_round` with the drake_pbds that PYTHONPATH names, written
+    to OUT.json (a --compare round)."""
+    import drake_pbds
+
+    diagram, steps, call_steps, out = argv
+    figures = paper_round(load_scenario(diagram), int(steps), int(call_steps))
+    Path(out).write_text(json.dumps({"drake_pbds": drake_pbds.__file__, "round": figures}))
+    return 0
+
+
+if __name__ == "__main__":  # a --compare worker (see _worker)
+    raise SystemExit(_worker(sys.argv[1:]))

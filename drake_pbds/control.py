@@ -1,6 +1,7 @@
 """``drake-pbds control``: the scenario's controller alone, driving an iiwa over LCM.
 
     drake-pbds control DIAGRAM.yaml [--lcm-url URL] [--duration S] [--no-meshcat]
+                       [--realtime [--priority P] [--cpu N]]
 
 Reads ``IIWA_STATUS``, sends ``IIWA_COMMAND`` (torque_only), paced to real
 time, with Meshcat showing the robot at its last status; the robot is a
@@ -22,6 +23,9 @@ from drake_pbds.lcm_control import (
     COMMAND_CHANNEL,
     DEFAULT_LCM_URL,
     STATUS_CHANNEL,
+    RealTime,
+    add_realtime_arguments,
+    realtime_request,
     build_controller,
     built,
     control_step,
@@ -43,9 +47,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "interrupted)")
     parser.add_argument("--no-meshcat", action="store_true",
                         help="no Meshcat view of the robot")
+    add_realtime_arguments(parser)
 
 
 def run(args) -> int:
+    request = realtime_request(args)
     path, config, driver, duration, lcm, meshcat = open_command(args, not args.no_meshcat)
     ctl = built(path, build_controller, config, driver, lcm, meshcat,
                 log_period=SUMMARY_LOG_PERIOD)
@@ -55,9 +61,17 @@ def run(args) -> int:
           flush=True)
     if meshcat is not None:
         print(f"Meshcat: {meshcat.web_url()}  (the robot at its last status)", flush=True)
+    # set up after the build: what the build allocated is frozen
+    realtime = RealTime(*request) if request is not None else None
+
+    def step():
+        control_step(ctl, simulator)
+        if realtime is not None:
+            realtime.tick()
+
     wall0 = time.perf_counter()
     try:
-        why = run_in_real_time(simulator, duration, lambda: control_step(ctl, simulator))
+        why = run_in_real_time(simulator, duration, step)
     finally:  # also when the run fails: Drake's receiver stops the process on a status
         send_hold(ctl, simulator)  # for another number of joints (exit status 1)
     wall = time.perf_counter() - wall0
