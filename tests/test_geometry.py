@@ -494,7 +494,8 @@ def test_task_terms_encode_their_ds(paper_sphere, rng):
                 y, J, jdv, _ = task.map.evaluate(st)
                 yd = J @ xd
                 Jt, W, b = task.terms(st)
-                assert np.array_equal(Jt, J)
+                # (to the last bits: the obstacles' compiled kernel sums in its own order)
+                np.testing.assert_allclose(Jt, J, rtol=1e-13, atol=1e-15)
                 assert rel_err(b + jdv, acc(y, yd)) < 1e-13
                 if task is obs:
                     assert np.array_equal(W, np.where(yd < 0, 1.5, 0.0))

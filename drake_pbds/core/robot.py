@@ -28,6 +28,7 @@ import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import BodyIndex, FrameIndex, JacobianWrtVariable
 
+from drake_pbds.core.kernels import compiled
 from drake_pbds.core.linalg import as_rotation, cross_matrix
 from drake_pbds.core.manifolds import Euclidean, Sphere
 from drake_pbds.core.task_maps import stereographic_chart
@@ -322,32 +323,22 @@ class ToolAxisAlignment:
         self.center = np.asarray(center, float).reshape(3)
         self.domain = Euclidean(model.nq)
         self.codomain = Euclidean(3)
+        self._kernel = compiled("tool_axis_alignment")
 
     def evaluate(self, state, chart=None):
         k = _tool_at(state)
-        # scalar arithmetic on the 3-vectors: numpy's per-call overhead would
-        # dominate (this runs every control step)
-        z0, z1, z2 = k.R[:, 2].tolist()
-        c0, c1, c2 = self.center.tolist()
-        p0, p1, p2 = k.p.tolist()
-        w0, w1, w2 = p0 - c0, p1 - c1, p2 - c2
-        n = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
-        u0, u1, u2 = w0 / n, w1 / n, w2 / n
-        o0, o1, o2, d0, d1, d2 = (k.J6 @ state.xd).tolist()  # omega, pd
-        a0, a1, a2, b0, b1, b2 = k.a6.tolist()  # aw, av
-        # J = [-[z]x | P] [Jw; Jv] with P = (I - u u^T) / n
-        J = np.array([[0.0, z2, -z1, (1.0 - u0 * u0) / n, -u0 * u1 / n, -u0 * u2 / n],
-                      [-z2, 0.0, z0, -u1 * u0 / n, (1.0 - u1 * u1) / n, -u1 * u2 / n],
-                      [z1, -z0, 0.0, -u2 * u0 / n, -u2 * u1 / n, (1.0 - u2 * u2) / n]]) @ k.J6
-        up = u0 * d0 + u1 * d1 + u2 * d2
-        e0, e1, e2 = (d0 - u0 * up) / n, (d1 - u1 * up) / n, (d2 - u2 * up) / n  # udot = P pd
-        ua = u0 * b0 + u1 * b1 + u2 * b2
-        f = 2.0 * up / n
-        g = (e0 * d0 + e1 * d1 + e2 * d2) / n
-        wz0, wz1, wz2 = o1 * z2 - o2 * z1, o2 * z0 - o0 * z2, o0 * z1 - o1 * z0  # omega x z
-        jdv = np.array([
-            a1 * z2 - a2 * z1 + o1 * wz2 - o2 * wz1 + (b0 - u0 * ua) / n - f * e0 - g * u0,
-            a2 * z0 - a0 * z2 + o2 * wz0 - o0 * wz2 + (b1 - u1 * ua) / n - f * e1 - g * u1,
-            a0 * z1 - a1 * z0 + o0 * wz1 - o1 * wz0 + (b2 - u2 * ua) / n - f * e2 - g * u2,
-        ])
-        return np.array([z0 + u0, z1 + u1, z2 + u2]), J, jdv, None
+        if self._kernel is not None:  # the same, compiled (core/kernels.py)
+            y, J, jdv = self._kernel(k.R, k.p, self.center, k.J6, k.a6, state.xd)
+            return y, J, jdv, None
+        z = k.R[:, 2]
+        w = k.p - self.center
+        n = np.linalg.norm(w)
+        u = w / n
+        P = (np.eye(3) - np.outer(u, u)) / n
+        omega, pd = k.Jw @ state.xd, k.Jv @ state.xd
+        ud = P @ pd
+        J = -cross_matrix(z) @ k.Jw + P @ k.Jv
+        W = cross_matrix(omega)
+        zdd = cross_matrix(k.aw) @ z + W @ (W @ z)  # aw x z + omega x (omega x z)
+        udd = P @ k.av - (2.0 * (u @ pd) * ud + (ud @ pd) * u) / n
+        return z + u, J, zdd + udd, None

@@ -29,6 +29,7 @@ import dataclasses as dc
 import numpy as np
 
 from drake_pbds.core.linalg import as_rotation
+from drake_pbds.core.kernels import compiled
 from drake_pbds.core.manifolds import Sphere
 from drake_pbds.core.task_maps import (
     BallDistances,
@@ -445,6 +446,7 @@ class ObstacleAvoidance(Task):
         self.defaults = self._make(centers, radii, velocities, a, b, weight)
         d = self.defaults
         self.map = GeodesicDistances(sphere, d.centers, offsets=d.radii)
+        self._kernel = compiled("geodesic_barrier")
 
     def _make(self, centers, radii, velocities, a, b, weight) -> ObstacleParameters:
         sphere, name = self.sphere, self.name
@@ -480,6 +482,11 @@ class ObstacleAvoidance(Task):
 
     def terms(self, state, p: ObstacleParameters | None = None):
         p = self.defaults if p is None else p
+        if self._kernel is not None:  # the same, compiled (core/kernels.py)
+            moving = p.rates_T is not None
+            return self._kernel(state.vectors, p.directions_T, p.radii,
+                                p.rates_T if moving else p.directions_T, moving, state.scale,
+                                self.sphere.radius, p.a_m, p.b, p.weight, state.xd)
         y, J, jdv, drift = self.map.at(state, p.directions_T, p.radii, p.rates_T)
         # L sdd(y/L, yd/L) with a is the metric in metres with a L^b: one formula
         return approach_barrier_terms(y, J, jdv, drift, state.xd, p)
@@ -545,9 +552,15 @@ class JointLimitBarrier(DistanceBarrier):
     def __init__(self, lower, upper, a: float, b: float, weight: float = 1.0,
                  name: str = "joint_limits", length_scale: float = 1.0):
         super().__init__(JointLimitDistances(lower, upper), a, b, weight, length_scale, name)
+        self._kernel = compiled("joint_limit_barrier")
 
     def terms(self, state, p: BarrierParameters | None = None):
         p = self.defaults if p is None else p
+        if self._kernel is not None:  # the same, compiled (core/kernels.py)
+            m = self.map
+            W, b = self._kernel(state.x, state.xd, m.lower, m.upper, p.a_m, p.b, p.weight,
+                                1e-6 * self.length_scale)
+            return m.jacobian, W, b
         y, J, _, _ = self.map.evaluate(state)  # linear: Jdot = 0
         y = np.maximum(y, 1e-6 * self.length_scale)
         yd = J @ state.xd

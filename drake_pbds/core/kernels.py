@@ -1,0 +1,154 @@
+"""Compiled kernels for the hottest leaf tasks of the tree (numba), used when
+numba is installed (the ``fast`` extra) and not turned off.
+
+Each kernel is one task's whole per-step arithmetic in one call: on a few
+numbers numpy's per-call overhead (~1 us per operation) is most of the
+cost, and a task here is 10-20 operations. The task's numpy code (in
+:mod:`drake_pbds.core.tasks`) stays the reference and the fallback: it is
+what runs without numba or with ``DRAKE_PBDS_KERNELS=numpy``, and
+``tests/test_kernels.py`` pins each kernel to it on random inputs. Every
+kernel implements the formula of its task's docstring; the loops are over
+a task's rows.
+
+numba is imported on the first use of a kernel (building a tree), never at
+import of the package; compiled code is cached on disk next to this file
+(``cache=True``), so only the first process compiles.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+_compiled: dict = {}
+_DISABLED = "numpy"  # DRAKE_PBDS_KERNELS=numpy: the numpy path everywhere
+_HELPERS = ("_cross", "_mv")  # the kernels' own small functions, compiled with them
+
+
+def compiled(name: str):
+    """The compiled kernel ``name`` of this module, or None (numba missing,
+    or turned off by DRAKE_PBDS_KERNELS=numpy)."""
+    if os.environ.get("DRAKE_PBDS_KERNELS", "") == _DISABLED:
+        return None
+    if name not in _compiled:
+        try:
+            import numba
+        except ImportError:
+            _compiled[name] = None
+        else:
+            for helper in _HELPERS:  # a kernel calls only compiled functions
+                if not hasattr(globals()[helper], "py_func"):
+                    globals()[helper] = numba.njit(cache=True)(globals()[helper])
+            _compiled[name] = numba.njit(cache=True)(globals()[name])
+    return _compiled[name]
+
+
+def geodesic_barrier(vectors, points_T, offsets, rates_T, moving, scale, r, a_m, b, weight,
+                     xd):
+    """``(J, W, b)`` of :class:`~drake_pbds.core.tasks.ObstacleAvoidance`:
+    the geodesic distances y_i = r theta_i - offset_i of
+    :meth:`~drake_pbds.core.task_maps.GeodesicDistances.at` (points moving
+    at ``rates_T`` when ``moving``) and the approach-only barrier DS of
+    :func:`~drake_pbds.core.tasks.approach_barrier_terms` on them.
+
+    Per point g (c = g.u, theta = atan2(sin, c), dy/dc = -r / sin):
+    J = (dy/dc) g^T E, ydot = J xd + (dy/dc) gdot.u, Jdot*v =
+    (dy/dc) (cdd + c (r thetadot)^2 / r^2) with cdd including
+    2 gdot.udot - |gdot|^2 c; W = w while ydot < 0; b = a_m/2 y^-(b+1)
+    ydot^2 - Jdot*v (y floored at 1e-6)."""
+    k = points_T.shape[1]
+    J = np.empty((k, 2))
+    W = np.empty(k)
+    rhs = np.empty(k)
+    for i in range(k):
+        D = np.zeros(5)  # u, udot, udd0, E0, E1 dotted with g
+        for row in range(5):
+            for j in range(3):
+                D[row] += vectors[row, j] * points_T[j, i]
+        c, cd, cdd = D[0], D[1], D[2]
+        sn = math.hypot(D[3], D[4]) / scale
+        theta = math.atan2(sn, c)
+        dydc = -r / sn if sn > 1e-9 else 0.0
+        drift = 0.0
+        if moving:
+            ug = udg = gg = 0.0
+            for j in range(3):
+                ug += vectors[0, j] * rates_T[j, i]
+                udg += vectors[1, j] * rates_T[j, i]
+                gg += rates_T[j, i] * rates_T[j, i]
+            cd += ug
+            cdd += 2.0 * udg - gg * c
+            drift = dydc * ug
+        rate = cd * dydc
+        jdv = dydc * (cdd + c * rate * rate / (r * r))
+        J[i, 0] = dydc * D[3]
+        J[i, 1] = dydc * D[4]
+        yd = J[i, 0] * xd[0] + J[i, 1] * xd[1] + drift
+        W[i] = weight if yd < 0.0 else 0.0
+        y = max(r * theta - offsets[i], 1e-6)
+        rhs[i] = 0.5 * a_m * y ** (-(b + 1.0)) * yd * yd - jdv
+    return J, W, rhs
+
+
+def joint_limit_barrier(x, xd, lower, upper, a_m, b, weight, floor):
+    """``(W, b)`` of :class:`~drake_pbds.core.tasks.JointLimitBarrier` on
+    y = [x - lower, upper - x] (J = [I; -I], Jdot = 0): W_i = w expm1(min(
+    a_m / (b y_i^b), 20)) while ydot_i < 0, b_i = a_m/2 y_i^-(b+1) ydot_i^2
+    (y floored at ``floor``, and at 1e-6 in b as barrier_acceleration does)."""
+    n = x.shape[0]
+    W = np.empty(2 * n)
+    rhs = np.empty(2 * n)
+    for i in range(2 * n):
+        j = i % n
+        if i < n:
+            y, yd = x[j] - lower[j], xd[j]
+        else:
+            y, yd = upper[j] - x[j], -xd[j]
+        y = max(y, floor)
+        W[i] = weight * math.expm1(min(a_m / b * y ** -b, 20.0)) if yd < 0.0 else 0.0
+        rhs[i] = 0.5 * a_m * max(y, 1e-6) ** (-(b + 1.0)) * yd * yd
+    return W, rhs
+
+
+def tool_axis_alignment(R, p, center, J6, a6, xd):
+    """``(y, J, Jdot_v)`` of :class:`~drake_pbds.core.robot.ToolAxisAlignment`,
+    e = z + u with z = R[:, 2], u = (p - c) / |p - c|, from the frame's
+    spatial Jacobian J6 = [Jw; Jv] and bias a6 = [aw; av]:
+    J = -[z]x Jw + P Jv (P = (I - u u^T) / n, n = |p - c|),
+    Jdot_v = aw x z + omega x (omega x z) + P av
+    - (2 udot (u . pd) + u (udot . pd)) / n, udot = P pd."""
+    nv = J6.shape[1]
+    z = R[:, 2]
+    w = p - center
+    n = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    u = w / n
+    V = np.zeros(6)  # [omega, pd] = J6 xd
+    for i in range(6):
+        for j in range(nv):
+            V[i] += J6[i, j] * xd[j]
+    omega, pd = V[:3], V[3:]
+    P = (np.eye(3) - np.outer(u, u)) / n
+    J = np.empty((3, nv))
+    for j in range(nv):
+        jw, jv = J6[:3, j], J6[3:, j]
+        J[:, j] = _cross(jw, z) + _mv(P, jv)  # -[z]x jw = jw x z
+    ud = _mv(P, pd)
+    u_pd = u[0] * pd[0] + u[1] * pd[1] + u[2] * pd[2]
+    ud_pd = ud[0] * pd[0] + ud[1] * pd[1] + ud[2] * pd[2]
+    jdv = (_cross(a6[:3], z) + _cross(omega, _cross(omega, z)) + _mv(P, a6[3:])
+           - (2.0 * u_pd * ud + ud_pd * u) / n)
+    return z + u, J, jdv
+
+
+def _cross(a, b):
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
+def _mv(M, v):
+    """M v for a 3x3 M (numba's @ needs scipy's BLAS)."""
+    return np.array([M[0, 0] * v[0] + M[0, 1] * v[1] + M[0, 2] * v[2],
+                     M[1, 0] * v[0] + M[1, 1] * v[1] + M[1, 2] * v[2],
+                     M[2, 0] * v[0] + M[2, 1] * v[1] + M[2, 2] * v[2]])

@@ -1,0 +1,106 @@
+"""The compiled kernels (drake_pbds/core/kernels.py) against the numpy code
+of the tasks they replace, on random inputs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drake_pbds.core import kernels
+from drake_pbds.core.manifolds import Euclidean, Sphere
+from drake_pbds.core.tasks import JointLimitBarrier, ObstacleAvoidance
+
+pytest.importorskip("numba", reason="the kernels need numba (the 'fast' extra)")
+
+
+def _both(task, state, params=None):
+    """The task's terms through its kernel and through its numpy code."""
+    fast = task.terms(state, params)
+    kernel, task._kernel = task._kernel, None
+    try:
+        slow = task.terms(state, params)
+    finally:
+        task._kernel = kernel
+    assert kernel is not None
+    return fast, slow
+
+
+def _close(fast, slow):
+    for a, b in zip(fast, slow):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+
+
+def _sphere_state(rng, sphere):
+    chart = int(rng.integers(2))
+    x = rng.uniform(-1.0, 1.0, 2)
+    return sphere.state(x, rng.normal(0.0, 1.0, 2), chart)
+
+
+@pytest.mark.parametrize("k", [1, 3, 8])
+@pytest.mark.parametrize("moving", [False, True])
+def test_geodesic_barrier_is_the_obstacle_task(rng, k, moving):
+    sphere = Sphere([0.7, 0.0, 0.5], 0.3)
+    dirs = rng.normal(size=(k, 3))
+    centers = sphere.center + sphere.radius * dirs / np.linalg.norm(dirs, axis=1)[:, None]
+    velocities = rng.normal(0.0, 0.3, (k, 3)) if moving else None
+    task = ObstacleAvoidance(sphere, centers, rng.uniform(0.01, 0.1, k), a=0.5, b=3.0,
+                             weight=2.0, velocities=velocities, length_scale=0.7)
+    approaching = 0
+    for _ in range(30):
+        fast, slow = _both(task, _sphere_state(rng, sphere))
+        _close(fast, slow)
+        approaching += int(np.count_nonzero(slow[1]))
+    assert approaching > 0  # both branches of the approach-only weight were met
+
+
+def test_geodesic_barrier_at_a_centre_and_inside_an_obstacle(rng):
+    """At a point's centre (sin theta = 0: J = 0, Jdot v = 0) and inside an
+    obstacle (y floored at 1e-6) the kernel is the numpy code too."""
+    sphere = Sphere(np.zeros(3), 1.0)
+    x = np.array([0.3, -0.2])
+    state = sphere.state(x, np.array([0.4, 0.1]), 0)
+    task = ObstacleAvoidance(sphere, state.u[None, :], [0.2], a=1.0, b=3.0)
+    _close(*_both(task, state))
+
+
+def test_joint_limit_barrier_is_the_joint_limit_task(rng):
+    lower, upper = -rng.uniform(1.0, 3.0, 7), rng.uniform(1.0, 3.0, 7)
+    for L in (1.0, 0.3):
+        task = JointLimitBarrier(lower, upper, 0.01, 2.0, 1.5, length_scale=L)
+        for _ in range(30):
+            # near, at and beyond the limits too (the floors)
+            x = rng.uniform(lower - 0.01, upper + 0.01)
+            fast, slow = _both(task, Euclidean(7).state(x, rng.normal(0.0, 1.0, 7)))
+            _close(fast, slow)
+
+
+def test_the_numpy_path_is_chosen_by_the_environment(monkeypatch):
+    monkeypatch.setenv("DRAKE_PBDS_KERNELS", "numpy")
+    assert kernels.compiled("geodesic_barrier") is None
+    monkeypatch.delenv("DRAKE_PBDS_KERNELS")
+    assert kernels.compiled("geodesic_barrier") is not None
+
+
+def test_tool_axis_alignment_kernel_is_the_map(rng):
+    from drake_pbds.config import load_scenario
+    from drake_pbds.diagram import build
+    from drake_pbds.core.robot import ToolAxisAlignment
+
+    sim = build(load_scenario(Path(__file__).resolve().parents[1] / "diagrams"
+                              / "iiwa_sphere_obstacles.yaml"))
+    task_map = ToolAxisAlignment(sim.model, [0.7, 0.0, 0.5])
+    ws = sim.model.workspace()
+    for _ in range(20):
+        q = sim.q0 + rng.uniform(-0.5, 0.5, 7)
+        v = rng.normal(0.0, 1.0, 7)
+        ws.set_state(q, v)
+        state = Euclidean(7).state(q, v)
+        state.robot = ws
+        fast = task_map.evaluate(state)
+        kernel, task_map._kernel = task_map._kernel, None
+        slow = task_map.evaluate(state)
+        task_map._kernel = kernel
+        assert kernel is not None
+        _close(fast[:3], slow[:3])
