@@ -104,3 +104,20 @@ def test_tool_axis_alignment_kernel_is_the_map(rng):
         task_map._kernel = kernel
         assert kernel is not None
         _close(fast[:3], slow[:3])
+
+
+def test_spd_solve_is_the_inverse_and_refuses_what_solve_psd_refuses(rng):
+    """Well conditioned: A^-1 B (against numpy); singular, indefinite or
+    conditioned beyond 1e10: not ok (the caller takes the pseudo-inverse)."""
+    spd = kernels.compiled("spd_solve")
+    for n in (2, 3, 7):
+        for _ in range(10):
+            X = rng.normal(size=(n, n))
+            A, B = X @ X.T + 0.1 * np.eye(n), rng.normal(size=n)
+            x, ok = spd(A, B, 1e-10)
+            assert ok
+            np.testing.assert_allclose(x, np.linalg.solve(A, B), rtol=1e-10, atol=1e-12)
+        V = np.linalg.qr(rng.normal(size=(n, n)))[0]
+        for w in (np.r_[np.ones(n - 1), 0.0], np.r_[np.ones(n - 1), -1.0],
+                  np.r_[np.ones(n - 1), 1e-12]):
+            assert not spd((V * w) @ V.T, rng.normal(size=n), 1e-10)[1], w

@@ -152,3 +152,49 @@ def _mv(M, v):
     return np.array([M[0, 0] * v[0] + M[0, 1] * v[1] + M[0, 2] * v[2],
                      M[1, 0] * v[0] + M[1, 1] * v[1] + M[1, 2] * v[2],
                      M[2, 0] * v[0] + M[2, 1] * v[1] + M[2, 2] * v[2]])
+
+
+def spd_solve(A, B, rcond):
+    """``(A^-1 B, ok)`` for symmetric A by its Cholesky factor L (A = L L^T,
+    A^-1 = L^-T L^-1), with :func:`~drake_pbds.core.tree.solve_psd`'s test
+    of a well-conditioned A: ok when every pivot is positive and
+    0 < tr(A) tr(A^-1) < 1 / rcond (that bound lies between cond(A) and
+    n^2 cond(A)); otherwise the caller takes the pseudo-inverse."""
+    n = A.shape[0]
+    L = np.zeros((n, n))
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return np.zeros(n), False
+        L[j, j] = math.sqrt(s)
+        for i in range(j + 1, n):
+            t = A[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / L[j, j]
+    Li = np.zeros((n, n))  # L^-1, lower triangular
+    for j in range(n):
+        Li[j, j] = 1.0 / L[j, j]
+        for i in range(j + 1, n):
+            t = 0.0
+            for k in range(j, i):
+                t -= L[i, k] * Li[k, j]
+            Li[i, j] = t / L[i, i]
+    trace_a = trace_inv = 0.0
+    for i in range(n):
+        trace_a += A[i, i]
+        for k in range(n):
+            trace_inv += Li[k, i] * Li[k, i]
+    if not 0.0 < trace_a * trace_inv < 1.0 / rcond:
+        return np.zeros(n), False
+    y = np.zeros(n)  # L^-1 B, then L^-T y
+    for i in range(n):
+        for k in range(i + 1):
+            y[i] += Li[i, k] * B[k]
+    x = np.zeros(n)
+    for i in range(n):
+        for k in range(i, n):
+            x[i] += Li[k, i] * y[k]
+    return x, True

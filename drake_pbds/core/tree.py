@@ -18,8 +18,8 @@ A node's own flowing DS is its subtree solved as if it were the root.
 
 Rank deficiency: a well-conditioned A is solved directly (its condition
 number is certified below 1e10 by the bound tr(A) tr(A^-1), which lies
-between cond(A) and n^2 cond(A); 3x3 by cofactors, larger through
-``pydrake.math.inv``). Otherwise ``A^+`` is the
+between cond(A) and n^2 cond(A); by Cholesky in a compiled kernel, or
+through ``pydrake.math.inv`` without numba). Otherwise ``A^+`` is the
 pseudo-inverse through the eigen-decomposition of A, with eigenvalues below
 1e-10 * max dropped: the minimum-norm least-squares acceleration, i.e.
 directions no task constrains get zero coordinate acceleration (for the
@@ -34,12 +34,21 @@ names are unique in a tree for that reason.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 from pydrake.math import inv as drake_inv
 
+from drake_pbds.core.kernels import compiled
+
 _RCOND = 1e-10
+
+
+@functools.cache
+def _spd_solve():
+    """The compiled solve, looked up (and compiled or loaded) on first use."""
+    return compiled("spd_solve")
 
 
 class TaskParameters(dict):
@@ -52,33 +61,20 @@ class TaskParameters(dict):
 
 def solve_psd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """Least-squares solution of A x = B for symmetric PSD A (minimum norm
-    when A is singular)."""
-    if len(A) == 3:
-        return _solve_psd3(A, B)
+    when A is singular): A^-1 B when A is certified well conditioned, by the
+    bound tr(A) tr(A^-1) < 1e10 (for SPD A it lies between cond(A) and
+    n^2 cond(A); a singular A gives inf, nan or a negative trace), else
+    :func:`pinv_solve`. Compiled (core/kernels.py ``spd_solve``, by
+    Cholesky) when numba is there; otherwise Drake's inverse."""
+    kernel = _spd_solve()
+    if kernel is not None:
+        x, ok = kernel(A, B, _RCOND)
+        return x if ok else pinv_solve(A, B)
     # A is symmetric: its transpose is a Fortran-ordered view, which Drake's
     # binding takes without a copy (numpy.linalg's wrappers cost ~2x more)
     Ainv = drake_inv(A.T)
-    # for SPD A: cond(A) <= tr(A) tr(A^-1) <= n^2 cond(A); a singular A gives
-    # inf, nan or a negative trace
     if 0.0 < A.trace() * Ainv.trace() < 1.0 / _RCOND:
         return Ainv @ B
-    return pinv_solve(A, B)
-
-
-def _solve_psd3(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """solve_psd for 3x3 A (the tracked R^3 node, every step) by cofactors,
-    in scalars: numpy's per-call overhead would be most of the cost."""
-    (a, b, c), (_, d, e), (_, _, f) = A.tolist()
-    c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
-    c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
-    det = a * c00 + b * c01 + c * c02
-    # the trace bound of solve_psd, tr(A) tr(A^-1) < 1e10, times det > 0
-    if det > 0.0 and 0.0 < (a + d + f) * (c00 + c11 + c22) < det / _RCOND:
-        b0, b1, b2 = B.tolist()
-        r = 1.0 / det
-        return np.array([(c00 * b0 + c01 * b1 + c02 * b2) * r,
-                         (c01 * b0 + c11 * b1 + c12 * b2) * r,
-                         (c02 * b0 + c12 * b1 + c22 * b2) * r])
     return pinv_solve(A, B)
 
 
