@@ -121,3 +121,43 @@ def test_spd_solve_is_the_inverse_and_refuses_what_solve_psd_refuses(rng):
         for w in (np.r_[np.ones(n - 1), 0.0], np.r_[np.ones(n - 1), -1.0],
                   np.r_[np.ones(n - 1), 1e-12]):
             assert not spd((V * w) @ V.T, rng.normal(size=n), 1e-10)[1], w
+
+
+def test_normal_equations_and_pullback_are_eq8_and_the_chain_rule(rng):
+    """Against the numpy products the tree uses without numba, for tasks of
+    several sizes (and a Fortran-ordered edge Jacobian)."""
+    normal_equations = kernels.compiled("normal_equations")
+    pullback = kernels.compiled("pullback")
+    for n in (2, 3, 7):
+        Js = (rng.normal(size=(3, n)), rng.normal(size=(n, n)), rng.normal(size=(1, n)))
+        Ws = tuple(np.where(rng.random(len(J)) < 0.3, 0.0, rng.random(len(J))) for J in Js)
+        bs = tuple(rng.normal(size=len(J)) for J in Js)
+        A, B = normal_equations(Js, Ws, bs)
+        J, W, b = np.concatenate(Js), np.concatenate(Ws), np.concatenate(bs)
+        np.testing.assert_allclose(A, (J.T * W) @ J, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(B, (J.T * W) @ b, rtol=1e-12, atol=1e-12)
+        for m in (1, 2, 3):
+            Je = rng.normal(size=(m, n)) if m != 2 else np.asfortranarray(rng.normal(size=(m, n)))
+            X = rng.normal(size=(m, m))
+            Ac, Bc, jdv = X @ X.T, rng.normal(size=m), rng.normal(size=m)
+            A2, B2 = A.copy(), B.copy()
+            pullback(A2, B2, Je, Ac, Bc, jdv)
+            np.testing.assert_allclose(A2, A + Je.T @ Ac @ Je, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(B2, B + Je.T @ (Bc - Ac @ jdv), rtol=1e-12, atol=1e-12)
+
+
+def test_a_tree_evaluates_the_same_with_and_without_the_kernels(rng, monkeypatch):
+    """The three-level test tree of tests/test_geometry.py (Fortran-ordered
+    and transposed Jacobians, dense and diagonal weights, spheres in both
+    charts) gives the same root acceleration through the kernels and
+    through numpy."""
+    from drake_pbds.core import tree as tree_module
+    from test_geometry import _build_three_level
+
+    sp = Sphere([0.7, 0.0, 0.5], 0.3)
+    tree, _, _, q0 = _build_three_level(rng, sp)
+    states = [(q0 + rng.normal(0.0, 0.05, 7), rng.normal(0.0, 1.0, 7)) for _ in range(10)]
+    fast = [tree.evaluate(q, qd).qdd for q, qd in states]
+    monkeypatch.setattr(tree_module, "_kernel", lambda name: None)
+    slow = [tree.evaluate(q, qd).qdd for q, qd in states]
+    np.testing.assert_allclose(fast, slow, rtol=1e-10, atol=1e-10)

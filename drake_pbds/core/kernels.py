@@ -198,3 +198,45 @@ def spd_solve(A, B, rcond):
         for k in range(i, n):
             x[i] += Li[k, i] * y[k]
     return x, True
+
+
+def normal_equations(Js, Ws, bs):
+    """``(A, B)`` = (sum_i J_i^T W_i J_i, sum_i J_i^T W_i b_i) of a node's
+    tasks with diagonal weights (Eq. 8), W_i given by its diagonal; the
+    tuples' arrays share one memory layout (C) each."""
+    n = Js[0].shape[1]
+    A = np.zeros((n, n))
+    B = np.zeros(n)
+    for t in range(len(Js)):
+        J, W, b = Js[t], Ws[t], bs[t]
+        for r in range(J.shape[0]):
+            w = W[r]
+            wb = w * b[r]
+            for i in range(n):
+                wji = w * J[r, i]
+                B[i] += J[r, i] * wb
+                for j in range(n):
+                    A[i, j] += wji * J[r, j]
+    return A, B
+
+
+def pullback(A, B, J, Ac, Bc, jdv):
+    """A += J^T Ac J and B += J^T (Bc - Ac jdv), in place: a child's normal
+    equations brought to its parent through the edge map (J, Jdot*v)."""
+    m, n = J.shape
+    r = Bc.copy()
+    for i in range(m):
+        for k in range(m):
+            r[i] -= Ac[i, k] * jdv[k]
+    AJ = np.zeros((m, n))
+    for i in range(m):
+        for k in range(m):
+            a = Ac[i, k]
+            for j in range(n):
+                AJ[i, j] += a * J[k, j]
+    for i in range(n):
+        for k in range(m):
+            jki = J[k, i]
+            B[i] += jki * r[k]
+            for j in range(n):
+                A[i, j] += jki * AJ[k, j]

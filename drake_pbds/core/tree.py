@@ -46,9 +46,10 @@ _RCOND = 1e-10
 
 
 @functools.cache
-def _spd_solve():
-    """The compiled solve, looked up (and compiled or loaded) on first use."""
-    return compiled("spd_solve")
+def _kernel(name: str):
+    """A compiled kernel of core/kernels.py (None without numba), looked up
+    (and compiled or loaded from the disk cache) on first use."""
+    return compiled(name)
 
 
 class TaskParameters(dict):
@@ -66,7 +67,7 @@ def solve_psd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     n^2 cond(A); a singular A gives inf, nan or a negative trace), else
     :func:`pinv_solve`. Compiled (core/kernels.py ``spd_solve``, by
     Cholesky) when numba is there; otherwise Drake's inverse."""
-    kernel = _spd_solve()
+    kernel = _kernel("spd_solve")
     if kernel is not None:
         x, ok = kernel(A, B, _RCOND)
         return x if ok else pinv_solve(A, B)
@@ -254,7 +255,13 @@ class PbdsTree:
         """
         terms = [task.terms(state, params[task.name]) for task in node.tasks]
         diagonal = [t for t in terms if t[1].ndim == 1]
-        if len(diagonal) > 1:  # one product for all diagonal-weight tasks
+        normal_equations = _kernel("normal_equations")
+        if diagonal and normal_equations is not None:  # compiled: one call for all
+            Js, Ws, bs = zip(*diagonal)
+            # one memory layout, so that the kernel indexes one tuple type
+            A, B = normal_equations(tuple(J if J.flags.c_contiguous else np.ascontiguousarray(J)
+                                          for J in Js), Ws, bs)
+        elif len(diagonal) > 1:  # one product for all diagonal-weight tasks
             Js, Ws, bs = zip(*diagonal)
             J = np.concatenate(Js)
             JW = J.T * np.concatenate(Ws)
@@ -283,9 +290,13 @@ class PbdsTree:
                 cJ, cjdv = J @ J_root, J @ jdv_root + jdv
             Ac, Bc = self._accumulate(child, cstate, cJ, cjdv, track, out, params)
             # A and B are this call's own arrays: accumulate in place
-            Jt = J.T
-            A += Jt @ Ac @ J
-            B += Jt @ (Bc - Ac @ jdv)
+            pullback = _kernel("pullback")
+            if pullback is not None:
+                pullback(A, B, J, Ac, Bc, jdv)
+            else:
+                Jt = J.T
+                A += Jt @ Ac @ J
+                B += Jt @ (Bc - Ac @ jdv)
         if node.name in track[0]:
             xdd = solve_psd(A, B) if node is not self.root else None
             out[node.name] = NodeResult(state.x, state.xd, state.chart, xdd, J_root, jdv_root, A, B)
