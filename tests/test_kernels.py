@@ -161,3 +161,15 @@ def test_a_tree_evaluates_the_same_with_and_without_the_kernels(rng, monkeypatch
     monkeypatch.setattr(tree_module, "_kernel", lambda name: None)
     slow = [tree.evaluate(q, qd).qdd for q, qd in states]
     np.testing.assert_allclose(fast, slow, rtol=1e-10, atol=1e-10)
+
+
+def test_spring_damper_kernel_is_the_task(rng):
+    from drake_pbds.core.task_maps import SphereSurfaceDistance
+    from drake_pbds.core.tasks import SpringDamper
+    from drake_pbds.core.manifolds import EuclideanState
+
+    sp = Sphere([0.7, 0.0, 0.5], 0.3)
+    task = SpringDamper(SphereSurfaceDistance(sp), 30.0, 8.0, weight=4.0, target=[0.01])
+    for _ in range(20):
+        state = EuclideanState(sp.center + rng.normal(0.0, 0.4, 3), rng.normal(size=3))
+        _close(*_both(task, state))

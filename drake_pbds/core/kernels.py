@@ -240,3 +240,16 @@ def pullback(A, B, J, Ac, Bc, jdv):
             B[i] += jki * r[k]
             for j in range(n):
                 A[i, j] += jki * AJ[k, j]
+
+
+def spring_damper(y, J, jdv, xd, target, stiffness, damping):
+    """b of :class:`~drake_pbds.core.tasks.SpringDamper`:
+    ydd_desired - Jdot*v = -k (y - target) - d J xd - Jdot*v."""
+    m, n = J.shape
+    b = np.empty(m)
+    for i in range(m):
+        yd = 0.0
+        for j in range(n):
+            yd += J[i, j] * xd[j]
+        b[i] = -stiffness * (y[i] - target[i]) - damping * yd - jdv[i]
+    return b

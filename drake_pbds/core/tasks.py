@@ -139,6 +139,7 @@ class SpringDamper(Task):
             raise ValueError(f"{name}: codomain must be Euclidean, got {task_map.codomain}")
         self.map, self.name = task_map, name
         self._m = task_map.codomain.dim
+        self._kernel = compiled("spring_damper")
         self.defaults = self._make(stiffness, damping, weight,
                                    np.zeros(self._m) if target is None else target)
 
@@ -155,6 +156,9 @@ class SpringDamper(Task):
     def terms(self, state, p: GainParameters | None = None):
         p = self.defaults if p is None else p
         y, J, jdv, _ = self.map.evaluate(state)
+        if self._kernel is not None:  # the same, compiled (core/kernels.py)
+            return J, p.weights, self._kernel(y, J, jdv, state.xd, p.target, p.stiffness,
+                                              p.damping)
         yd = J @ state.xd
         return J, p.weights, -p.stiffness * (y - p.target) - p.damping * yd - jdv
 
