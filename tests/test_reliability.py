@@ -149,7 +149,9 @@ def test_effort_limits_barely_above_gravity_fall_back_and_recover():
 
 @pytest.mark.slow
 def test_qp_that_always_fails_brakes_and_holds_the_arm(monkeypatch):
-    # OSQP stopped after one iteration: every step is a fallback (a brake)
+    # OSQP stopped after one iteration, short of a tolerance it cannot meet in
+    # one (from a good warm start, one iteration can meet 1e-5): every step is
+    # a fallback (a brake)
     solves = []
     solve = InverseDynamicsQp.solve
 
@@ -159,7 +161,8 @@ def test_qp_that_always_fails_brakes_and_holds_the_arm(monkeypatch):
         return sol
 
     monkeypatch.setattr(InverseDynamicsQp, "solve", counted)  # one call per control update
-    sim, logs, m = run(scenario(qp__osqp={"max_iter": 1}), 0.5)
+    sim, logs, m = run(scenario(qp__osqp={"max_iter": 1, "eps_abs": 1e-12, "eps_rel": 0.0}),
+                       0.5)
     assert_safe(sim, logs, m)
     diag = logs["diagnostics"]
     assert np.all(diag[:, COL["fallback"]] == 1)

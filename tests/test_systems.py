@@ -350,8 +350,8 @@ def test_qp_block_alone_with_a_torque_limit_set_in_its_context_is_optimal(paper_
 
 def test_qp_block_weighs_the_slack_in_the_task_metric(paper_sim):
     """min |qdd - qdd_d|^2 + w xi^T S xi, J qdd + xi = r: the optimum is
-    (I + w J^T S J) qdd = qdd_d + w J^T S r (S with the QP's 1e-6 trace
-    regularization), and an anisotropic S gives another answer than I."""
+    (I + w J^T S J) qdd = qdd_d + w J^T S r, and an anisotropic S gives
+    another answer than I."""
     w = 10.0
     block, ctx = _qp_block(paper_sim, slack_weight=w)
     rng = np.random.default_rng(5)
@@ -363,8 +363,7 @@ def test_qp_block_weighs_the_slack_in_the_task_metric(paper_sim):
     answers = []
     for S in (np.diag([1.0, 30.0, 0.1]), np.eye(3)):
         _, qdd, diag = _fix_and_update(block, ctx, q, v, qdd_d, J, jdv, xdd_d, metric=S)
-        S_reg = S + 1e-6 * np.trace(S) / 3 * np.eye(3)
-        expected = np.linalg.solve(np.eye(7) + w * J.T @ S_reg @ J, qdd_d + w * J.T @ S_reg @ r)
+        expected = np.linalg.solve(np.eye(7) + w * J.T @ S @ J, qdd_d + w * J.T @ S @ r)
         assert diag[DIAGNOSTICS.index("success")] == 1.0
         assert np.allclose(qdd, expected, atol=1e-6)
         answers.append(qdd)

@@ -236,7 +236,7 @@ def test_more_pairs_than_rows_keep_the_nearest():
     sol = qp.solve(M, h, np.zeros((3, n)), np.zeros(3), np.zeros(n), np.zeros(3),
                    np.zeros(n), np.zeros(n), pairs=pairs)
     assert sol.clearance_rows == 3
-    used = {tuple(row) for row in np.round(qp._Acbf, 12)}
+    used = {tuple(row) for row in np.round(qp._cbf.GetDenseA(), 12)}
     nearest = np.argsort(pairs.d)[:3]
     assert used == {tuple(row) for row in np.round(pairs.J[nearest], 12)}
 

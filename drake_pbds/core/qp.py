@@ -1,17 +1,33 @@
 """The inverse-dynamics QP of the paper (Eq. 4-7), built once, updated per step.
 
-Unknown z = [qdd, xi] (joint accelerations, task slack); the torque is
-eliminated through the dynamics (Eq. 4), tau = M qdd + h:
+The paper's QP is over [qdd, tau, xi] (joint accelerations, torques, task
+slack):
 
-    min  1/2 qdd^T Q qdd - qdd_d^T Q qdd + 1/2 tau^T R tau + 1/2 w_xi xi^T S xi
-    s.t. -tau_max - h <= M qdd <= tau_max - h     (torque limits through Eq. 4)
-         J qdd + xi = xdd_d - Jdot qd             (task tracking, Eq. 7)
-         qdd_lo <= qdd <= qdd_hi
+    min  1/2 qdd^T Q qdd - qdd_d^T Q qdd + 1/2 tau^T R tau + 1/2 w xi^T S xi
+    s.t. M qdd + h = tau                          (dynamics, Eq. 4)
+         J qdd + xi = b,   b = xdd_d - Jdot qd    (task tracking, Eq. 7)
+         -tau_max <= tau <= tau_max,   qdd_lo <= qdd <= qdd_hi
 
-with tau^T R tau = qdd^T (M R M) qdd + 2 (M R h)^T qdd + const. This is the
-paper's QP over [qdd, tau, xi] with its equality solved exactly: 10 unknowns
-and 17 rows instead of 17 and 24, which makes OSQP's setup, rebuilt by
-Drake at every Solve, cheaper.
+Both equalities are solved exactly, so the program OSQP sees has the n
+joint accelerations as its only unknowns. tau = M qdd + h gives
+tau^T R tau = qdd^T (M R M) qdd + 2 (M R h)^T qdd + const; xi = b - J qdd
+gives xi^T S xi = qdd^T (J^T S J) qdd - 2 (J^T S b)^T qdd + const. The QP
+solved is
+
+    min  1/2 qdd^T H qdd + g^T qdd
+         H = Q + M R M + w J^T S J,   g = M R h - Q qdd_d - w J^T S b
+    s.t. -tau_max - h <= M qdd <= tau_max - h     (torque rows)
+         qdd_lo <= qdd <= qdd_hi                  (acceleration box)
+         J_d qdd >= lb_d                          (clearance rows, optional)
+
+and tau = M qdd + h, xi = b - J qdd are recovered from its solution. It has
+the paper's minimizer (tests/test_qp_speed_structure.py) with n unknowns and
+2n rows (7 and 14 for the iiwa) instead of 2n + m and 3n + m (17 and 24):
+OSQP's setup, which Drake redoes at every Solve, is smaller, and there are
+no equality rows for ADMM to meet iteratively. OSQP's relative tolerance
+now measures the residuals against a gradient that carries w J^T S J; on
+the paper's files the solutions are closer to the exact optimum than with
+the slack as an unknown (see DEFAULT_OSQP_OPTIONS).
 
 The acceleration box merges, joint by joint, the acceleration limits, the
 velocity limits one step ahead ((+-v_max - v) / dt, v_max backed off by
@@ -33,12 +49,17 @@ the PBDS block), the second-order control barrier function row
     ddd + k1 dd + k2 (d - d_min) >= 0,  i.e.  J_d qdd >= -k1 dd - k2 (d - d_min) - bias_d,
 
 hard: if it cannot be met with the limits, OSQP fails and the fallback
-brakes (counted as a failure). ``max_pairs`` rows are allocated once; the
-pairs with the smallest distances fill them, the rest are relaxed to -inf.
+brakes (counted as a failure). A row can bind only if its bound exceeds
+the least J_d qdd over the acceleration box, sum_j min(J_dj lo_j, J_dj hi_j);
+the others hold for every qdd in the box and are left out, which leaves the
+feasible set as it is. Each step has one row per remaining pair, at most
+``max_pairs`` (the nearest ones); with none, no row.
 
-S is the tracked node's metric (its A in the PBDS tree) or the paper's I.
-The program is built once; each step only updates the qdd cost, the torque
-and task rows and the acceleration bounds, and OSQP is
+S is the tracked node's metric (its A in the PBDS tree) or the paper's I;
+H is positive definite (Q is) even where S is singular: a task direction
+the tracked node's metric does not weigh is left to the joint-space cost.
+The program is built once; each step updates the cost (H, g), the torque
+rows, the acceleration bounds and the clearance rows, and OSQP is
 warm-started from the previous solution. The object keeps no run state:
 the warm start comes in with each solve and the solution goes out with it
 (the QP block keeps it in its Context), and the limits come in as
@@ -65,7 +86,14 @@ from pydrake.solvers import (
 )
 
 DEFAULT_OSQP_OPTIONS = {
-    # 1e-5: 25 iterations instead of 50; closed-loop metrics move by < 1e-8
+    # 1e-5: 25 iterations instead of 50; closed-loop metrics move by < 1e-8.
+    # Replaying the paper's 10 s of QP inputs, |qdd - tight solution| is
+    # 5e-8 at p99 (2e-6 when xi was an unknown), 2e-5 at the cold first
+    # step. eps_rel = 0 (absolute only) gives 6e-10 for 40 % more iterations
+    # there, but 3x the iterations and a failure (max_iter) where tight limits
+    # make the demand infeasible; check_termination 15 (OSQP's 25) saves ~2 us
+    # per solve at 7e-6 (p99); rho, adaptive rho and warm_starting change
+    # nothing measurable (Drake warm-starts the primal from the guess anyway)
     "eps_abs": 1e-5,
     "eps_rel": 1e-5,
     # infeasible demands (tight limits) start from a stale active set and can
@@ -73,8 +101,10 @@ DEFAULT_OSQP_OPTIONS = {
     "max_iter": 20000,
     "polishing": 0,  # OSQP prints a line per solve when polishing is on
     # no Ruiz equilibration: Drake sets OSQP up at every Solve, so its 10
-    # passes cost ~6 us per step, and with tau eliminated it changed neither
-    # the iteration counts (25, p99 25-50) nor, beyond 2e-6, a 12-run campaign
+    # passes cost ~6 us per step; with tau eliminated it changed neither the
+    # iteration counts (25, p99 25-50) nor, beyond 2e-6, a 12-run campaign;
+    # with xi eliminated too it takes 3x the iterations and stops ~0.1 rad/s^2
+    # from the optimum
     "scaling": 0,
     "verbose": 0,
 }
@@ -153,10 +183,6 @@ def _c_stdout_silenced():
 # solver's error never takes a joint past its velocity limit.
 VELOCITY_MARGIN = 1e-3
 
-# Keeps the slack metric positive definite when the tracked node's metric is
-# singular (relative to its mean eigenvalue).
-_SLACK_REGULARIZATION = 1e-6
-
 # Relative tolerance of "at a limit" in QpSolution.active.
 _ACTIVE_TOL = 1e-6
 
@@ -173,7 +199,7 @@ class QpSolution:
     fallback: bool
     iterations: int
     active: np.ndarray = field(default_factory=lambda: np.zeros((4, 0), bool))
-    z: np.ndarray | None = None  # OSQP's last finite iterate: the next warm start
+    z: np.ndarray | None = None  # OSQP's last finite qdd iterate: the next warm start
     clearance_rows: int = 0      # clearance rows in use this step
     update_us: float = 0.0       # wall time updating the program
     solve_us: float = 0.0        # wall time of OSQP's Solve (Drake's setup included)
@@ -202,47 +228,31 @@ class InverseDynamicsQp:
         self._Q, self._R = Q, R
         self.prog = prog = MathematicalProgram()
         self.qdd = prog.NewContinuousVariables(n, "qdd")
-        self.xi = prog.NewContinuousVariables(task_dim, "xi")
-        # qdd cost 1/2 qdd^T (Q + M R M) qdd + (M R h - Q qdd_d)^T qdd (set per step)
+        # the one cost 1/2 qdd^T H qdd + g^T qdd (set per step)
         self._Qm = np.diag(Q)
-        self._qdd_cost = prog.AddQuadraticCost(self._Qm, np.zeros(n), self.qdd,
-                                               is_convex=True).evaluator()
-        # slack cost w_xi/2 xi^T S xi, S the tracked node's metric (set per step)
+        self._cost = prog.AddQuadraticCost(self._Qm, np.zeros(n), self.qdd,
+                                           is_convex=True).evaluator()
         self._slack_weight = float(slack_weight)
-        self._slack = prog.AddQuadraticCost(self._slack_weight * np.eye(task_dim),
-                                            np.zeros(task_dim), self.xi, is_convex=True).evaluator()
-        self._slack_zero = np.zeros(task_dim)
         self._identity = np.eye(task_dim)
         # torque rows M qdd (Drake's M is Fortran-ordered: updated without a copy)
         self._torque = prog.AddLinearConstraint(np.zeros((n, n)), -limits.tau_max,
                                                 limits.tau_max, self.qdd).evaluator()
-        # task rows [J I]; Fortran order: Drake converts a C-ordered matrix on
-        # every update (~40 us)
-        self._Atask = np.zeros((task_dim, n + task_dim), order="F")
-        self._Atask[:, n:] = np.eye(task_dim)
-        self._task = prog.AddLinearEqualityConstraint(
-            self._Atask, np.zeros(task_dim), np.concatenate([self.qdd, self.xi])).evaluator()
         self._qdd_box = prog.AddBoundingBoxConstraint(-limits.qdd_max, limits.qdd_max,
                                                       self.qdd).evaluator()
         self.clearance = clearance
         if clearance is not None:
-            k = int(clearance.max_pairs)
-            self._Acbf = np.zeros((k, n), order="F")
-            self._lbcbf = np.full(k, -np.inf)
-            self._ubcbf = np.full(k, np.inf)
-            self._cbf = prog.AddLinearConstraint(self._Acbf, self._lbcbf, self._ubcbf,
-                                                 self.qdd).evaluator()
+            # as many rows as this step's pairs (Drake leaves out a constraint
+            # added with none: it starts with one row that never binds)
+            self._no_rows = np.zeros((0, n), order="F")
+            self._ubcbf = np.full(int(clearance.max_pairs), np.inf)
+            self._cbf = prog.AddLinearConstraint(np.zeros((1, n)), -self._ubcbf[:1],
+                                                 self._ubcbf[:1], self.qdd).evaluator()
         self._solver = OsqpSolver()
         self._options = SolverOptions()
         for key, value in {**DEFAULT_OSQP_OPTIONS, **(osqp_options or {})}.items():
             self._options.SetOption(OsqpSolver.id(), key, value)
         self._result = MathematicalProgramResult()
-        # this step's cost matrices, Fortran-ordered: Drake converts C-ordered
-        # ones on every update (~3x slower)
-        self._H = np.zeros((n, n), order="F")
-        self._S = np.zeros((task_dim, task_dim), order="F")
-        self._S_diagonal = self._S.reshape(-1, order="F")[::task_dim + 1]  # a view
-        self._slack_reg = self._slack_weight * _SLACK_REGULARIZATION / task_dim
+        self._torque_weighted = bool(R.any())
         self.bounds = self.prepare(limits)
         self._check_options(osqp_options)
 
@@ -251,7 +261,7 @@ class InverseDynamicsQp:
         fail here rather than at every control step."""
         try:
             with _c_stdout_silenced():  # OSQP prints its own errors; we raise ours
-                self._solver.Solve(self.prog, np.zeros(self.n + self.m), self._options,
+                self._solver.Solve(self.prog, np.zeros(self.n), self._options,
                                    self._result)
         except RuntimeError as err:
             raise ValueError(f"InverseDynamicsQp: OSQP rejected the options {osqp_options}: "
@@ -310,57 +320,64 @@ class InverseDynamicsQp:
         c = self.bounds if bounds is None else bounds
         if task_metric is None:
             task_metric = self._identity
-        np.multiply(task_metric, self._slack_weight, out=self._S)
-        self._S_diagonal += self._slack_reg * task_metric.trace()
-        self._slack.UpdateCoefficients(self._S, self._slack_zero, 0.0, True)
-        lo, hi, kinds = self.acceleration_bounds(q, v, c)
-        MR = M * self._R  # M R (R diagonal)
-        np.add(MR @ M, self._Qm, out=self._H)
-        self._qdd_cost.UpdateCoefficients(self._H, MR @ h - self._Q * qdd_d, 0.0, True)
+        b = xdd_d - Jdot_qd
+        wSJ = task_metric @ J
+        wSJ *= self._slack_weight
+        # H is symmetric: its transpose is the Fortran-ordered matrix Drake
+        # takes without a copy (it converts a C-ordered one, ~3x slower)
+        H = (J.T @ wSJ + self._Qm).T
+        g = -(self._Q * qdd_d + b @ wSJ)
+        if self._torque_weighted:
+            MR = M * self._R  # M R (R diagonal)
+            H += MR @ M
+            g += MR @ h
+        self._cost.UpdateCoefficients(H, g, 0.0, True)
         tmax = c.tau_max
         self._torque.UpdateCoefficients(M, c.neg_tau_max - h, tmax - h)
-        self._Atask[:, :self.n] = J
-        self._task.UpdateCoefficients(self._Atask, xdd_d - Jdot_qd)
+        lo, hi, kinds = self.acceleration_bounds(q, v, c)
         self._qdd_box.set_bounds(lo, hi)
-        rows = 0 if self.clearance is None else self._update_clearance(pairs)
-        n, res = self.n, self._result
+        rows = 0 if self.clearance is None else self._update_clearance(pairs, lo, hi)
+        res = self._result
         if guess is None:
-            guess = np.zeros(n + self.m)
+            guess = np.zeros(self.n)
         t1 = time.perf_counter()
         self._solver.Solve(self.prog, guess, self._options, res)
         t2 = time.perf_counter()
         update_us, solve_us = (t1 - t0) * 1e6, (t2 - t1) * 1e6
-        z = res.get_x_val()
+        qdd = res.get_x_val()
         iterations = int(res.get_solver_details().iter)
-        finite = math.isfinite(np.add.reduce(z))  # z.sum() without its Python wrapper
+        finite = math.isfinite(np.add.reduce(qdd))  # qdd.sum() without its Python wrapper
         if res.is_success() and finite:
-            qdd, xi = z[:n], z[n:]
+            xi = b - J @ qdd
             # OSQP meets the torque rows to its tolerance only
             tau = np.maximum(np.minimum(M @ qdd + h, tmax), c.neg_tau_max)
             return QpSolution(qdd, tau, xi, True, False, iterations,
-                              self._active(qdd, tau, lo, hi, kinds, c), z, rows, update_us,
+                              self._active(qdd, tau, lo, hi, kinds, c), qdd, rows, update_us,
                               solve_us)
         sol = self.fallback(M, h, v, lo, hi, iterations, c)
         sol.clearance_rows = rows
         # even a failed solve's last iterate is the best warm start
-        sol.z = z if finite else guess
+        sol.z = qdd if finite else guess
         sol.update_us, sol.solve_us = update_us, solve_us
         return sol
 
-    def _update_clearance(self, pairs) -> int:
-        """Fill the clearance rows from ``pairs`` (the nearest first when
-        there are more than max_pairs); returns the number of rows used."""
-        cfg, A, lb = self.clearance, self._Acbf, self._lbcbf
-        P = 0 if pairs is None else len(pairs.d)
-        k = min(P, len(lb))
-        if k:
-            pick = np.argpartition(pairs.d, k - 1)[:k] if P > k else slice(None)
-            A[:k] = pairs.J[pick]
-            lb[:k] = (-cfg.k1 * pairs.dd[pick] - cfg.k2 * (pairs.d[pick] - cfg.d_min)
-                      - pairs.bias[pick])
-        A[k:] = 0.0
-        lb[k:] = -np.inf
-        self._cbf.UpdateCoefficients(A, lb, self._ubcbf)
+    def _update_clearance(self, pairs, lo, hi) -> int:
+        """Set the clearance rows to those of ``pairs`` that can bind within
+        the acceleration box [lo, hi] (the nearest max_pairs when there are
+        more); returns their number."""
+        cfg = self.clearance
+        if pairs is None or not len(pairs.d):
+            self._cbf.UpdateCoefficients(self._no_rows, self._ubcbf[:0], self._ubcbf[:0])
+            return 0
+        J, d = pairs.J, pairs.d
+        lb = -cfg.k1 * pairs.dd - cfg.k2 * (d - cfg.d_min) - pairs.bias
+        # the least J_d qdd over the box: a row whose bound is below it never binds
+        floor = np.add.reduce(np.minimum(J * lo, J * hi), axis=1)
+        rows = np.flatnonzero(lb > floor)
+        k = min(len(rows), len(self._ubcbf))
+        if len(rows) > k:
+            rows = rows[np.argpartition(d[rows], k - 1)[:k]]
+        self._cbf.UpdateCoefficients(np.asfortranarray(J[rows]), lb[rows], self._ubcbf[:k])
         return k
 
     def fallback(self, M, h, v, lo, hi, iterations=0, bounds=None) -> QpSolution:

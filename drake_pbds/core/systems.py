@@ -59,7 +59,7 @@ DIAGNOSTICS = (
     "pbds_us",            # wall time reading the inputs (the PBDS tree runs there)
     "qp_update_us",       # wall time updating the QP's bounds and coefficients
     "qp_solve_us",        # wall time of OSQP's Solve (Drake's setup included)
-    "clearance_rows",     # QP clearance rows in use this step (pairs within activation)
+    "clearance_rows",     # QP clearance rows this step (pairs within activation whose row can bind)
 )
 _NOT_SOLVED = (0.0, 0.0, 0.0, 0.0)  # success, fallback, iterations, slack_norm
 _NO_MASKS = (0.0,) * len(LIMIT_KINDS)
@@ -251,12 +251,12 @@ class QpInverseDynamicsController(LeafSystem):
         self._ref = self.DeclareDiscreteState(n + m)
         self._diag = self.DeclareDiscreteState(len(DIAGNOSTICS))
         # what the next update needs, in one group (one read, one write per step):
-        # [failures, invalid states, OSQP's warm start (n + m), tau_g of the last
-        # valid state (n), the observer's memory]
-        self._z = slice(2, 2 + n + m)
-        self._g = slice(2 + n + m, 2 + 2 * n + m)
-        self._obs = slice(2 + 2 * n + m, None)
-        memory = np.concatenate(([0.0, 0.0], np.zeros(n + m), gravity_force,
+        # [failures, invalid states, OSQP's warm start (the last qdd, n), tau_g of
+        # the last valid state (n), the observer's memory]
+        self._z = slice(2, 2 + n)
+        self._g = slice(2 + n, 2 + 2 * n)
+        self._obs = slice(2 + 2 * n, None)
+        memory = np.concatenate(([0.0, 0.0], np.zeros(n), gravity_force,
                                  observer.initial() if observer is not None else []))
         self._memory = self.DeclareDiscreteState(memory)
         self.DeclareStateOutputPort("actuation", self._tau)
