@@ -120,13 +120,18 @@ def test_unconstrained_optimum_is_the_closed_form():
     np.testing.assert_allclose(sol.qdd, expected, atol=1e-7)
 
 
-def test_clearance_rows_of_the_nearest_pairs_keep_the_papers_minimizer():
-    rng = np.random.default_rng(11)
-    cfg = ClearanceConstraints("obstacles", max_pairs=4)
+def _clearance_qp(rng, max_pairs):
+    """A QP with clearance rows, an instance and its optimum without pairs."""
+    cfg = ClearanceConstraints("obstacles", max_pairs=max_pairs)
     qp = InverseDynamicsQp(N, TASK, _limits(rng), 1e-3, slack_weight=1e4, osqp_options=TIGHT,
                            clearance=cfg)
     x = _instance(rng, scale=5.0)
-    free = qp.solve(**x).qdd
+    return cfg, qp, x, qp.solve(**x).qdd
+
+
+def test_clearance_rows_of_the_nearest_pairs_keep_the_papers_minimizer():
+    rng = np.random.default_rng(11)
+    cfg, qp, x, free = _clearance_qp(rng, 4)
     # six pairs, each with its distance closing at the free optimum, so that they bind
     J = rng.normal(size=(6, N))
     bias = rng.normal(size=6)
@@ -151,11 +156,7 @@ def test_clearance_rows_the_box_implies_are_left_out_and_the_optimum_stays():
     pairs' are (even when the left-out ones are nearer), and the optimum is
     that of the program with every pair's row."""
     rng = np.random.default_rng(12)
-    cfg = ClearanceConstraints("obstacles", max_pairs=3)
-    qp = InverseDynamicsQp(N, TASK, _limits(rng), 1e-3, slack_weight=1e4, osqp_options=TIGHT,
-                           clearance=cfg)
-    x = _instance(rng, scale=5.0)
-    free = qp.solve(**x).qdd
+    cfg, qp, x, free = _clearance_qp(rng, 3)
     lo, hi, _ = qp.acceleration_bounds(x["q"], x["v"])
     J = rng.normal(size=(5, N))
     floor = np.minimum(J * lo, J * hi).sum(axis=1)
