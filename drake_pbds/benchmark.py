@@ -18,9 +18,9 @@ All figures come from one process:
   ``iiwa14_spheres_collision.urdf``, from the tool inwards) against N static
   balls (1, 5, 20, 50) scattered within reach of them, the QP's clearance
   rows on: median and p99 of the controller step (PBDS + QP), the mean number
-  of clearance rows (the pairs within the activation distance, at most
-  ClearanceConstraints.max_pairs) and the per-pair cost (the least-squares
-  slope of the median step over the rows).
+  of clearance rows (the pairs within the activation distance whose row can
+  bind over the acceleration box, at most ClearanceConstraints.max_pairs) and
+  the per-row cost (the least-squares slope of the median step over the rows).
 
 Every per-step time series (the controller step from the diagnostics'
 ``step_time_us``; the whole loop's wall time per simulator step, from a
