@@ -173,3 +173,22 @@ def test_spring_damper_kernel_is_the_task(rng):
     for _ in range(20):
         state = EuclideanState(sp.center + rng.normal(0.0, 0.4, 3), rng.normal(size=3))
         _close(*_both(task, state))
+
+
+def test_acceleration_box_kernel_is_the_qp_s_box(rng):
+    """Inside and outside the viable set, near every limit."""
+    from drake_pbds.core.qp import InverseDynamicsQp, QpLimits
+
+    n = 7
+    limits = QpLimits(np.full(n, 50.0), rng.uniform(5, 15, n), rng.uniform(1, 2, n),
+                      -rng.uniform(1, 3, n), rng.uniform(1, 3, n), np.full(n, 4.0))
+    qp = InverseDynamicsQp(n, 3, limits, 1e-3)
+    for _ in range(50):
+        q = rng.uniform(limits.q_min - 0.05, limits.q_max + 0.05)
+        v = rng.normal(0.0, 2.0, n)
+        fast = qp.acceleration_bounds(q, v)
+        kernel, qp._box_kernel = qp._box_kernel, None
+        slow = qp.acceleration_bounds(q, v)
+        qp._box_kernel = kernel
+        assert kernel is not None
+        _close(fast, slow)

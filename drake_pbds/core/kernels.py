@@ -253,3 +253,31 @@ def spring_damper(y, J, jdv, xd, target, stiffness, damping):
             yd += J[i, j] * xd[j]
         b[i] = -stiffness * (y[i] - target[i]) - damping * yd - jdv[i]
     return b
+
+
+def acceleration_box(q, v, sides_dt, v_max_dt, a_max, limit, sides, two_a_dt2, a_brake2,
+                     a_brake, neg_a_max):
+    """``(lo, hi, kinds)`` of
+    :meth:`~drake_pbds.core.qp.InverseDynamicsQp.acceleration_bounds`: per
+    side s (rows: towards the upper, the lower limit) the bounds on s qdd of
+    the kinds acceleration (a_max), velocity ((v_max - s v) / dt) and viable
+    position (sqrt(a^2 + 2 a room / dt^2) - a - s v / dt, room = the
+    distance to the limit, >= 0); hi = max(min over kinds, -a_max) and
+    lo = min(-min over kinds of the lower side, hi)."""
+    n = q.shape[0]
+    kinds = np.empty((3, 2, n))
+    lo = np.empty(n)
+    hi = np.empty(n)
+    for j in range(n):
+        for s in range(2):
+            towards = sides_dt[s, 0] * v[j]
+            room = max(limit[s, j] - sides[s, 0] * q[j], 0.0)
+            kinds[0, s, j] = a_max[s, j]
+            kinds[1, s, j] = v_max_dt[s, j] - towards
+            kinds[2, s, j] = math.sqrt(room * two_a_dt2[s, j] + a_brake2[s, j]) \
+                - a_brake[s, j] - towards
+        up = min(kinds[0, 0, j], kinds[1, 0, j], kinds[2, 0, j])
+        down = min(kinds[0, 1, j], kinds[1, 1, j], kinds[2, 1, j])
+        hi[j] = max(up, neg_a_max[j])
+        lo[j] = min(-down, hi[j])
+    return lo, hi, kinds

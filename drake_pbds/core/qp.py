@@ -85,6 +85,8 @@ from pydrake.solvers import (
     SolverOptions,
 )
 
+from drake_pbds.core.kernels import compiled
+
 DEFAULT_OSQP_OPTIONS = {
     # 1e-5: 25 iterations instead of 50; closed-loop metrics move by < 1e-8.
     # Replaying the paper's 10 s of QP inputs, |qdd - tight solution| is
@@ -253,6 +255,7 @@ class InverseDynamicsQp:
             self._options.SetOption(OsqpSolver.id(), key, value)
         self._result = MathematicalProgramResult()
         self._torque_weighted = bool(R.any())
+        self._box_kernel = compiled("acceleration_box")
         self.bounds = self.prepare(limits)
         self._check_options(osqp_options)
 
@@ -285,6 +288,9 @@ class InverseDynamicsQp:
         k = acceleration, velocity, position. ``bounds``: from
         :meth:`prepare` (None: the constructor's limits)."""
         c = self.bounds if bounds is None else bounds
+        if self._box_kernel is not None:  # the same, compiled (core/kernels.py)
+            return self._box_kernel(q, v, c.sides_dt, c.v_max_dt, c.a_max, c.limit, c.sides,
+                                    c.two_a_dt2, c.a_brake2, c.a_brake, c.neg_a_max)
         towards = c.sides_dt * v  # velocity towards each side's limit, / dt
         kinds = np.empty((3, 2, self.n))
         kinds[0] = c.a_max
