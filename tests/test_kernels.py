@@ -192,3 +192,29 @@ def test_acceleration_box_kernel_is_the_qp_s_box(rng):
         qp._box_kernel = kernel
         assert kernel is not None
         _close(fast, slow)
+
+
+def test_active_limits_kernel_is_the_qp_s_flags(rng):
+    """On, near and off every side of the box and the torque limits."""
+    from drake_pbds.core.qp import InverseDynamicsQp, QpLimits
+
+    n = 7
+    limits = QpLimits(np.full(n, 50.0), rng.uniform(5, 15, n), rng.uniform(1, 2, n),
+                      -rng.uniform(1, 3, n), rng.uniform(1, 3, n), np.full(n, 4.0))
+    qp = InverseDynamicsQp(n, 3, limits, 1e-3)
+    flagged = 0
+    for _ in range(50):
+        q = rng.uniform(limits.q_min - 0.05, limits.q_max + 0.05)
+        v = rng.normal(0.0, 2.0, n)
+        lo, hi, kinds = qp.acceleration_bounds(q, v)
+        qdd = np.where(rng.random(n) < 0.5, np.where(rng.random(n) < 0.5, lo, hi),
+                       rng.uniform(lo, hi))
+        tau = np.where(rng.random(n) < 0.3, 50.0, rng.uniform(-49, 49, n))
+        fast = qp._active(qdd, tau, lo, hi, kinds, qp.bounds)
+        kernel, qp._active_kernel = qp._active_kernel, None
+        slow = qp._active(qdd, tau, lo, hi, kinds, qp.bounds)
+        qp._active_kernel = kernel
+        assert kernel is not None
+        np.testing.assert_array_equal(fast, slow)
+        flagged += int(slow[1:].sum())
+    assert flagged > 0

@@ -281,3 +281,22 @@ def acceleration_box(q, v, sides_dt, v_max_dt, a_max, limit, sides, two_a_dt2, a
         hi[j] = max(up, neg_a_max[j])
         lo[j] = min(-down, hi[j])
     return lo, hi, kinds
+
+
+def active_limits(qdd, tau, lo, hi, kinds, tau_active, box_tol):
+    """The limit flags of :meth:`~drake_pbds.core.qp.InverseDynamicsQp._active`
+    (rows: torque, acceleration, velocity, position; a column per joint):
+    |tau| at its limit; and, where qdd sits on a side of its box (within
+    ``box_tol``), each kind whose bound on that side is the box's."""
+    n = qdd.shape[0]
+    act = np.zeros((4, n), np.bool_)
+    for j in range(n):
+        act[0, j] = abs(tau[j]) >= tau_active[j]
+        for s in range(2):
+            bound = hi[j] if s == 0 else -lo[j]
+            side_qdd = qdd[j] if s == 0 else -qdd[j]
+            if side_qdd + box_tol[j] >= bound:
+                for k in range(3):
+                    if kinds[k, s, j] <= bound:
+                        act[1 + k, j] = True
+    return act

@@ -256,6 +256,7 @@ class InverseDynamicsQp:
         self._result = MathematicalProgramResult()
         self._torque_weighted = bool(R.any())
         self._box_kernel = compiled("acceleration_box")
+        self._active_kernel = compiled("active_limits")
         self.bounds = self.prepare(limits)
         self._check_options(osqp_options)
 
@@ -397,6 +398,8 @@ class InverseDynamicsQp:
                           np.zeros((4, n), bool))
 
     def _active(self, qdd, tau, lo, hi, kinds, c) -> np.ndarray:
+        if self._active_kernel is not None:  # the same, compiled (core/kernels.py)
+            return self._active_kernel(qdd, tau, lo, hi, kinds, c.tau_active, c.box_tol)
         act = np.zeros((4, self.n), bool)
         np.greater_equal(np.abs(tau), c.tau_active, out=act[0])
         # per side, as in kinds: the merged bound side * qdd <= bound, whether
