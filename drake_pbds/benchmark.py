@@ -115,9 +115,16 @@ def _closed_loop(config: ScenarioConfig, steps: int):
     simulator = sim.simulator()
     clock, stamps, succeeded = time.perf_counter, [], EventStatus.Succeeded()
     simulator.set_monitor(lambda context: stamps.append(clock()) or succeeded)
-    t0 = clock()
-    simulator.AdvanceTo(steps * config.control_period)
-    wall = clock() - t0
+    # the heap frozen, as diagram.simulate runs the loop (frozen_heap; inline:
+    # --compare runs this against versions that may not have it)
+    gc.collect()
+    gc.freeze()
+    try:
+        t0 = clock()
+        simulator.AdvanceTo(steps * config.control_period)
+        wall = clock() - t0
+    finally:
+        gc.unfreeze()
     simulator.clear_monitor()
     return sim.logs(simulator), wall, np.diff([t0, *stamps]) * 1e6
 

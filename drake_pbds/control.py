@@ -55,6 +55,8 @@ def run(args) -> int:
     path, config, driver, duration, lcm, meshcat = open_command(args, not args.no_meshcat)
     ctl = built(path, build_controller, config, driver, lcm, meshcat,
                 log_period=SUMMARY_LOG_PERIOD)
+    # numba's kernels loaded now, not in the first tick (nor after a freeze)
+    ctl.scenario.controller.warm_up(ctl.scenario.q0)
     simulator = ctl.simulator()
     print(f"control: {path}: waiting for {STATUS_CHANNEL} on {args.lcm_url}, sending "
           f"{COMMAND_CHANNEL} (torque_only) every {ctl.period * 1e3:g} ms; Ctrl-C stops",

@@ -11,6 +11,8 @@ the core's objects and its errors into one-line ConfigErrors.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -449,17 +451,34 @@ def build(config: ScenarioConfig, meshcat=None, file: str = "<config>",
                       made.roles, source)
 
 
+@contextlib.contextmanager
+def frozen_heap():
+    """Freeze the objects alive now (the diagram, its Contexts, the compiled
+    kernels) for the duration of a loop: the garbage collector's full passes
+    then walk only what the loop allocates (~0.1 ms, instead of ~40 ms with
+    numba's objects loaded and ~14 ms without: a stall in a 1 kHz loop every
+    ~2000 steps). Unfrozen after it, so that they are collected once dropped."""
+    gc.collect()
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
 def simulate(sim: Simulation, duration: float | None = None, on_progress=None):
-    """Run the closed loop; returns (simulator, logs). ``on_progress(t)`` is
+    """Run the closed loop (after its initialization, the heap frozen:
+    :func:`frozen_heap`); returns (simulator, logs). ``on_progress(t)`` is
     called about every 0.1 s of simulated time."""
     duration = sim.config.duration if duration is None else duration
     simulator = sim.simulator()
     t, chunk = 0.0, 0.1
-    while t < duration - 1e-12:
-        t = min(t + chunk, duration)
-        simulator.AdvanceTo(t)
-        if on_progress is not None:
-            on_progress(t)
+    with frozen_heap():
+        while t < duration - 1e-12:
+            t = min(t + chunk, duration)
+            simulator.AdvanceTo(t)
+            if on_progress is not None:
+                on_progress(t)
     # the periodic loggers' sample at t = duration is due after the last step
     sim.diagram.ForcedPublish(simulator.get_context())
     return simulator, sim.logs(simulator)

@@ -258,3 +258,13 @@ def test_the_qp_block_reads_the_same_references_from_either_input():
         torques.append(qp.EvalUniquePeriodicDiscreteUpdate(ctx).get_vector(0).get_value().copy())
     assert np.array_equal(torques[0], torques[1])
     np.testing.assert_array_equal(ref.qdd_d, pbds.GetOutputPort("desired_acceleration").Eval(pctx))
+
+
+def test_warm_up_runs_a_step_outside_the_diagram_s_context():
+    """warm_up evaluates one control step in a scratch Context: a run after
+    it is the run without it, to the last bit."""
+    sim = build(load_scenario(PAPER))
+    _, before = simulate(sim, 0.05)
+    sim.controller.warm_up(sim.q0)
+    _, after = simulate(sim, 0.05)
+    assert np.array_equal(before["tau"], after["tau"])

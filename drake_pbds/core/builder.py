@@ -95,6 +95,18 @@ class PbdsQpController:
     diagnostics_output: OutputPort
     outputs: dict
 
+    def warm_up(self, q) -> None:
+        """Run one control step at joints ``q`` at rest, in a scratch
+        Context: what is compiled or loaded on first use (the kernels of
+        :mod:`drake_pbds.core.kernels`, ~0.2 s from numba's disk cache) is
+        then, before a loop starts, so that no step of the loop pays for it
+        (and a real-time setup that freezes the heap afterwards freezes it
+        too)."""
+        q = np.asarray(q, float)
+        context = self.system.CreateDefaultContext()
+        self.state_input.FixValue(context, np.concatenate([q, np.zeros_like(q)]))
+        self.qp.EvalUniquePeriodicDiscreteUpdate(self.system.GetSubsystemContext(self.qp, context))
+
 
 def add_pbds_qp_controller(builder: DiagramBuilder, model: RobotModel, tree: PbdsTree,
                            limits: QpLimits, control_period: float, *,
