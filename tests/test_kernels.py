@@ -3,6 +3,7 @@ of the tasks they replace, on random inputs."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,8 @@ from drake_pbds.core.manifolds import Euclidean, Sphere
 from drake_pbds.core.tasks import JointLimitBarrier, ObstacleAvoidance
 
 pytest.importorskip("numba", reason="the kernels need numba (the 'fast' extra)")
+if os.environ.get("DRAKE_PBDS_KERNELS") == "numpy":
+    pytest.skip("DRAKE_PBDS_KERNELS=numpy: the kernels are off", allow_module_level=True)
 
 
 def _both(task, state, params=None):
