@@ -337,8 +337,9 @@ class _Builder:
             if not (np.isfinite(getattr(c, key)) and getattr(c, key) > 0):
                 raise self.error(f"{where}.clearance.{key}",
                                  f"must be positive, got {getattr(c, key)!r}")
-        if not np.isfinite(c.d_min):
-            raise self.error(f"{where}.clearance.d_min", f"must be finite, got {c.d_min!r}")
+        if not (np.isfinite(c.d_min) and c.d_min >= 0):
+            raise self.error(f"{where}.clearance.d_min", f"must be a non-negative margin (m), "
+                             f"got {c.d_min!r}")
         return WholeBodyObstacles(self.model, [b.center for b in spec.balls],
                                   [b.radius for b in spec.balls], activation=spec.activation,
                                   a=spec.a, b=spec.b, weight=spec.weight,

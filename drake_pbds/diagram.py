@@ -457,7 +457,11 @@ def frozen_heap():
     kernels) for the duration of a loop: the garbage collector's full passes
     then walk only what the loop allocates (~0.1 ms, instead of ~40 ms with
     numba's objects loaded and ~14 ms without: a stall in a 1 kHz loop every
-    ~2000 steps). Unfrozen after it, so that they are collected once dropped."""
+    ~2000 steps). Unfrozen after it, so that they are collected once dropped,
+    unless the heap was frozen already (e.g. by ``--realtime``): then as it was."""
+    if gc.get_freeze_count():  # frozen by someone else: their freeze stays
+        yield
+        return
     gc.collect()
     gc.freeze()
     try:

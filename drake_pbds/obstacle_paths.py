@@ -52,8 +52,9 @@ def check_path(ball: ts.MovingBall) -> str | None:
         if not np.linalg.norm(np.asarray(path.to, float) - c0) > 0:
             return "to: must differ from the ball's center"
         return None
-    if len(path.center) != 3 or len(path.axis) != 3 or not np.linalg.norm(path.axis) > 0:
-        return "center, axis: must be 3 numbers each, the axis non-zero"
+    if len(path.center) != 3 or len(path.axis) != 3 or not np.all(np.isfinite(path.center)) \
+            or not np.all(np.isfinite(path.axis)) or not np.linalg.norm(path.axis) > 0:
+        return "center, axis: must be 3 finite numbers each, the axis non-zero"
     n = np.asarray(path.axis, float) / np.linalg.norm(path.axis)
     r = c0 - np.asarray(path.center, float)
     if abs(r @ n) > 1e-6 * max(1.0, np.linalg.norm(r)):

@@ -127,10 +127,17 @@ def tree_svg(tree: PbdsTree, title: str = "PBDS tree", tracked: str | None = Non
     return "\n".join(out) + "\n"
 
 
+def _codomain(task_map) -> str:
+    """A map's codomain; a map whose size follows the state (the whole-body
+    pairs within reach) has none."""
+    codomain = getattr(task_map, "codomain", None)
+    return "R^P (P varies)" if codomain is None else _manifold(codomain)
+
+
 def _task_label(task) -> tuple[str, str]:
     m = task.map
     return (f"{task.name} ({type(task).__name__})",
-            f"map {type(m).__name__} -> {_manifold(m.codomain)}")
+            f"map {type(m).__name__} -> {_codomain(m)}")
 
 
 def write_tree_svg(tree: PbdsTree, path, title: str = "PBDS tree",

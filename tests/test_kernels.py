@@ -221,3 +221,48 @@ def test_active_limits_kernel_is_the_qp_s_flags(rng):
         np.testing.assert_array_equal(fast, slow)
         flagged += int(slow[1:].sum())
     assert flagged > 0
+
+
+def test_kernels_propagate_nan_as_numpy_does(rng):
+    """A NaN in the state is not made finite by a kernel (the QP block
+    refuses such states before, but the library's functions stand alone)."""
+    from drake_pbds.core.qp import InverseDynamicsQp, QpLimits
+
+    n = 7
+    limits = QpLimits(np.full(n, 50.0), np.full(n, 10.0), np.full(n, 1.5), -np.full(n, 2.0),
+                      np.full(n, 2.0), np.full(n, 4.0))
+    qp = InverseDynamicsQp(n, 3, limits, 1e-3)
+    v = rng.normal(size=n)
+    v[2] = np.nan
+    fast = qp.acceleration_bounds(np.zeros(n), v)
+    qp._box_kernel = None
+    slow = qp.acceleration_bounds(np.zeros(n), v)
+    for a, b in zip(fast, slow):
+        np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
+    task = JointLimitBarrier(-np.ones(n), np.ones(n), 0.01, 2.0)
+    x = np.zeros(n)
+    x[1] = np.nan
+    fast, slow = _both(task, Euclidean(n).state(x, -np.ones(n)))
+    # numpy's J @ x spreads the NaN over every row (0 * NaN); the kernel keeps
+    # it on the joint's two rows: NaN where it belongs, nothing made finite
+    for a, b in zip(fast[1:], slow[1:]):
+        assert np.isnan(a[[1, n + 1]]).all() and np.isnan(b[[1, n + 1]]).all()
+
+
+def test_a_cache_that_cannot_be_written_compiles_in_memory():
+    """numba refuses cache=True where no cache directory is writable
+    (RuntimeError "cannot cache ... no locator"): the kernel is then
+    compiled without a disk cache, not an error."""
+    import numba
+
+    class ReadOnlyNumba:
+        @staticmethod
+        def njit(function=None, cache=False):
+            if cache:
+                raise RuntimeError("cannot cache function: no locator available")
+            return numba.njit(function)
+
+    spd = kernels._jit(ReadOnlyNumba, kernels.spd_solve.py_func
+                       if hasattr(kernels.spd_solve, "py_func") else kernels.spd_solve)
+    x, ok = spd(np.eye(2) * 2.0, np.ones(2), 1e-10)
+    assert ok and np.allclose(x, 0.5)

@@ -212,3 +212,13 @@ def test_the_ds_fan_uses_the_declared_tree(tmp_path, capsys):
     capsys.readouterr()
     assert main(["ds", str(TABLE), "--out", str(tmp_path / "no")]) == 2
     assert "tree: the tool point moves on no sphere" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("path", sorted(DIAGRAMS.glob("*.yaml")), ids=lambda p: p.name)
+def test_graph_draws_every_shipped_diagram(path, tmp_path):
+    """Every file in diagrams/ builds, and its tree is drawn."""
+    from drake_pbds.tree_graph import tree_svg
+
+    sim = build(load_scenario(path), file=str(path))
+    svg = tree_svg(sim.pbds.tree, path.name, tracked=sim.pbds.tracked)
+    assert all(name in svg for name in sim.pbds.tree.nodes)

@@ -3,7 +3,7 @@ numba is installed (the ``fast`` extra) and not turned off.
 
 Each kernel is one task's whole per-step arithmetic in one call: on a few
 numbers numpy's per-call overhead (~1 us per operation) is most of the
-cost, and a task here is 10-20 operations. The task's numpy code (in
+cost, and a task here is 5-20 operations. The task's numpy code (in
 :mod:`drake_pbds.core.tasks`) stays the reference and the fallback: it is
 what runs without numba or with ``DRAKE_PBDS_KERNELS=numpy``, and
 ``tests/test_kernels.py`` pins each kernel to it on random inputs. Every
@@ -11,8 +11,9 @@ kernel implements the formula of its task's docstring; the loops are over
 a task's rows.
 
 numba is imported on the first use of a kernel (building a tree), never at
-import of the package; compiled code is cached on disk next to this file
-(``cache=True``), so only the first process compiles.
+import of the package; compiled code is cached on disk (``cache=True``:
+next to this file, or numba's user-wide cache when that is read-only; in
+memory only when neither is writable), so only the first process compiles.
 """
 
 from __future__ import annotations
@@ -24,25 +25,34 @@ import numpy as np
 
 _compiled: dict = {}
 _DISABLED = "numpy"  # DRAKE_PBDS_KERNELS=numpy: the numpy path everywhere
-_HELPERS = ("_cross", "_mv")  # the kernels' own small functions, compiled with them
+_HELPERS = ("_cross", "_mv", "_nan_min3")  # the kernels' own small functions, compiled with them
 
 
 def compiled(name: str):
-    """The compiled kernel ``name`` of this module, or None (numba missing,
-    or turned off by DRAKE_PBDS_KERNELS=numpy)."""
+    """The compiled kernel ``name`` of this module, or None: numba missing
+    or broken, or turned off by DRAKE_PBDS_KERNELS=numpy (the numpy code
+    then runs). Compiled code is cached on disk when numba finds a writable
+    place (next to this file, else its user-wide cache), else kept in memory."""
     if os.environ.get("DRAKE_PBDS_KERNELS", "") == _DISABLED:
         return None
     if name not in _compiled:
         try:
             import numba
-        except ImportError:
+        except Exception:  # not installed, or an install that cannot load
             _compiled[name] = None
-        else:
-            for helper in _HELPERS:  # a kernel calls only compiled functions
-                if not hasattr(globals()[helper], "py_func"):
-                    globals()[helper] = numba.njit(cache=True)(globals()[helper])
-            _compiled[name] = numba.njit(cache=True)(globals()[name])
+            return None
+        for helper in _HELPERS:  # a kernel calls only compiled functions
+            if not hasattr(globals()[helper], "py_func"):
+                globals()[helper] = _jit(numba, globals()[helper])
+        _compiled[name] = _jit(numba, globals()[name])
     return _compiled[name]
+
+
+def _jit(numba, function):
+    try:
+        return numba.njit(cache=True)(function)
+    except RuntimeError:  # "cannot cache ...: no locator available": nowhere to write
+        return numba.njit(function)
 
 
 def geodesic_barrier(vectors, points_T, offsets, rates_T, moving, scale, r, a_m, b, weight,
@@ -107,7 +117,8 @@ def joint_limit_barrier(x, xd, lower, upper, a_m, b, weight, floor):
         else:
             y, yd = upper[j] - x[j], -xd[j]
         y = max(y, floor)
-        W[i] = weight * math.expm1(min(a_m / b * y ** -b, 20.0)) if yd < 0.0 else 0.0
+        # (yd < 0) * w excess, as numpy: a NaN excess stays NaN
+        W[i] = (1.0 if yd < 0.0 else 0.0) * (weight * math.expm1(min(a_m / b * y ** -b, 20.0)))
         rhs[i] = 0.5 * a_m * max(y, 1e-6) ** (-(b + 1.0)) * yd * yd
     return W, rhs
 
@@ -140,6 +151,13 @@ def tool_axis_alignment(R, p, center, J6, a6, xd):
     jdv = (_cross(a6[:3], z) + _cross(omega, _cross(omega, z)) + _mv(P, a6[3:])
            - (2.0 * u_pd * ud + ud_pd * u) / n)
     return z + u, J, jdv
+
+
+def _nan_min3(a, b, c):
+    """min(a, b, c), NaN if any is (Python's min skips a NaN after the first)."""
+    if math.isnan(a) or math.isnan(b) or math.isnan(c):
+        return math.nan
+    return min(a, b, c)
 
 
 def _cross(a, b):
@@ -276,10 +294,11 @@ def acceleration_box(q, v, sides_dt, v_max_dt, a_max, limit, sides, two_a_dt2, a
             kinds[1, s, j] = v_max_dt[s, j] - towards
             kinds[2, s, j] = math.sqrt(room * two_a_dt2[s, j] + a_brake2[s, j]) \
                 - a_brake[s, j] - towards
-        up = min(kinds[0, 0, j], kinds[1, 0, j], kinds[2, 0, j])
-        down = min(kinds[0, 1, j], kinds[1, 1, j], kinds[2, 1, j])
-        hi[j] = max(up, neg_a_max[j])
-        lo[j] = min(-down, hi[j])
+        # as numpy's minimum and maximum: a NaN anywhere gives NaN
+        up = _nan_min3(kinds[0, 0, j], kinds[1, 0, j], kinds[2, 0, j])
+        down = _nan_min3(kinds[0, 1, j], kinds[1, 1, j], kinds[2, 1, j])
+        hi[j] = up if math.isnan(up) else max(up, neg_a_max[j])
+        lo[j] = math.nan if math.isnan(down) or math.isnan(hi[j]) else min(-down, hi[j])
     return lo, hi, kinds
 
 

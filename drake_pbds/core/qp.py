@@ -159,8 +159,9 @@ class ClearanceConstraints:
             if not (math.isfinite(getattr(self, key)) and getattr(self, key) > 0):
                 raise ValueError(f"ClearanceConstraints: {key} must be positive, got "
                                  f"{getattr(self, key)!r}")
-        if not math.isfinite(self.d_min):
-            raise ValueError(f"ClearanceConstraints: d_min must be finite, got {self.d_min!r}")
+        if not (math.isfinite(self.d_min) and self.d_min >= 0):
+            raise ValueError(f"ClearanceConstraints: d_min must be a non-negative margin, m "
+                             f"(a negative one allows penetration), got {self.d_min!r}")
         if int(self.max_pairs) != self.max_pairs or self.max_pairs < 1:
             raise ValueError(f"ClearanceConstraints: max_pairs must be a positive integer, "
                              f"got {self.max_pairs!r}")
@@ -315,7 +316,8 @@ class InverseDynamicsQp:
         """One control step.
 
         ``task_metric`` (m x m, symmetric PSD; None: the identity) weights
-        the slack. It is the tracked node's
+        the task residual xi = xdd_d - Jdot_qd - J qdd (the paper's slack,
+        eliminated). It is the tracked node's
         own metric, so that an infeasible task demand is given up first in
         the directions the tree weights least (along the sphere, not off it).
         ``guess`` warm-starts OSQP (the previous solution's ``z``; None:

@@ -73,7 +73,8 @@ class TaskReference:
     """What the QP block needs of the PBDS block in one step, as one value:
     ``qdd_d`` (the tree's desired joint acceleration, Eq. 8), ``xdd_d`` (the
     tracked node's own DS), its Jacobian ``J`` (m x n, w.r.t. v), ``Jdot_qd``
-    and its metric ``A`` (m x m; the slack's weight). The value type of the
+    and its metric ``A`` (m x m; the weight of the task residual, the
+    paper's slack). The value type of the
     PBDS block's ``task_reference`` output and of the QP block's input of
     that name: one port read per step instead of five (each vector port is
     a Python call and a copy)."""
@@ -218,7 +219,7 @@ class QpInverseDynamicsController(LeafSystem):
     builder connects it) or, when that is unconnected, the vector inputs
     ``desired_acceleration``, ``task_acceleration``, ``task_jacobian``,
     ``task_bias`` and, optionally, ``task_metric`` (unconnected: the paper's
-    isotropic slack). Outputs
+    isotropic weight of the task residual). Outputs
     ``actuation`` (tau, held between updates), ``qp_acceleration`` (the
     QP's qdd), ``reference`` ([qdd_d, xdd_d] it was given) and
     ``diagnostics`` (fields in :data:`DIAGNOSTICS`). The limits are a

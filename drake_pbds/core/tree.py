@@ -34,7 +34,6 @@ names are unique in a tree for that reason.
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,11 +44,7 @@ from drake_pbds.core.kernels import compiled
 _RCOND = 1e-10
 
 
-@functools.cache
-def _kernel(name: str):
-    """A compiled kernel of core/kernels.py (None without numba), looked up
-    (and compiled or loaded from the disk cache) on first use."""
-    return compiled(name)
+_kernel = compiled  # a kernel of core/kernels.py, or None (memoized there)
 
 
 class TaskParameters(dict):
