@@ -89,6 +89,19 @@ def robot_visual_paths(config) -> list[str]:
         for g in ids)
 
 
+def simulate_to(diagram: Path, duration: float, out: Path) -> Path:
+    """`drake-pbds simulate DIAGRAM --duration D --out OUT` in a subprocess
+    (the models from ../shared if the environment names none); returns OUT."""
+    env = dict(os.environ)
+    if not env.get("DRAKE_PBDS_MODELS_DIR") and SHARED_MODELS.is_dir():
+        env["DRAKE_PBDS_MODELS_DIR"] = str(SHARED_MODELS)
+    res = subprocess.run([sys.executable, "-m", "drake_pbds.cli", "simulate", str(diagram),
+                          "--duration", str(duration), "--out", str(out)],
+                         capture_output=True, text=True, env=env, timeout=300)
+    assert res.returncode == 0, res.stderr
+    return out
+
+
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
     """A short run of the paper's scenario: its output folder and what its
@@ -96,14 +109,7 @@ def recording(tmp_path_factory):
     from drake_pbds.config import load_scenario
     from drake_pbds.scenario import geometry
 
-    out = tmp_path_factory.mktemp("browser") / "out"
-    env = dict(os.environ)
-    if not env.get("DRAKE_PBDS_MODELS_DIR") and SHARED_MODELS.is_dir():
-        env["DRAKE_PBDS_MODELS_DIR"] = str(SHARED_MODELS)
-    res = subprocess.run([sys.executable, "-m", "drake_pbds.cli", "simulate", str(PAPER),
-                          "--duration", str(DURATION), "--out", str(out)],
-                         capture_output=True, text=True, env=env, timeout=300)
-    assert res.returncode == 0, res.stderr
+    out = simulate_to(PAPER, DURATION, tmp_path_factory.mktemp("browser") / "out")
     config = load_scenario(str(PAPER))
     geo = geometry(config)
     scene = ["sphere", "start", "goal", *(f"obstacles/{i}" for i in range(len(config.obstacles))),
@@ -358,14 +364,7 @@ def test_the_whole_body_balls_move_in_the_recording(browser, tmp_path):
 
     scene = ROOT / "diagrams" / "iiwa_moving_obstacles.yaml"
     duration = 2.0
-    out = tmp_path / "out"
-    env = dict(os.environ)
-    if not env.get("DRAKE_PBDS_MODELS_DIR") and SHARED_MODELS.is_dir():
-        env["DRAKE_PBDS_MODELS_DIR"] = str(SHARED_MODELS)
-    res = subprocess.run([sys.executable, "-m", "drake_pbds.cli", "simulate", str(scene),
-                          "--duration", str(duration), "--out", str(out)],
-                         capture_output=True, text=True, env=env, timeout=300)
-    assert res.returncode == 0, res.stderr
+    out = simulate_to(scene, duration, tmp_path / "out")
     balls = whole_body_task(load_scenario(scene)).balls
     motion = balls_trajectory(balls, duration)
     paths = [f"{vis.BODY_BALLS}/{i}" for i in range(len(balls))]
