@@ -273,6 +273,8 @@ class DistanceBarrier:
 
 @dc.dataclass
 class Ball:
+    """A ball in R^3: ``center`` (m), ``radius`` (m)."""
+
     center: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
     radius: float = dc.field(default=0.0, metadata=REQUIRED)
 
@@ -323,11 +325,9 @@ PathConfig = Static | Linear | Circle
 
 
 @dc.dataclass
-class MovingBall:
+class MovingBall(Ball):
     """A ball obstacle: ``center`` at t = 0 (m), ``radius`` (m), ``path``."""
 
-    center: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
-    radius: float = dc.field(default=0.0, metadata=REQUIRED)
     path: PathConfig = dc.field(default_factory=Static)
 
 
