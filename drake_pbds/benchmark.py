@@ -38,7 +38,8 @@ holding ``drake_pbds/`` or a git revision of this checkout (exported with
 between them (ABBA order), each in a subprocess running this file with
 PYTHONPATH at the version's tree, so that every version's library is
 measured by the same benchmark code; it prints each figure's median over
-the rounds per version.
+the rounds per version (with ``--whole-body``, each round also times the
+K x N table, ``--scaling-steps`` steps per cell).
 
 Wall-clock figures depend on the machine and its load; the JSON records
 them, nothing asserts them.
@@ -232,9 +233,9 @@ def run(args) -> int:
 
     request = realtime_request(args)
     if args.compare:
-        if request is not None or args.whole_body:
-            raise CliError("--compare: measures the paper's scene of each version alone "
-                           "(no --realtime, no --whole-body)")
+        if request is not None:
+            raise CliError("--compare: measures each version without the real-time setup "
+                           "(no --realtime)")
         return compare(args)
     diagram = args.diagram or str(DEFAULT_DIAGRAM)
     config = load_scenario(diagram)
@@ -392,10 +393,12 @@ def _tree(version: str, dest: Path) -> tuple[Path, str]:
     return dest, f"{version} = {sha[:10]}"
 
 
-def _round_in(tree: Path, diagram: Path, steps: int, call_steps: int, out: Path) -> dict:
-    """:func:`paper_round` in a subprocess importing ``tree``'s drake_pbds."""
+def _round_in(tree: Path, diagram: Path, steps: int, call_steps: int, whole_body_steps: int,
+              out: Path) -> dict:
+    """:func:`paper_round` (and, with ``whole_body_steps`` > 0, :func:`whole_body`)
+    in a subprocess importing ``tree``'s drake_pbds."""
     res = subprocess.run([sys.executable, "-P", __file__, str(diagram), str(steps),
-                          str(call_steps), str(out)],
+                          str(call_steps), str(whole_body_steps), str(out)],
                          env={**os.environ, "PYTHONPATH": str(tree)},
                          capture_output=True, text=True)
     if res.returncode:
@@ -410,6 +413,8 @@ def _median(rounds: list):
     """The median over rounds of every figure of a (nested) figures dict."""
     if isinstance(rounds[0], dict):
         return {k: _median([r[k] for r in rounds]) for k in rounds[0]}
+    if isinstance(rounds[0], list):  # e.g. the whole-body table: cell by cell
+        return [_median([r[i] for r in rounds]) for i in range(len(rounds[0]))]
     return float(np.median(rounds))
 
 
@@ -436,6 +441,7 @@ def compare(args) -> int:
         for r in range(args.rounds):
             for v in versions if r % 2 == 0 else versions[::-1]:
                 figures = _round_in(v["tree"], v["diagram"], args.steps, args.call_steps,
+                                    args.scaling_steps if args.whole_body else 0,
                                     tmp / "round.json")
                 v["rounds"].append(figures)
                 print(f"  round {r + 1}: {v['version']}: step median "
@@ -451,6 +457,13 @@ def compare(args) -> int:
     for label, path in COMPARED:
         print(f"{label:<{width}}" + "".join(f"{_figure(v['median'], path):12.1f}"
                                             for v in versions))
+    if args.whole_body:
+        print("whole body, step median (p99), us")
+        for c, cell in enumerate(versions[0]["median"]["whole_body"]["table"]):
+            label = f"  K {cell['spheres']:.0f} x N {cell['obstacles']:.0f}"
+            print(f"{label:<{width}}" + "".join(
+                f"{v['median']['whole_body']['table'][c]['median_us']:7.0f} "
+                f"({v['median']['whole_body']['table'][c]['p99_us']:3.0f})" for v in versions))
     if args.json:
         Path(args.json).write_text(json.dumps(
             {"rounds": args.rounds, "versions": [
@@ -508,13 +521,16 @@ def _scatter(rng, centres, sphere_radii, kept, n):
 
 
 def _worker(argv: list[str]) -> int:
-    """``python -P benchmark.py DIAGRAM STEPS CALL_STEPS OUT.json``: one
-    :func:`paper_round` with the drake_pbds that PYTHONPATH names, written
-    to OUT.json (a --compare round)."""
+    """``python -P benchmark.py DIAGRAM STEPS CALL_STEPS WHOLE_BODY_STEPS OUT.json``:
+    one :func:`paper_round` (and :func:`whole_body` when WHOLE_BODY_STEPS > 0)
+    with the drake_pbds that PYTHONPATH names, written to OUT.json (a
+    --compare round)."""
     import drake_pbds
 
-    diagram, steps, call_steps, out = argv
+    diagram, steps, call_steps, whole_body_steps, out = argv
     figures = paper_round(load_scenario(diagram), int(steps), int(call_steps))
+    if int(whole_body_steps):
+        figures["whole_body"] = whole_body(int(whole_body_steps))
     Path(out).write_text(json.dumps({"drake_pbds": drake_pbds.__file__, "round": figures}))
     return 0
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from drake_pbds.benchmark import DEFAULT_DIAGRAM, OBSTACLE_COUNTS, _with_obstacles, latency
+from drake_pbds.benchmark import DEFAULT_DIAGRAM, OBSTACLE_COUNTS, _median, _with_obstacles, latency
 from drake_pbds.cli import CliError
 from drake_pbds.config import load_scenario, validate
 from drake_pbds.lcm_control import DEFAULT_PRIORITY, RealTime, realtime_request
@@ -76,6 +76,13 @@ def test_compare_interleaves_versions_and_counts_the_same_calls_for_the_same_cod
     calls = [r["python_calls_per_step"] for v in versions for r in v["rounds"]]
     assert calls[0] > 50 and calls == [calls[0]] * 4  # deterministic for one code version
     assert "Python calls per step" in res.stdout
+
+
+def test_the_median_over_rounds_goes_cell_by_cell_through_a_table():
+    rounds = [{"a": 1.0, "table": [{"us": 10.0}, {"us": 40.0}]},
+              {"a": 3.0, "table": [{"us": 30.0}, {"us": 20.0}]},
+              {"a": 2.0, "table": [{"us": 20.0}, {"us": 30.0}]}]
+    assert _median(rounds) == {"a": 2.0, "table": [{"us": 20.0}, {"us": 30.0}]}
 
 
 def _args(**kw):
