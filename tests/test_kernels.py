@@ -128,14 +128,17 @@ def test_spd_solve_is_the_inverse_and_refuses_what_solve_psd_refuses(rng):
 
 def test_normal_equations_and_pullback_are_eq8_and_the_chain_rule(rng):
     """Against the numpy products the tree uses without numba, for tasks of
-    several sizes (and a Fortran-ordered edge Jacobian)."""
+    several sizes (and Fortran-ordered Jacobians)."""
     normal_equations = kernels.compiled("normal_equations")
     pullback = kernels.compiled("pullback")
     for n in (2, 3, 7):
-        Js = (rng.normal(size=(3, n)), rng.normal(size=(n, n)), rng.normal(size=(1, n)))
+        Js = (rng.normal(size=(3, n)), np.asfortranarray(rng.normal(size=(n, n))),
+              rng.normal(size=(1, n)))
         Ws = tuple(np.where(rng.random(len(J)) < 0.3, 0.0, rng.random(len(J))) for J in Js)
         bs = tuple(rng.normal(size=len(J)) for J in Js)
-        A, B = normal_equations(Js, Ws, bs)
+        A, B = np.zeros((n, n)), np.zeros(n)
+        for J, W, b in zip(Js, Ws, bs):
+            normal_equations(A, B, J, W, b)
         J, W, b = np.concatenate(Js), np.concatenate(Ws), np.concatenate(bs)
         np.testing.assert_allclose(A, (J.T * W) @ J, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(B, (J.T * W) @ b, rtol=1e-12, atol=1e-12)
@@ -149,21 +152,31 @@ def test_normal_equations_and_pullback_are_eq8_and_the_chain_rule(rng):
             np.testing.assert_allclose(B2, B + Je.T @ (Bc - Ac @ jdv), rtol=1e-12, atol=1e-12)
 
 
-def test_a_tree_evaluates_the_same_with_and_without_the_kernels(rng, monkeypatch):
+def test_a_tree_evaluates_the_same_with_and_without_the_kernels(monkeypatch):
     """The three-level test tree of tests/test_geometry.py (Fortran-ordered
     and transposed Jacobians, dense and diagonal weights, spheres in both
-    charts) gives the same root acceleration through the kernels and
-    through numpy."""
-    from drake_pbds.core import tree as tree_module
+    charts) gives the same results built with the kernels and built after
+    DRAKE_PBDS_KERNELS=numpy (its tasks, maps and sphere then numpy too)."""
     from test_geometry import _build_three_level
 
-    sp = Sphere([0.7, 0.0, 0.5], 0.3)
-    tree, _, _, q0 = _build_three_level(rng, sp)
-    states = [(q0 + rng.normal(0.0, 0.05, 7), rng.normal(0.0, 1.0, 7)) for _ in range(10)]
-    fast = [tree.evaluate(q, qd).qdd for q, qd in states]
-    monkeypatch.setattr(tree_module, "_kernel", lambda name: None)
-    slow = [tree.evaluate(q, qd).qdd for q, qd in states]
-    np.testing.assert_allclose(fast, slow, rtol=1e-10, atol=1e-10)
+    def evaluations():
+        rng = np.random.default_rng(7)
+        tree, _, _, q0 = _build_three_level(rng, Sphere([0.7, 0.0, 0.5], 0.3))
+        states = [(q0 + rng.normal(0.0, 0.05, 7), rng.normal(0.0, 1.0, 7)) for _ in range(10)]
+        return tree, [tree.evaluate(q, qd, track=("X", "S")) for q, qd in states]
+
+    fast_tree, fast = evaluations()
+    monkeypatch.setenv("DRAKE_PBDS_KERNELS", "numpy")
+    slow_tree, slow = evaluations()
+    assert fast_tree._pullback is not None and slow_tree._pullback is None
+    assert slow_tree.node("S").manifold._kernel is None
+    for a, b in zip(fast, slow):
+        np.testing.assert_allclose(a.qdd, b.qdd, rtol=1e-10, atol=1e-10)
+        for name in ("X", "S"):
+            for key in ("x", "xd", "xdd", "J", "Jdot_qd", "A", "B"):
+                np.testing.assert_allclose(getattr(a.nodes[name], key),
+                                           getattr(b.nodes[name], key), rtol=1e-10,
+                                           atol=1e-10, err_msg=f"{name}.{key}")
 
 
 def test_spring_damper_kernel_is_the_task(rng):
@@ -266,3 +279,68 @@ def test_a_cache_that_cannot_be_written_compiles_in_memory():
                        if hasattr(kernels.spd_solve, "py_func") else kernels.spd_solve)
     x, ok = spd(np.eye(2) * 2.0, np.ones(2), 1e-10)
     assert ok and np.allclose(x, 0.5)
+
+
+# -- the S^2 node's kernels (issue 18, speed from structure) --------------------
+
+
+def test_sphere_embedding_kernel_is_the_sphere_state(rng):
+    sphere = Sphere([0.7, 0.0, 0.5], 0.3)
+    kernel = sphere._kernel
+    assert kernel is not None
+    for _ in range(30):
+        chart, x, xd = int(rng.integers(2)), rng.uniform(-1.5, 1.5, 2), rng.normal(size=2)
+        fast = sphere.state(x, xd, chart)
+        sphere._kernel = None
+        slow = sphere.state(x, xd, chart)
+        sphere._kernel = kernel
+        _close((fast.vectors, fast.scale, fast.E, fast.p), (slow.vectors, slow.scale, slow.E,
+                                                            slow.p))
+
+
+def test_sphere_retraction_kernel_is_the_map_and_the_state(rng):
+    """The map (any chart asked, or none) and the sphere's state at its value."""
+    from drake_pbds.core.manifolds import EuclideanState
+    from drake_pbds.core.task_maps import SphereRetraction
+
+    sphere = Sphere([0.7, 0.0, 0.5], 0.3)
+    retraction = SphereRetraction(sphere)
+    kernel = retraction._kernel
+    assert kernel is not None
+    for _ in range(30):
+        state = EuclideanState(sphere.center + rng.normal(0.0, 0.4, 3), rng.normal(size=3))
+        for chart in (None, 0, 1):
+            results = []
+            for retraction._kernel in (kernel, None):
+                (x, J, jdv, c), (st, J2, jdv2) = (retraction.evaluate(state, chart),
+                                                  retraction.evaluate_state(state, chart))
+                assert c == st.chart
+                results.append((c, (x, J, jdv, st.x, st.xd, st.vectors, st.scale, J2, jdv2)))
+            (fast_chart, fast), (slow_chart, slow) = results
+            assert fast_chart == slow_chart
+            _close(fast, slow)
+
+
+@pytest.mark.parametrize("where", ["anywhere", "goal", "near_goal", "antipode"])
+def test_geodesic_attractor_kernel_is_the_attractor_task(rng, where):
+    from drake_pbds.core.tasks import PointAttractor
+
+    sphere = Sphere([0.7, 0.0, 0.5], 0.3)
+    for _ in range(20):
+        state = _sphere_state(rng, sphere)
+        goal = {"anywhere": sphere.point(rng.uniform(-1.0, 1.0, 2), int(rng.integers(2))),
+                "goal": state.p,
+                "near_goal": sphere.center + sphere.radius * (state.u + 1e-4 * state.E[:, 0])
+                / np.linalg.norm(state.u + 1e-4 * state.E[:, 0]),
+                "antipode": sphere.center - sphere.radius * state.u}[where]
+        task = PointAttractor(sphere, goal, stiffness=3.0, damping=1.5, weight=2.0)
+        _close(*_both(task, state))
+
+
+def test_sphere_damping_kernel_is_the_damping_task(rng):
+    from drake_pbds.core.tasks import SphereDamping
+
+    sphere = Sphere([0.7, 0.0, 0.5], 0.3)
+    task = SphereDamping(sphere, damping=4.0, weight=0.5)
+    for _ in range(30):
+        _close(*_both(task, _sphere_state(rng, sphere)))

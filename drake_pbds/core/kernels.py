@@ -25,7 +25,8 @@ import numpy as np
 
 _compiled: dict = {}
 _DISABLED = "numpy"  # DRAKE_PBDS_KERNELS=numpy: the numpy path everywhere
-_HELPERS = ("_cross", "_mv", "_nan_min3")  # the kernels' own small functions, compiled with them
+# the functions the kernels call (a kernel calls only compiled functions), compiled with them
+_HELPERS = ("_cross", "_mv", "_nan_min3", "sphere_embedding", "geodesic_ratios")
 
 
 def compiled(name: str):
@@ -41,10 +42,11 @@ def compiled(name: str):
         except Exception:  # not installed, or an install that cannot load
             _compiled[name] = None
             return None
-        for helper in _HELPERS:  # a kernel calls only compiled functions
+        for helper in _HELPERS:
             if not hasattr(globals()[helper], "py_func"):
                 globals()[helper] = _jit(numba, globals()[helper])
-        _compiled[name] = _jit(numba, globals()[name])
+        kernel = globals()[name]  # already compiled if it is a helper too
+        _compiled[name] = kernel if hasattr(kernel, "py_func") else _jit(numba, kernel)
     return _compiled[name]
 
 
@@ -218,24 +220,18 @@ def spd_solve(A, B, rcond):
     return x, True
 
 
-def normal_equations(Js, Ws, bs):
-    """``(A, B)`` = (sum_i J_i^T W_i J_i, sum_i J_i^T W_i b_i) of a node's
-    tasks with diagonal weights (Eq. 8), W_i given by its diagonal; the
-    tuples' arrays share one memory layout (C) each."""
-    n = Js[0].shape[1]
-    A = np.zeros((n, n))
-    B = np.zeros(n)
-    for t in range(len(Js)):
-        J, W, b = Js[t], Ws[t], bs[t]
-        for r in range(J.shape[0]):
-            w = W[r]
-            wb = w * b[r]
-            for i in range(n):
-                wji = w * J[r, i]
-                B[i] += J[r, i] * wb
-                for j in range(n):
-                    A[i, j] += wji * J[r, j]
-    return A, B
+def normal_equations(A, B, J, W, b):
+    """A += J^T W J and B += J^T W b, in place: one task's term of its
+    node's normal equations (Eq. 8), W given by its diagonal."""
+    n = J.shape[1]
+    for r in range(J.shape[0]):
+        w = W[r]
+        wb = w * b[r]
+        for i in range(n):
+            wji = w * J[r, i]
+            B[i] += J[r, i] * wb
+            for j in range(n):
+                A[i, j] += wji * J[r, j]
 
 
 def pullback(A, B, J, Ac, Bc, jdv):
@@ -271,6 +267,134 @@ def spring_damper(y, J, jdv, xd, target, stiffness, damping):
             yd += J[i, j] * xd[j]
         b[i] = -stiffness * (y[i] - target[i]) - damping * yd - jdv[i]
     return b
+
+
+# -- the S^2 node of the tree: its embedding, the retraction onto it, its tasks --
+# (issue 18, "speed from structure": the numpy reference of each is in
+# core/manifolds.py, core/task_maps.py and core/tasks.py)
+
+
+def sphere_embedding(x, xd, sign):
+    """``(F, scale)`` of :meth:`~drake_pbds.core.manifolds.Sphere.state` in
+    the chart of sign s (north +1, south -1), with q = 1 / (1 + |x|^2):
+    u = [2 q x, s (1 - 2 q)], E = du/dx = [2 q I - 4 q^2 x x^T; 4 s q^2 x^T],
+    ud = E xd and udd0 = Edot xd = [4 qd xd + 2 qdd x, -2 s qdd] (qd, qdd
+    the derivatives of q at xdd = 0); F = rows [u, ud, udd0, E^T], scale = 2 q."""
+    x0, x1, v0, v1 = x[0], x[1], xd[0], xd[1]
+    q = 1.0 / (1.0 + x0 * x0 + x1 * x1)
+    sd = 2.0 * (x0 * v0 + x1 * v1)
+    qq = q * q
+    qd = -sd * qq
+    qdd = -2.0 * (v0 * v0 + v1 * v1) * qq + 2.0 * sd * sd * qq * q
+    f = 4.0 * qq
+    F = np.empty((5, 3))
+    F[0, 0], F[0, 1], F[0, 2] = 2.0 * x0 * q, 2.0 * x1 * q, sign * (1.0 - 2.0 * q)
+    F[3, 0], F[3, 1], F[3, 2] = 2.0 * q - f * x0 * x0, -f * x0 * x1, sign * f * x0  # E^T
+    F[4, 0], F[4, 1], F[4, 2] = -f * x0 * x1, 2.0 * q - f * x1 * x1, sign * f * x1
+    for j in range(3):
+        F[1, j] = F[3, j] * v0 + F[4, j] * v1
+    F[2, 0], F[2, 1], F[2, 2] = 4.0 * v0 * qd + 2.0 * x0 * qdd, 4.0 * v1 * qd + 2.0 * x1 * qdd, \
+        -2.0 * sign * qdd
+    return F, 2.0 * q
+
+
+def sphere_retraction(p, pd, center, chart):
+    """``(x, xd, J, Jdot_v, chart, F, scale)``: the map of
+    :class:`~drake_pbds.core.task_maps.SphereRetraction` and the state of
+    its sphere at the value (:func:`sphere_embedding`), in one call. With
+    w = p - c, n = |w| (floored at 1e-9), u = w / n, P = (I - u u^T) / n:
+    ud = P pd, udd = -(2 ud (u.pd) + u (ud.pd)) / n (pdd = 0); in the chart
+    of sign s (``chart`` -1: the chart of :meth:`Sphere.choose_chart`),
+    a = 1 - s u3: x = u12 / a, Jc = [I / a | s u12 / a^2], J = Jc P,
+    Jdot_v = udd12 / a - 2 ud12 adot / a^2 + u12 (2 adot^2 / a^3 - addot / a^2)
+    and xd = J pd."""
+    u = np.empty(3)
+    for j in range(3):
+        u[j] = p[j] - center[j]
+    n = max(math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2]), 1e-9)
+    u /= n
+    up = u[0] * pd[0] + u[1] * pd[1] + u[2] * pd[2]
+    ud = (pd - u * up) / n
+    dp = ud[0] * pd[0] + ud[1] * pd[1] + ud[2] * pd[2]
+    udd = (-2.0 * ud * up - u * dp) / n
+    if chart < 0:
+        chart = 0 if u[2] <= 0.0 else 1  # NORTH, SOUTH
+    s = 1.0 if chart == 0 else -1.0
+    ia = 1.0 / (1.0 - s * u[2])
+    ad, add = -s * ud[2], -s * udd[2]
+    k1 = -2.0 * ad * ia * ia
+    k2 = -add * ia * ia + 2.0 * ad * ad * ia * ia * ia
+    Jc = np.array([[ia, 0.0, s * u[0] * ia * ia], [0.0, ia, s * u[1] * ia * ia]])
+    x = np.empty(2)
+    jdv = np.empty(2)
+    J = np.empty((2, 3))
+    xd = np.zeros(2)
+    for i in range(2):
+        x[i] = u[i] * ia
+        jdv[i] = udd[i] * ia + ud[i] * k1 + u[i] * k2
+        g = Jc[i, 0] * u[0] + Jc[i, 1] * u[1] + Jc[i, 2] * u[2]  # (Jc u)_i
+        for j in range(3):
+            J[i, j] = (Jc[i, j] - g * u[j]) / n
+            xd[i] += J[i, j] * pd[j]
+    F, scale = sphere_embedding(x, xd, s)
+    return x, xd, J, jdv, chart, F, scale
+
+
+def geodesic_attractor(vectors, goal, r2, stiffness, damping, xd):
+    """``(J, b)`` of :class:`~drake_pbds.core.tasks.PointAttractor` on
+    y = d^2 / 2 (:class:`~drake_pbds.core.task_maps.HalfSquaredGeodesicDistance`,
+    r2 = r^2): with (c, cd, cdd, dc) = the rows of ``vectors`` dotted with
+    the goal g, theta = atan2(|g x u|, c): J = -r^2 (theta / sin) dc^T,
+    Jdot_v = r^2 (-(theta / sin) cdd + kappa cd^2) (:func:`geodesic_ratios`),
+    J = 0 and Jdot_v = 0 at the antipode; b = -k - d J xd - Jdot_v."""
+    D = np.zeros(5)  # c, cd, cdd, dc0, dc1
+    for row in range(5):
+        for j in range(3):
+            D[row] += vectors[row, j] * goal[j]
+    c, cd, cdd = D[0], D[1], D[2]
+    gxu = _cross(goal, vectors[0])
+    sn = math.sqrt(gxu[0] * gxu[0] + gxu[1] * gxu[1] + gxu[2] * gxu[2])
+    theta = math.atan2(sn, c)
+    J = np.zeros((1, 2))
+    b = np.empty(1)
+    if sn < 1e-9 and theta > 1.0:  # antipode
+        b[0] = -stiffness
+        return J, b
+    ratio, kappa = geodesic_ratios(theta, c, sn)
+    k = -r2 * ratio
+    J[0, 0], J[0, 1] = k * D[3], k * D[4]
+    yd = J[0, 0] * xd[0] + J[0, 1] * xd[1]
+    b[0] = -stiffness - damping * yd - r2 * (-ratio * cdd + kappa * cd * cd)
+    return J, b
+
+
+def geodesic_ratios(theta, c, sn):
+    """``(theta / sin theta, kappa)`` with kappa = (1 - theta cot theta) /
+    sin^2 theta, for c = cos theta, sn = sin theta > 0: the factors of
+    :class:`~drake_pbds.core.task_maps.HalfSquaredGeodesicDistance` (its
+    numpy code calls this too), by their series (1 and 1/3 + 2 theta^2 / 15)
+    near theta = 0."""
+    ratio = 1.0 if theta < 1e-8 else theta / sn
+    if theta < 1e-3:
+        return ratio, 1.0 / 3.0 + 2.0 * theta * theta / 15.0
+    return ratio, (1.0 - theta * c / sn) / (sn * sn)
+
+
+def sphere_damping(x, xd, radius, damping, weight):
+    """``(W, b)`` of :class:`~drake_pbds.core.tasks.SphereDamping`:
+    W = w lambda^2 [1, 1] with lambda = 2 r / (1 + |x|^2) and
+    b = -d xd - Gamma(xd, xd), Gamma(v, v) = 2 v (v . k x) - |v|^2 k x with
+    k = -2 / (1 + |x|^2) (:meth:`~drake_pbds.core.manifolds.Sphere.christoffel`)."""
+    s = 1.0 + x[0] * x[0] + x[1] * x[1]
+    lam = 2.0 * radius / s
+    k = -2.0 / s
+    vs = k * (xd[0] * x[0] + xd[1] * x[1])
+    vv = k * (xd[0] * xd[0] + xd[1] * xd[1])
+    W = np.full(2, weight * (lam * lam))
+    b = np.empty(2)
+    for i in range(2):
+        b[i] = -damping * xd[i] - (2.0 * xd[i] * vs - vv * x[i])
+    return W, b
 
 
 def acceleration_box(q, v, sides_dt, v_max_dt, a_max, limit, sides, two_a_dt2, a_brake2,

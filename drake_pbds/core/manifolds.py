@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from drake_pbds.core.kernels import compiled
 from drake_pbds.core.linalg import tangent_basis
 
 NORTH = 0
@@ -84,7 +85,17 @@ class SphereState:
     ``scale`` = 2 / (1 + |x|^2): the charts are conformal, E^T E = scale^2 I.
     """
 
-    __slots__ = ("x", "xd", "chart", "vectors", "u", "ud", "udd0", "E", "scale", "_sphere")
+    __slots__ = ("x", "xd", "chart", "vectors", "scale", "_sphere")
+
+    def __init__(self, x, xd, chart, vectors, scale, sphere):
+        self.x, self.xd, self.chart, self._sphere = x, xd, chart, sphere
+        self.vectors, self.scale = vectors, scale
+
+    # views of ``vectors``, made when read (the compiled tasks read only it)
+    u = property(lambda self: self.vectors[0])
+    ud = property(lambda self: self.vectors[1])
+    udd0 = property(lambda self: self.vectors[2])
+    E = property(lambda self: self.vectors[3:].T)
 
     @property
     def p(self) -> np.ndarray:
@@ -119,6 +130,7 @@ class Sphere:
         self.center = center
         self.radius = float(radius)
         self.name = name
+        self._kernel = compiled("sphere_embedding")
 
     # -- charts ------------------------------------------------------------
     @staticmethod
@@ -167,53 +179,40 @@ class Sphere:
 
     # -- state with embedding derivatives -----------------------------------
     def state(self, x: np.ndarray, xd: np.ndarray, chart: int) -> SphereState:
-        # Scalar arithmetic: on 2- and 3-vectors it is several times faster
-        # than numpy's per-call overhead (this runs every control step).
+        """The state at chart coordinates ``x`` and velocity ``xd``. With
+        q = 1 / (1 + |x|^2) and the chart's sign s (north +1, south -1):
+        u = [2 q x, s (1 - 2 q)], E = du/dx = [2 q I - 4 q^2 x x^T; 4 s q^2 x^T],
+        ud = E xd, udd0 = Edot xd = [4 qd xd + 2 qdd x, -2 s qdd] (qd, qdd
+        the derivatives of q at xdd = 0), scale = 2 q. Compiled
+        (core/kernels.py ``sphere_embedding``) when numba is there."""
         sign = 1.0 if chart == NORTH else -1.0
-        x0, x1 = x.tolist()
-        v0, v1 = xd.tolist()
-        q = 1.0 / (1.0 + x0 * x0 + x1 * x1)
-        sd = 2.0 * (x0 * v0 + x1 * v1)
-        qq = q * q
-        qd = -sd * qq
-        qdd = -2.0 * (v0 * v0 + v1 * v1) * qq + 2.0 * sd * sd * qq * q  # with xdd = 0
-        # du/dx: d(2 x q) = 2 q I - 4 q^2 x x^T ; d(u3) = sign * 4 q^2 x^T
-        f = 4.0 * qq
-        e00, e01, e11 = 2.0 * q - f * x0 * x0, -f * x0 * x1, 2.0 * q - f * x1 * x1
-        e20, e21 = sign * f * x0, sign * f * x1
-        st = SphereState()
-        st.x, st.xd, st.chart, st._sphere = x, xd, chart, self
-        st.scale = 2.0 * q
-        st.vectors = F = np.array([
-            [2.0 * x0 * q, 2.0 * x1 * q, sign * (1.0 - 2.0 * q)],
-            [e00 * v0 + e01 * v1, e01 * v0 + e11 * v1, e20 * v0 + e21 * v1],
-            [4.0 * v0 * qd + 2.0 * x0 * qdd, 4.0 * v1 * qd + 2.0 * x1 * qdd, -2.0 * sign * qdd],
-            [e00, e01, e20],
-            [e01, e11, e21],
-        ])
-        st.u, st.ud, st.udd0, st.E = F[0], F[1], F[2], F[3:].T
-        return st
+        if self._kernel is not None:
+            F, scale = self._kernel(x, xd, sign)
+            return SphereState(x, xd, chart, F, scale, self)
+        q = 1.0 / (1.0 + x @ x)
+        sd = 2.0 * (x @ xd)
+        qd = -sd * q * q
+        qdd = -2.0 * (xd @ xd) * q * q + 2.0 * sd * sd * q * q * q
+        E = np.vstack([2.0 * q * np.eye(2) - 4.0 * q * q * np.outer(x, x), 4.0 * sign * q * q * x])
+        u = np.append(2.0 * q * x, sign * (1.0 - 2.0 * q))
+        udd0 = np.append(4.0 * qd * xd + 2.0 * qdd * x, -2.0 * sign * qdd)
+        return SphereState(x, xd, chart, np.vstack([u, E @ xd, udd0, E.T]), 2.0 * q, self)
 
     # -- Riemannian structure -----------------------------------------------
     def metric(self, x: np.ndarray) -> np.ndarray:
-        lam = 2.0 * self.radius / (1.0 + x @ x)
-        return (lam * lam) * np.eye(2)
+        return self.metric_scale(x) * np.eye(2)
 
     def metric_scale(self, x: np.ndarray) -> float:
         """lambda^2, the conformal factor of G = lambda^2 I."""
-        x0, x1 = x.tolist()
-        lam = 2.0 * self.radius / (1.0 + x0 * x0 + x1 * x1)
+        lam = 2.0 * self.radius / (1.0 + x @ x)
         return lam * lam
 
     @staticmethod
     def christoffel(x: np.ndarray, xd: np.ndarray) -> np.ndarray:
-        """Gamma(x)(xd, xd) of the round metric (independent of the radius)."""
-        x0, x1 = x.tolist()
-        v0, v1 = xd.tolist()
-        k = -2.0 / (1.0 + x0 * x0 + x1 * x1)  # d sigma = k x
-        vs = k * (v0 * x0 + v1 * x1)
-        vv = k * (v0 * v0 + v1 * v1)
-        return np.array([2.0 * v0 * vs - vv * x0, 2.0 * v1 * vs - vv * x1])
+        """Gamma(x)(xd, xd) of the round metric (independent of the radius):
+        2 xd (xd . grad sigma) - |xd|^2 grad sigma, grad sigma = -2 x / (1 + |x|^2)."""
+        grad = (-2.0 / (1.0 + x @ x)) * x
+        return 2.0 * (xd @ grad) * xd - (xd @ xd) * grad
 
     def same_as(self, other) -> bool:
         return (

@@ -6,6 +6,9 @@ manifolds and ``evaluate(state, chart=None)`` returning
 J = dy/dx (dim N x dim M), the velocity product Jdot * xd and the chart of N
 the value is expressed in (``None`` for Euclidean codomains). ``chart``
 requests a chart of N; ``None`` lets the map pick one valid at the value.
+A map may also offer ``evaluate_state(state, chart=None)`` returning
+``(state of N at the value, J, Jdot_v)``, which the tree then calls instead
+(:class:`SphereRetraction`: the map and the sphere's state in one call).
 
 Everything here is closed form. The robot's forward kinematics (computed by
 Drake) implements the same protocol in :mod:`drake_pbds.core.robot`;
@@ -20,7 +23,8 @@ import math
 
 import numpy as np
 
-from drake_pbds.core.manifolds import NORTH, SOUTH, Euclidean, Sphere
+from drake_pbds.core.kernels import compiled, geodesic_ratios
+from drake_pbds.core.manifolds import NORTH, SOUTH, Euclidean, Sphere, SphereState
 
 _TINY = 1e-9  # |sin(theta)| below which a distance's gradient is undefined
 
@@ -116,34 +120,43 @@ def stereographic_chart(u, ud, udd, chart=None):
 class SphereRetraction:
     """R^3 -> S^2: radial retraction p -> c + r (p - c) / |p - c| (paper Sec. 4).
 
-    With u = (p - c)/|p - c|: du/dp = (I - u u^T) / |p - c|, and the chart
-    maths of :func:`stereographic_chart`.
+    With w = p - c, n = |w|, u = w / n and P = du/dp = (I - u u^T) / n:
+    udot = P pd, uddot = -(2 udot (u . pd) + u (udot . pd)) / n (pdd = 0),
+    and the chart maths of :func:`stereographic_chart`: J = Jc P. Compiled
+    (core/kernels.py ``sphere_retraction``) when numba is there, together
+    with the sphere's state at the value (:meth:`evaluate_state`).
     """
 
     def __init__(self, sphere: Sphere):
         self.sphere = sphere
         self.domain = Euclidean(3)
         self.codomain = sphere
+        self._kernel = compiled("sphere_retraction")
 
     def evaluate(self, state, chart=None):
-        w0, w1, w2 = (state.x - self.sphere.center).tolist()
-        p0, p1, p2 = state.xd.tolist()
-        n = max(math.sqrt(w0 * w0 + w1 * w1 + w2 * w2), _TINY)
-        u0, u1, u2 = w0 / n, w1 / n, w2 / n
-        up = u0 * p0 + u1 * p1 + u2 * p2
-        d0, d1, d2 = (p0 - u0 * up) / n, (p1 - u1 * up) / n, (p2 - u2 * up) / n  # udot
-        dp = d0 * p0 + d1 * p1 + d2 * p2
-        # uddot with pdd = 0
-        udd = ((-2.0 * d0 * up - u0 * dp) / n, (-2.0 * d1 * up - u1 * dp) / n,
-               (-2.0 * d2 * up - u2 * dp) / n)
-        x, Jc, jdv, chart = stereographic_chart((u0, u1, u2), (d0, d1, d2), udd, chart)
-        # J = Jc (I - u u^T) / n, in scalars (this runs every control step)
-        (ia, _, c0), (_, _, c1) = Jc.tolist()
-        g0 = u0 * ia + c0 * u2  # (Jc u)
-        g1 = u1 * ia + c1 * u2
-        J = np.array([[(ia - g0 * u0) / n, -g0 * u1 / n, (c0 - g0 * u2) / n],
-                      [-g1 * u0 / n, (ia - g1 * u1) / n, (c1 - g1 * u2) / n]])
-        return x, J, jdv, chart
+        if self._kernel is not None:
+            x, _, J, jdv, chart, _, _ = self._kernel(state.x, state.xd, self.sphere.center,
+                                                     -1 if chart is None else chart)
+            return x, J, jdv, chart
+        w = state.x - self.sphere.center
+        n = max(np.linalg.norm(w), _TINY)
+        u = w / n
+        P = (np.eye(3) - np.outer(u, u)) / n
+        pd = state.xd
+        ud = P @ pd
+        udd = -(2.0 * (u @ pd) * ud + (ud @ pd) * u) / n
+        x, Jc, jdv, chart = stereographic_chart(u, ud, udd, chart)
+        return x, Jc @ P, jdv, chart
+
+    def evaluate_state(self, state, chart=None):
+        """``(the sphere's state at the value, J, Jdot_v)``: :meth:`evaluate`
+        and :meth:`Sphere.state` of its value, in one compiled call."""
+        if self._kernel is None:
+            x, J, jdv, chart = self.evaluate(state, chart)
+            return self.sphere.state(x, J @ state.xd, chart), J, jdv
+        x, xd, J, jdv, chart, F, scale = self._kernel(state.x, state.xd, self.sphere.center,
+                                                      -1 if chart is None else chart)
+        return SphereState(x, xd, chart, F, scale, self.sphere), J, jdv
 
 
 class SphereSurfaceDistance:
@@ -352,11 +365,7 @@ class HalfSquaredGeodesicDistance(_GoalDistance):
         y = np.array([0.5 * r2 * theta * theta])
         if sn < _TINY and theta > 1.0:  # antipode
             return y, np.zeros((1, 2)), np.zeros(1), None
-        ratio = 1.0 if theta < 1e-8 else theta / sn
-        if theta < 1e-3:
-            kappa = 1.0 / 3.0 + 2.0 * theta * theta / 15.0
-        else:
-            kappa = (1.0 - theta * c / sn) / (sn * sn)
+        ratio, kappa = geodesic_ratios(theta, c, sn)
         k = -r2 * ratio
         J = np.array([[k * dc0, k * dc1]])
         jdv = np.array([r2 * (-ratio * cdd + kappa * cd * cd)])

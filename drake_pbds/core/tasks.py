@@ -341,6 +341,7 @@ class PointAttractor(Task):
         self.potential = potential
         self.map = POTENTIALS[potential](sphere, goal)
         self.defaults = self._make(goal, stiffness, damping, weight)
+        self._kernel = compiled("geodesic_attractor") if potential == "geodesic" else None
 
     def _make(self, goal, stiffness, damping, weight) -> AttractorParameters:
         _positive(self.name, stiffness=stiffness, weight=weight)
@@ -358,6 +359,10 @@ class PointAttractor(Task):
 
     def terms(self, state, p: AttractorParameters | None = None):
         p = self.defaults if p is None else p
+        if self._kernel is not None:  # the same, compiled (core/kernels.py)
+            J, b = self._kernel(state.vectors, p.direction, self.map.sphere.radius ** 2,
+                                p.stiffness, p.damping, state.xd)
+            return J, p.weights, b
         y, J, jdv, _ = self.map.at(state, p.direction)
         yd = J @ state.xd
         return J, p.weights, -p.stiffness - p.damping * yd - jdv
@@ -390,6 +395,7 @@ class SphereDamping(Task):
         self.sphere, self.name = sphere, name
         self.map = Identity(sphere)
         self.defaults = self._make(damping, weight)
+        self._kernel = compiled("sphere_damping")
 
     def _make(self, damping, weight) -> DampingParameters:
         _positive(self.name, damping=damping, weight=weight)
@@ -398,6 +404,9 @@ class SphereDamping(Task):
     def terms(self, state, p: DampingParameters | None = None):
         p = self.defaults if p is None else p
         x, xd = state.x, state.xd
+        if self._kernel is not None:  # the same, compiled (core/kernels.py)
+            W, b = self._kernel(x, xd, self.sphere.radius, p.damping, p.weight)
+            return self.map.jacobian, W, b
         w = p.weight * self.sphere.metric_scale(x)
         return self.map.jacobian, np.array([w, w]), -p.damping * xd - Sphere.christoffel(x, xd)
 

@@ -44,9 +44,6 @@ from drake_pbds.core.kernels import compiled
 _RCOND = 1e-10
 
 
-_kernel = compiled  # a kernel of core/kernels.py, or None (memoized there)
-
-
 class TaskParameters(dict):
     """Overrides of task parameters, by task name:
     ``TaskParameters({"attractor": {"goal": [0.5, 0.2, 0.6]}})``. What each
@@ -55,16 +52,16 @@ class TaskParameters(dict):
     """
 
 
-def solve_psd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+def solve_psd(A: np.ndarray, B: np.ndarray, spd_solve=None) -> np.ndarray:
     """Least-squares solution of A x = B for symmetric PSD A (minimum norm
     when A is singular): A^-1 B when A is certified well conditioned, by the
     bound tr(A) tr(A^-1) < 1e10 (for SPD A it lies between cond(A) and
     n^2 cond(A); a singular A gives inf, nan or a negative trace), else
-    :func:`pinv_solve`. Compiled (core/kernels.py ``spd_solve``, by
-    Cholesky) when numba is there; otherwise Drake's inverse."""
-    kernel = _kernel("spd_solve")
-    if kernel is not None:
-        x, ok = kernel(A, B, _RCOND)
+    :func:`pinv_solve`. ``spd_solve``: the compiled kernel of that name
+    (core/kernels.py, by Cholesky), as a tree looks it up when built; None:
+    Drake's inverse."""
+    if spd_solve is not None:
+        x, ok = spd_solve(A, B, _RCOND)
         return x if ok else pinv_solve(A, B)
     # A is symmetric: its transpose is a Fortran-ordered view, which Drake's
     # binding takes without a copy (numpy.linalg's wrappers cost ~2x more)
@@ -130,9 +127,13 @@ class PbdsTree:
         self._nodes = {root_name: self.root}
         self._tasks: dict = {}
         self._defaults: dict = {}  # task name -> its default parameters
-        self._paths: dict = {}
+        self._plans: dict = {}  # (start node, tracked names) -> its _Plan
         n = root_manifold.dim
         self._root_J, self._root_jdv = np.eye(n), np.zeros(n)  # the root w.r.t. itself
+        # the kernels, looked up once (None: the numpy code), as the tasks and maps do
+        self._normal_equations = compiled("normal_equations")
+        self._pullback = compiled("pullback")
+        self._spd_solve = compiled("spd_solve")
 
     # -- construction -------------------------------------------------------
     def node(self, name: str) -> Node:
@@ -161,7 +162,7 @@ class PbdsTree:
         n = Node(name, task_map.codomain, task_map, p, chart)
         p.children.append(n)
         self._nodes[name] = n
-        self._paths.clear()
+        self._plans.clear()
         return n
 
     def add_task(self, node: str, task) -> None:
@@ -176,6 +177,7 @@ class PbdsTree:
             raise ValueError(f"PBDS tree: task name {task.name!r} is already used (task "
                              "parameters are given by name)")
         n.tasks.append(task)
+        self._plans.clear()
         # a task without parameters (any object with map, name, terms) gets None
         self._defaults[task.name] = getattr(task, "defaults", None)
         self._tasks[task.name] = task
@@ -215,21 +217,34 @@ class PbdsTree:
         if robot is not None:
             robot.set_state(x, xd)
             state.robot = robot
-        out: dict = {}
-        A, B = self._accumulate(self.root, state, self._root_J, self._root_jdv,
-                                self._tracking(track), out, parameters or self._defaults)
-        qdd = solve_psd(A, B)
-        if self.root.name in out:
-            out[self.root.name].xdd = qdd
+        plan = self._plan(self.root, track)
+        states, edges = plan.states(state)
+        A, B = self._accumulate(plan, states, edges, parameters or self._defaults)
+        qdd = self._solve(A[0], B[0])
+        # J, Jdot*v w.r.t. the root, composed along the paths to the tracked nodes
+        to_root = [(self._root_J, self._root_jdv)] + [None] * (len(states) - 1)
+        for i in plan.composed:
+            parent = plan.parents[i]
+            J, jdv = edges[i]
+            if parent == 0:
+                to_root[i] = J, jdv
+            else:
+                J_parent, jdv_parent = to_root[parent]
+                to_root[i] = J @ J_parent, J @ jdv_parent + jdv
+        out = {}
+        for i in plan.tracked:
+            s = states[i]
+            xdd = qdd if i == 0 else self._solve(A[i], B[i])
+            out[plan.nodes[i].name] = NodeResult(s.x, s.xd, s.chart, xdd, *to_root[i], A[i], B[i])
         return TreeResult(qdd, out)
 
     def node_acceleration(self, name: str, x, xd, chart=None, parameters=None):
         """The node's own flowing DS at (x, xd): its subtree solved as root."""
         node = self.node(name)
         state = _node_state(node, np.asarray(x, float), np.asarray(xd, float), chart)
-        A, B = self._accumulate(node, state, None, None, self._tracking(()), {},
-                                parameters or self._defaults)
-        return solve_psd(A, B), state.chart
+        plan = self._plan(node)
+        A, B = self._accumulate(plan, *plan.states(state), parameters or self._defaults)
+        return self._solve(A[0], B[0]), state.chart
 
     def energy(self, name: str, x, xd, chart=None, parameters=None, robot=None) -> float:
         """Sum of the weighted task energies of the subtree at ``name``
@@ -239,78 +254,121 @@ class PbdsTree:
         if robot is not None:
             robot.set_state(state.x, state.xd)
             state.robot = robot
-        return _energy(node, state, parameters or self._defaults)
+        params = parameters or self._defaults
+        plan = self._plan(node)
+        e = 0.0
+        for each, each_state in zip(plan.nodes, plan.states(state)[0]):
+            for task in each.tasks:
+                if not hasattr(task, "energy"):
+                    raise ValueError(f"PBDS tree: task {task.name!r} has no energy (its W is "
+                                     "not w H)")
+                e += task.energy(each_state, params[task.name])
+        return e
 
-    def _accumulate(self, node, state, J_root, jdv_root, track, out, params):
-        """Normal equations (A, B) of ``node``'s subtree in its coordinates.
+    def _plan(self, start: Node, track=()) -> "_Plan":
+        """The :class:`_Plan` of ``start``'s subtree with the nodes named in
+        ``track`` tracked, made once per tree shape."""
+        key = (start.name, tuple(track))
+        plan = self._plans.get(key)
+        if plan is None:
+            plan = self._plans[key] = _Plan(start, [self.node(name) for name in key[1]])
+        return plan
 
-        ``J_root, jdv_root`` (the node's J and Jdot*qd w.r.t. the root) are
-        only composed along paths to tracked nodes (``None`` elsewhere);
-        ``track`` is (tracked names, names on their paths from the root).
-        """
-        terms = [task.terms(state, params[task.name]) for task in node.tasks]
-        diagonal = [t for t in terms if t[1].ndim == 1]
-        normal_equations = _kernel("normal_equations")
-        if diagonal and normal_equations is not None:  # compiled: one call for all
-            Js, Ws, bs = zip(*diagonal)
-            # one memory layout, so that the kernel indexes one tuple type
-            A, B = normal_equations(tuple(J if J.flags.c_contiguous else np.ascontiguousarray(J)
-                                          for J in Js), Ws, bs)
-        elif len(diagonal) > 1:  # one product for all diagonal-weight tasks
-            Js, Ws, bs = zip(*diagonal)
-            J = np.concatenate(Js)
-            JW = J.T * np.concatenate(Ws)
-            A = JW @ J
-            B = JW @ np.concatenate(bs)
-        elif diagonal:
-            J, W, b = diagonal[0]
-            JW = J.T * W
-            A, B = JW @ J, JW @ b
-        else:
-            m = node.manifold.dim
-            A, B = np.zeros((m, m)), np.zeros(m)
-        for J, W, b in terms:
-            if W.ndim == 2:
-                JW = J.T @ W
-                A += JW @ J
-                B += JW @ b
-        for child in node.children:
-            y, J, jdv, chart = child.map.evaluate(state, child.chart)
-            cstate = child.manifold.state(y, J @ state.xd, chart)
-            if J_root is None or child.name not in track[1]:
-                cJ = cjdv = None
-            elif node is self.root:
-                cJ, cjdv = J, jdv
-            else:
-                cJ, cjdv = J @ J_root, J @ jdv_root + jdv
-            Ac, Bc = self._accumulate(child, cstate, cJ, cjdv, track, out, params)
-            # A and B are this call's own arrays: accumulate in place
-            pullback = _kernel("pullback")
-            if pullback is not None:
-                pullback(A, B, J, Ac, Bc, jdv)
+    def _accumulate(self, plan, states, edges, params):
+        """Every node's normal equations (A, B) in its coordinates, its
+        subtree's pulled back into it (the plan's node order)."""
+        A, B = [], []
+        for node, state in zip(plan.nodes, states):
+            Ai, Bi = self._node_equations(node, state, params)
+            A.append(Ai)
+            B.append(Bi)
+        pullback = self._pullback
+        for child, parent in plan.pullbacks:  # A and B are this call's own arrays: in place
+            J, jdv = edges[child]
+            if pullback is not None:  # compiled (core/kernels.py)
+                pullback(A[parent], B[parent], J, A[child], B[child], jdv)
             else:
                 Jt = J.T
-                A += Jt @ Ac @ J
-                B += Jt @ (Bc - Ac @ jdv)
-        if node.name in track[0]:
-            xdd = solve_psd(A, B) if node is not self.root else None
-            out[node.name] = NodeResult(state.x, state.xd, state.chart, xdd, J_root, jdv_root, A, B)
+                A[parent] += Jt @ A[child] @ J
+                B[parent] += Jt @ (B[child] - A[child] @ jdv)
         return A, B
 
-    def _tracking(self, track) -> tuple:
-        """(tracked names, names of the tracked nodes and all their
-        ancestors), cached per ``track``."""
-        key = tuple(track)
-        paths = self._paths.get(key)
-        if paths is None:
-            names = set()
-            for name in key:
-                n = self.node(name)
-                while n is not None:
-                    names.add(n.name)
-                    n = n.parent
-            paths = self._paths[key] = (frozenset(key), frozenset(names))
-        return paths
+    def _node_equations(self, node: Node, state, params):
+        """(A, B) of Eq. 8 over ``node``'s own tasks at ``state``."""
+        m = node.manifold.dim
+        A, B = np.zeros((m, m)), np.zeros(m)
+        for task in node.tasks:
+            J, W, b = task.terms(state, params[task.name])
+            if W.ndim == 1 and self._normal_equations is not None:  # compiled, in place
+                self._normal_equations(A, B, J, W, b)
+            else:
+                JW = J.T * W if W.ndim == 1 else J.T @ W
+                A += JW @ J
+                B += JW @ b
+        return A, B
+
+    def _solve(self, A, B):
+        return solve_psd(A, B, self._spd_solve)
+
+
+class _Plan:
+    """The evaluation order of the subtree at ``start``, fixed until the
+    tree changes, so that an evaluation is loops over it (no recursion).
+
+    ``nodes`` in pre-order (a parent before its children), ``parents`` the
+    index of each one's parent (-1 for ``start``), ``pullbacks`` the
+    (child, parent) index pairs in post-order (a child is pulled back once
+    its subtree is, siblings in order: the sums of a depth-first pass),
+    ``composed`` the nodes (``start`` excluded) whose Jacobian w.r.t. the
+    root is needed: the ``tracked`` ones and their ancestors, in pre-order.
+    """
+
+    def __init__(self, start: Node, tracked: list):
+        nodes, parents, pullbacks = [], [], []
+
+        def visit(node, parent):
+            i = len(nodes)
+            nodes.append(node)
+            parents.append(parent)
+            for child in node.children:
+                pullbacks.append((visit(child, i), i))
+            return i
+
+        visit(start, -1)
+        index = {node.name: i for i, node in enumerate(nodes)}
+        composed = set()
+        for node in tracked:
+            while node is not start:
+                composed.add(index[node.name])
+                node = node.parent
+        self.nodes, self.parents, self.pullbacks = tuple(nodes), tuple(parents), tuple(pullbacks)
+        self.composed = tuple(sorted(composed))
+        self.tracked = tuple(index[node.name] for node in tracked)
+        self._pushes = tuple(_push(node) for node in nodes[1:])
+
+    def states(self, state) -> tuple:
+        """(every node's state, its edge's (J, Jdot*v); None for ``start``)
+        with ``start`` at ``state``."""
+        states, edges = [state], [None]
+        for parent, push in zip(self.parents[1:], self._pushes):
+            child, J, jdv = push(states[parent])
+            states.append(child)
+            edges.append((J, jdv))
+        return states, edges
+
+
+def _push(node: Node):
+    """parent state -> (``node``'s state, J, Jdot*v) through its map (in
+    the node's chart when it forces one: read at each call, it may change)."""
+    task_map = node.map
+    if hasattr(task_map, "evaluate_state"):  # the map makes its value's state
+        return lambda state: task_map.evaluate_state(state, node.chart)
+    manifold = node.manifold
+
+    def push(state):
+        y, J, jdv, chart = task_map.evaluate(state, node.chart)
+        return manifold.state(y, J @ state.xd, chart), J, jdv
+    return push
 
 
 def _node_state(node: Node, x, xd, chart):
@@ -320,15 +378,3 @@ def _node_state(node: Node, x, xd, chart):
             raise ValueError(f"PBDS tree: node {node.name!r} is on {node.manifold}, which has "
                              "charts: give its chart")
     return node.manifold.state(x, xd, chart)
-
-
-def _energy(node: Node, state, params) -> float:
-    e = 0.0
-    for task in node.tasks:
-        if not hasattr(task, "energy"):
-            raise ValueError(f"PBDS tree: task {task.name!r} has no energy (its W is not w H)")
-        e += task.energy(state, params[task.name])
-    for child in node.children:
-        y, J, _, chart = child.map.evaluate(state, child.chart)
-        e += _energy(child, child.manifold.state(y, J @ state.xd, chart), params)
-    return e
