@@ -12,7 +12,14 @@ import numpy as np
 import pytest
 
 from drake_pbds.ds_rollout import rollout_sphere_ds, tangent_to_chart
-from drake_pbds.core.manifolds import NORTH, SOUTH, Euclidean, EuclideanState, Sphere
+from drake_pbds.core.manifolds import (
+    NORTH,
+    SOUTH,
+    Euclidean,
+    EuclideanState,
+    Sphere,
+    angle_between,
+)
 from drake_pbds.core.task_maps import (
     FunctionMap,
     GeodesicDistances,
@@ -21,6 +28,7 @@ from drake_pbds.core.task_maps import (
     JointLimitDistances,
     SphereRetraction,
     SphereSurfaceDistance,
+    stereographic_chart,
 )
 from drake_pbds.core.tasks import (
     JointLimitBarrier,
@@ -1061,3 +1069,41 @@ def test_solve_psd_is_the_minimum_norm_least_squares_solution():
         x = solve_psd((V * w) @ V.T, B)
         assert abs(V[:, 0] @ x) < 1e-8
         assert np.allclose(V[:, 1:].T @ x, V[:, 1:].T @ B, rtol=1e-8)
+
+
+def test_scalar_maps_are_their_plain_formulas(rng, paper_sphere):
+    """The scalar code kept for speed (stereographic_chart,
+    SphereSurfaceDistance, HalfSquaredGeodesicDistance.at) against the
+    formulas of their docstrings in plain numpy, on random inputs."""
+    sp = paper_sphere
+    surface = SphereSurfaceDistance(sp)
+    for _ in range(30):
+        u = unit(rng.normal(size=3))
+        ud, udd = rng.normal(size=3), rng.normal(size=3)
+        for chart in (None, NORTH, SOUTH):
+            x, Jc, xdd, c = stereographic_chart(u, ud, udd, chart)
+            assert c == (Sphere.choose_chart(u) if chart is None else chart)
+            s = 1.0 if c == NORTH else -1.0
+            a, ad, add = 1.0 - s * u[2], -s * ud[2], -s * udd[2]
+            assert rel_err(x, u[:2] / a) < 1e-14
+            assert rel_err(Jc, np.hstack([np.eye(2) / a, s * u[:2, None] / a**2])) < 1e-14
+            assert rel_err(xdd, udd[:2] / a - 2.0 * ud[:2] * ad / a**2
+                           + u[:2] * (2.0 * ad**2 / a**3 - add / a**2)) < 1e-13
+
+        p, pd = sp.center + rng.normal(0.0, 0.5, 3), rng.normal(size=3)
+        y, J, jdv, _ = surface.evaluate(Euclidean(3).state(p, pd))
+        w = p - sp.center
+        n = np.linalg.norm(w)
+        P = np.eye(3) - np.outer(w, w) / n**2
+        assert rel_err(y, [n - sp.radius]) < 1e-14 and rel_err(J, [w / n]) < 1e-14
+        assert rel_err(jdv, [(P @ pd) @ (P @ pd) / n]) < 1e-13
+
+        st = sp.state(rng.uniform(-1.0, 1.0, 2), rng.normal(size=2), int(rng.integers(2)))
+        g = unit(rng.normal(size=3))
+        y, J, jdv, _ = HalfSquaredGeodesicDistance(sp, sp.center + sp.radius * g).at(st, g)
+        theta = angle_between(st.u, g)
+        ratio, r2 = theta / np.sin(theta), sp.radius**2
+        kappa = (1.0 - theta / np.tan(theta)) / np.sin(theta) ** 2
+        assert rel_err(y, [r2 * theta**2 / 2]) < 1e-14
+        assert rel_err(J, [-r2 * ratio * (g @ st.E)]) < 1e-13
+        assert rel_err(jdv, [r2 * (-ratio * (g @ st.udd0) + kappa * (g @ st.ud) ** 2)]) < 1e-12

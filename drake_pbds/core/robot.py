@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import BodyIndex, FrameIndex, JacobianWrtVariable
 
@@ -40,8 +41,10 @@ class BodyFrame:
     ``offset``: T's origin in F (m); ``rotation``: R_FT (a RotationMatrix or
     a 3x3 matrix, default identity); ``model_instance``: the model instance
     of F (a ModelInstanceIndex or its name), needed when the name occurs in
-    several. ValueError (naming the frame) for an unknown frame or instance,
-    a non-finite offset or a matrix that is not a rotation.
+    several; ``pose`` is X_FT (a RigidTransform, so that Drake composes
+    X_WT = X_WF X_FT in one call). ValueError (naming the frame) for an
+    unknown frame or instance, a non-finite offset or a matrix that is not
+    a rotation.
     """
 
     def __init__(self, plant: MultibodyPlant, frame: str, offset=(0.0, 0.0, 0.0),
@@ -73,6 +76,7 @@ class BodyFrame:
         if not np.all(np.isfinite(self.offset)):
             raise ValueError(f"{who}: offset must be 3 finite numbers, got {offset!r}")
         self.rotation = np.eye(3) if rotation is None else as_rotation(rotation, who)
+        self.pose = RigidTransform(RotationMatrix(self.rotation), self.offset)  # X_FT
 
     def __repr__(self) -> str:
         return f"BodyFrame({self.name!r}, offset={self.offset.tolist()})"
@@ -180,10 +184,8 @@ class ModelWorkspace:
             plant, ctx, W = self.model.plant, self.context, self._world
             F, offset = body_frame.frame, body_frame.offset
             k = self._frames[body_frame] = FrameKinematics()
-            X = F.CalcPoseInWorld(ctx).GetAsMatrix34()
-            R_WF = X[:, :3]
-            k.R = R_WF @ body_frame.rotation
-            k.p = X[:, 3] + R_WF @ offset
+            X_WT = (F.CalcPoseInWorld(ctx) @ body_frame.pose).GetAsMatrix34()
+            k.R, k.p = X_WT[:, :3], X_WT[:, 3]
             # rows [angular; translational], as one block for products with both
             k.J6 = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, F, offset,
                                                      W, W)

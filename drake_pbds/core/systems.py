@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -68,8 +68,7 @@ _sum = np.add.reduce  # ndarray.sum without its Python wrapper (~1 us per call i
 assert list(DIAGNOSTICS[6:10]) == [f"{k}_active" for k in LIMIT_KINDS]
 
 
-@dataclass(frozen=True)
-class TaskReference:
+class TaskReference(NamedTuple):
     """What the QP block needs of the PBDS block in one step, as one value:
     ``qdd_d`` (the tree's desired joint acceleration, Eq. 8), ``xdd_d`` (the
     tracked node's own DS), its Jacobian ``J`` (m x n, w.r.t. v), ``Jdot_qd``
@@ -77,7 +76,8 @@ class TaskReference:
     paper's slack). The value type of the
     PBDS block's ``task_reference`` output and of the QP block's input of
     that name: one port read per step instead of five (each vector port is
-    a Python call and a copy)."""
+    a Python call and a copy). Immutable; a named tuple because one is made
+    every step (a third of a frozen dataclass's cost)."""
 
     qdd_d: np.ndarray
     xdd_d: np.ndarray

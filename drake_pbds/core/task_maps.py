@@ -160,7 +160,11 @@ class SphereRetraction:
 
 
 class SphereSurfaceDistance:
-    """R^3 -> R: signed distance |p - c| - r to the sphere's surface."""
+    """R^3 -> R: signed distance y = |p - c| - r to the sphere's surface.
+
+    With w = p - c, n = |w| (floored at 1e-9), u = w / n: J = u^T and
+    Jdot*v = |(I - u u^T) pd|^2 / n (scalar code: a few numbers each step).
+    """
 
     def __init__(self, sphere: Sphere):
         self.sphere = sphere

@@ -220,7 +220,7 @@ class PbdsTree:
         plan = self._plan(self.root, track)
         states, edges = plan.states(state)
         A, B = self._accumulate(plan, states, edges, parameters or self._defaults)
-        qdd = self._solve(A[0], B[0])
+        qdd = solve_psd(A[0], B[0], self._spd_solve)
         # J, Jdot*v w.r.t. the root, composed along the paths to the tracked nodes
         to_root = [(self._root_J, self._root_jdv)] + [None] * (len(states) - 1)
         for i in plan.composed:
@@ -234,7 +234,7 @@ class PbdsTree:
         out = {}
         for i in plan.tracked:
             s = states[i]
-            xdd = qdd if i == 0 else self._solve(A[i], B[i])
+            xdd = qdd if i == 0 else solve_psd(A[i], B[i], self._spd_solve)
             out[plan.nodes[i].name] = NodeResult(s.x, s.xd, s.chart, xdd, *to_root[i], A[i], B[i])
         return TreeResult(qdd, out)
 
@@ -244,7 +244,7 @@ class PbdsTree:
         state = _node_state(node, np.asarray(x, float), np.asarray(xd, float), chart)
         plan = self._plan(node)
         A, B = self._accumulate(plan, *plan.states(state), parameters or self._defaults)
-        return self._solve(A[0], B[0]), state.chart
+        return solve_psd(A[0], B[0], self._spd_solve), state.chart
 
     def energy(self, name: str, x, xd, chart=None, parameters=None, robot=None) -> float:
         """Sum of the weighted task energies of the subtree at ``name``
@@ -306,9 +306,6 @@ class PbdsTree:
                 A += JW @ J
                 B += JW @ b
         return A, B
-
-    def _solve(self, A, B):
-        return solve_psd(A, B, self._spd_solve)
 
 
 class _Plan:
