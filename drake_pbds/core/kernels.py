@@ -10,7 +10,8 @@ what runs without numba or with ``DRAKE_PBDS_KERNELS=numpy``, and
 kernel implements the formula of its task's docstring; the loops are over
 a task's rows.
 
-numba is imported on the first use of a kernel (building a tree), never at
+numba is imported on the first use of a kernel (building a tree, a task,
+a map or a sphere: each looks its kernels up once, when built), never at
 import of the package; compiled code is cached on disk (``cache=True``:
 next to this file, or numba's user-wide cache when that is read-only; in
 memory only when neither is writable), so only the first process compiles.

@@ -184,7 +184,7 @@ class ModelWorkspace:
             plant, ctx, W = self.model.plant, self.context, self._world
             F, offset = body_frame.frame, body_frame.offset
             k = self._frames[body_frame] = FrameKinematics()
-            X_WT = (F.CalcPoseInWorld(ctx) @ body_frame.pose).GetAsMatrix34()
+            X_WT = F.CalcPoseInWorld(ctx).multiply(body_frame.pose).GetAsMatrix34()
             k.R, k.p = X_WT[:, :3], X_WT[:, 3]
             # rows [angular; translational], as one block for products with both
             k.J6 = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, F, offset,
