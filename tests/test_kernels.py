@@ -266,3 +266,97 @@ def test_a_cache_that_cannot_be_written_compiles_in_memory():
                        if hasattr(kernels.spd_solve, "py_func") else kernels.spd_solve)
     x, ok = spd(np.eye(2) * 2.0, np.ones(2), 1e-10)
     assert ok and np.allclose(x, 0.5)
+
+
+def _qp_instance(rng, n=7, m=3):
+    X = rng.normal(size=(n, n))
+    Y = rng.normal(size=(m, m))
+    return dict(M=np.asfortranarray(0.1 * X @ X.T + 0.5 * np.eye(n)), h=rng.normal(0, 20, n),
+                J=rng.normal(size=(m, n)), xdd_d=rng.normal(size=m), Jdot_qd=rng.normal(size=m),
+                qdd_d=rng.normal(0, 5, n), task_metric=Y @ Y.T)
+
+
+@pytest.mark.parametrize("r_weight", [0.0, 0.01])
+def test_qp_terms_kernel_is_the_qp_s_terms(rng, r_weight):
+    from drake_pbds.core.qp import InverseDynamicsQp, QpLimits
+
+    n = 7
+    limits = QpLimits(np.full(n, 50.0), np.full(n, 10.0), np.full(n, 1.5), -np.full(n, 2.0),
+                      np.full(n, 2.0), np.full(n, 4.0))
+    qp = InverseDynamicsQp(n, 3, limits, 1e-3, q_weight=rng.uniform(0.5, 2, n),
+                           r_weight=r_weight, slack_weight=30.0)
+    for _ in range(20):
+        x = _qp_instance(rng)
+        args = (x["M"], x["h"], x["J"], x["xdd_d"], x["Jdot_qd"], x["qdd_d"],
+                x["task_metric"], qp.bounds)
+        fast = [a.copy(order="K") for a in qp.terms(*args)]
+        kernel, qp._terms_kernel = qp._terms_kernel, None
+        slow = qp.terms(*args)
+        qp._terms_kernel = kernel
+        assert kernel is not None and fast[0].flags.f_contiguous  # as Drake takes H
+        _close(fast, slow)
+
+
+def test_qp_recovery_kernel_is_the_qp_s_recovery(rng):
+    """Within and beyond the torque limits, and a non-finite qdd."""
+    from drake_pbds.core.qp import InverseDynamicsQp, QpLimits
+
+    n = 7
+    limits = QpLimits(np.full(n, 50.0), np.full(n, 10.0), np.full(n, 1.5), -np.full(n, 2.0),
+                      np.full(n, 2.0), np.full(n, 4.0))
+    qp = InverseDynamicsQp(n, 3, limits, 1e-3)
+    clipped = 0
+    for trial in range(30):
+        x = _qp_instance(rng)
+        qdd = rng.normal(0, 50, n)
+        if trial % 10 == 9:
+            qdd[trial % n] = (np.nan, np.inf, -np.inf)[trial // 10]
+        b = x["xdd_d"] - x["Jdot_qd"]
+        fast = qp.recover(qdd, x["M"], x["h"], x["J"], b, qp.bounds)
+        kernel, qp._recovery_kernel = qp._recovery_kernel, None
+        slow = qp.recover(qdd, x["M"], x["h"], x["J"], b, qp.bounds)
+        qp._recovery_kernel = kernel
+        assert kernel is not None and fast[0] == slow[0]
+        if slow[0]:
+            _close(fast[1:], slow[1:])
+            clipped += int(np.count_nonzero(np.abs(slow[2]) == 50.0))
+    assert clipped > 0
+
+
+def test_observer_kernels_are_the_observer(rng):
+    """The estimate with and without a previous step, and the memory written."""
+    from drake_pbds.core.observer import DisturbanceObserver
+
+    n = 7
+    obs = DisturbanceObserver(n, 1e-3, 0.02)
+    for trial in range(20):
+        x = _qp_instance(rng)
+        memory = rng.normal(size=obs.size)
+        memory[-1] = float(trial % 3 != 0)
+        v, tau = rng.normal(size=n), rng.normal(0, 20, n)
+        kernels_on = obs._estimate_kernel, obs._remember_kernel
+        fast = obs.estimate(memory, v, x["M"], x["h"])
+        fast_memory = memory.copy()
+        obs.remember(fast_memory, fast, v, x["M"], x["h"], tau)
+        obs._estimate_kernel = obs._remember_kernel = None
+        slow = obs.estimate(memory, v, x["M"], x["h"])
+        slow_memory = memory.copy()
+        obs.remember(slow_memory, slow, v, x["M"], x["h"], tau)
+        obs._estimate_kernel, obs._remember_kernel = kernels_on
+        assert None not in kernels_on
+        _close((fast, fast_memory), (slow, slow_memory))
+
+
+def test_input_check_kernel_is_the_qp_block_s(rng):
+    """Finite inputs, one NaN or infinity anywhere, read-only views as Drake's ports give."""
+    from drake_pbds.core.systems import _sum_is_finite
+
+    kernel = kernels.compiled("sum_is_finite")
+    sizes = (14, 7, 3, 21, 3, 9)
+    for trial in range(40):
+        inputs = [rng.normal(size=k) for k in sizes]
+        if trial % 2:
+            which = int(rng.integers(len(sizes)))
+            inputs[which][rng.integers(sizes[which])] = (np.nan, np.inf, -np.inf)[trial % 3]
+        inputs[0].flags.writeable = False
+        assert kernel(*inputs) == _sum_is_finite(*inputs) == (trial % 2 == 0)

@@ -319,3 +319,114 @@ def active_limits(qdd, tau, lo, hi, kinds, tau_active, box_tol):
                     if kinds[k, s, j] <= bound:
                         act[1 + k, j] = True
     return act
+
+
+# --- The QP block's per-step arithmetic (issue 18) ---------------------------
+# InverseDynamicsQp's terms and recovery, the disturbance observer's two
+# steps and the QP block's check of its inputs, one call each; the numpy
+# code in core/qp.py, core/observer.py and core/systems.py is the reference.
+# What Drake copies at once is written into the caller's scratch arrays (a
+# returned array costs ~0.5 us to box).
+
+_HELPERS += ("_total",)
+
+
+def qp_terms(M, h, J, xdd_d, Jdot_qd, qdd_d, S, Q, R, w, tau_max, H, g, lb, ub, b):
+    """:meth:`~drake_pbds.core.qp.InverseDynamicsQp.terms`, written into
+    H, g, lb, ub, b: b = xdd_d - Jdot_qd, H = Q + M R M + w J^T S J,
+    g = M R h - Q qdd_d - w J^T S b (Q, R diagonal, given by their
+    diagonals) and the torque rows' bounds lb = -tau_max - h, ub = tau_max - h."""
+    m, n = J.shape
+    for k in range(m):
+        b[k] = xdd_d[k] - Jdot_qd[k]
+    wSJ = np.empty((m, n))
+    for k in range(m):
+        for j in range(n):
+            s = 0.0
+            for r in range(m):
+                s += S[k, r] * J[r, j]
+            wSJ[k, j] = s * w
+    for i in range(n):
+        for j in range(n):
+            jsj = 0.0
+            for k in range(m):
+                jsj += J[k, i] * wSJ[k, j]
+            mrm = 0.0
+            for k in range(n):
+                mrm += M[i, k] * R[k] * M[k, j]
+            H[i, j] = (jsj + (Q[i] if i == j else 0.0)) + mrm
+        jsb = mrh = 0.0
+        for k in range(m):
+            jsb += b[k] * wSJ[k, i]
+        for k in range(n):
+            mrh += M[i, k] * R[k] * h[k]
+        g[i] = -(Q[i] * qdd_d[i] + jsb) + mrh
+        lb[i] = -tau_max[i] - h[i]
+        ub[i] = tau_max[i] - h[i]
+
+
+def qp_recovery(qdd, M, h, J, b, tau_max):
+    """``(finite, xi, tau, |xi|)`` of
+    :meth:`~drake_pbds.core.qp.InverseDynamicsQp.recover`: whether OSQP's
+    qdd is finite, xi = b - J qdd and tau = clip(M qdd + h, -tau_max, tau_max)."""
+    m, n = J.shape
+    xi = np.empty(m)
+    slack2 = 0.0
+    for k in range(m):
+        Jq = 0.0
+        for j in range(n):
+            Jq += J[k, j] * qdd[j]
+        xi[k] = b[k] - Jq
+        slack2 += xi[k] * xi[k]
+    tau = np.empty(n)
+    for i in range(n):
+        t = 0.0
+        for j in range(n):
+            t += M[i, j] * qdd[j]
+        tau[i] = max(min(t + h[i], tau_max[i]), -tau_max[i])
+    return math.isfinite(_total(qdd)), xi, tau, math.sqrt(slack2)
+
+
+def observer_estimate(memory, v, gain):
+    """:meth:`~drake_pbds.core.observer.DisturbanceObserver.estimate` from
+    its memory [e, v0, M0 / dt (row-major), h0 - tau0, valid]:
+    e + gain (M0 (v - v0) / dt + h0 - tau0 - e) when valid, else e."""
+    n = v.shape[0]
+    e = memory[:n].copy()
+    if memory[-1]:
+        for i in range(n):
+            r = 0.0
+            for j in range(n):
+                r += memory[2 * n + i * n + j] * (v[j] - memory[n + j])
+            r += memory[2 * n + n * n + i]
+            e[i] += gain * (r - e[i])
+    return e
+
+
+def observer_remember(memory, estimate, v, M, h, tau, inv_dt):
+    """:meth:`~drake_pbds.core.observer.DisturbanceObserver.remember`, in
+    place: memory = [estimate, v, M / dt (row-major), h - tau, 1]."""
+    n = v.shape[0]
+    for i in range(n):
+        memory[i] = estimate[i]
+        memory[n + i] = v[i]
+        for j in range(n):
+            memory[2 * n + i * n + j] = M[i, j] * inv_dt
+        memory[2 * n + n * n + i] = h[i] - tau[i]
+    memory[-1] = 1.0
+
+
+def sum_is_finite(x, qdd_d, xdd_d, J, jdv, S):
+    """Whether the sum of the QP block's inputs (vectors) is finite, as in
+    :meth:`~drake_pbds.core.systems.QpInverseDynamicsController._update`
+    (a sum is finite iff every term is, short of an overflow)."""
+    return math.isfinite(_total(x) + _total(qdd_d) + _total(xdd_d) + _total(J) + _total(jdv)
+                         + _total(S))
+
+
+def _total(a):
+    """The sum of a vector's numbers."""
+    s = 0.0
+    for i in range(a.shape[0]):
+        s += a[i]
+    return s

@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from drake_pbds.core.kernels import compiled
+
 
 class DisturbanceObserver:
     """Memory layout (``size`` numbers): [estimate (n), v (n), M / dt (n x n,
@@ -39,6 +41,8 @@ class DisturbanceObserver:
         self._v = slice(n, 2 * n)
         self._M = slice(2 * n, 2 * n + n * n)
         self._bias = slice(2 * n + n * n, 3 * n + n * n)
+        self._estimate_kernel = compiled("observer_estimate")
+        self._remember_kernel = compiled("observer_remember")
 
     def initial(self) -> np.ndarray:
         """The memory before the first step: no estimate, no previous step."""
@@ -47,6 +51,8 @@ class DisturbanceObserver:
     def estimate(self, memory: np.ndarray, v: np.ndarray, M: np.ndarray,
                  h: np.ndarray) -> np.ndarray:
         """The estimate after measuring velocity ``v`` (M, h at the new state)."""
+        if self._estimate_kernel is not None:  # the same, compiled (core/kernels.py)
+            return self._estimate_kernel(memory, v, self.gain)
         n = self.n
         estimate = memory[:n]
         if not memory[-1]:
@@ -60,6 +66,9 @@ class DisturbanceObserver:
         """Write into ``memory`` what the next step needs, after sending
         ``tau`` for the step that starts at this state (``h`` the model's,
         without the estimate)."""
+        if self._remember_kernel is not None:  # the same, compiled (core/kernels.py)
+            self._remember_kernel(memory, estimate, v, M, h, tau, 1.0 / self.dt)
+            return
         n = self.n
         memory[:n] = estimate
         memory[self._v] = v

@@ -206,10 +206,7 @@ class QpSolution:
     clearance_rows: int = 0      # clearance rows in use this step
     update_us: float = 0.0       # wall time updating the program
     solve_us: float = 0.0        # wall time of OSQP's Solve (Drake's setup included)
-
-    @property
-    def slack_norm(self) -> float:
-        return math.sqrt(self.xi @ self.xi)
+    slack_norm: float = 0.0      # |xi|
 
 
 class InverseDynamicsQp:
@@ -258,6 +255,12 @@ class InverseDynamicsQp:
         self._torque_weighted = bool(R.any())
         self._box_kernel = compiled("acceleration_box")
         self._active_kernel = compiled("active_limits")
+        self._terms_kernel = compiled("qp_terms")
+        self._recovery_kernel = compiled("qp_recovery")
+        # the terms kernel's outputs [H (Fortran-ordered), g, lb, ub, b]: scratch
+        # that Drake copies from at once (the object keeps no run state)
+        self._scratch = (np.zeros((n, n), order="F"), np.zeros(n), np.zeros(n), np.zeros(n),
+                         np.zeros(task_dim))
         self.bounds = self.prepare(limits)
         self._check_options(osqp_options)
 
@@ -329,20 +332,9 @@ class InverseDynamicsQp:
         c = self.bounds if bounds is None else bounds
         if task_metric is None:
             task_metric = self._identity
-        b = xdd_d - Jdot_qd
-        wSJ = task_metric @ J
-        wSJ *= self._slack_weight
-        # H is symmetric: its transpose is the Fortran-ordered matrix Drake
-        # takes without a copy (it converts a C-ordered one, ~3x slower)
-        H = (J.T @ wSJ + self._Qm).T
-        g = -(self._Q * qdd_d + b @ wSJ)
-        if self._torque_weighted:
-            MR = M * self._R  # M R (R diagonal)
-            H += MR @ M
-            g += MR @ h
+        H, g, lb, ub, b = self.terms(M, h, J, xdd_d, Jdot_qd, qdd_d, task_metric, c)
         self._cost.UpdateCoefficients(H, g, 0.0, True)
-        tmax = c.tau_max
-        self._torque.UpdateCoefficients(M, c.neg_tau_max - h, tmax - h)
+        self._torque.UpdateCoefficients(M, lb, ub)
         lo, hi, kinds = self.acceleration_bounds(q, v, c)
         self._qdd_box.set_bounds(lo, hi)
         rows = 0 if self.clearance is None else self._update_clearance(pairs, lo, hi)
@@ -354,21 +346,52 @@ class InverseDynamicsQp:
         t2 = time.perf_counter()
         update_us, solve_us = (t1 - t0) * 1e6, (t2 - t1) * 1e6
         qdd = res.get_x_val()
-        iterations = int(res.get_solver_details().iter)
-        finite = math.isfinite(np.add.reduce(qdd))  # qdd.sum() without its Python wrapper
+        iterations = res.get_solver_details().iter
+        finite, xi, tau, slack_norm = self.recover(qdd, M, h, J, b, c)
         if res.is_success() and finite:
-            xi = b - J @ qdd
-            # OSQP meets the torque rows to its tolerance only
-            tau = np.maximum(np.minimum(M @ qdd + h, tmax), c.neg_tau_max)
             return QpSolution(qdd, tau, xi, True, False, iterations,
                               self._active(qdd, tau, lo, hi, kinds, c), qdd, rows, update_us,
-                              solve_us)
+                              solve_us, slack_norm)
         sol = self.fallback(M, h, v, lo, hi, iterations, c)
         sol.clearance_rows = rows
         # even a failed solve's last iterate is the best warm start
         sol.z = qdd if finite else guess
         sol.update_us, sol.solve_us = update_us, solve_us
         return sol
+
+    def terms(self, M, h, J, xdd_d, Jdot_qd, qdd_d, task_metric, bounds):
+        """The step's terms (H, g, lb, ub, b) of the program (module
+        docstring): b = xdd_d - Jdot_qd, the cost's H and g, the torque
+        rows' bounds lb <= M qdd <= ub. With the kernel they are this
+        object's scratch arrays, overwritten by the next call."""
+        if self._terms_kernel is not None:  # the same, compiled (core/kernels.py)
+            self._terms_kernel(M, h, J, xdd_d, Jdot_qd, qdd_d, task_metric, self._Q, self._R,
+                               self._slack_weight, bounds.tau_max, *self._scratch)
+            return self._scratch
+        b = xdd_d - Jdot_qd
+        wSJ = task_metric @ J
+        wSJ *= self._slack_weight
+        # H is symmetric: its transpose is the Fortran-ordered matrix Drake
+        # takes without a copy (it converts a C-ordered one, ~3x slower)
+        H = (J.T @ wSJ + self._Qm).T
+        g = -(self._Q * qdd_d + b @ wSJ)
+        if self._torque_weighted:
+            MR = M * self._R  # M R (R diagonal)
+            H += MR @ M
+            g += MR @ h
+        return H, g, bounds.neg_tau_max - h, bounds.tau_max - h, b
+
+    def recover(self, qdd, M, h, J, b, bounds):
+        """(finite, xi, tau, |xi|) of OSQP's ``qdd``: whether it is finite,
+        the task residual xi = b - J qdd and the torque tau = M qdd + h,
+        clipped to the limits (OSQP meets the torque rows to its tolerance
+        only)."""
+        if self._recovery_kernel is not None:  # the same, compiled (core/kernels.py)
+            return self._recovery_kernel(qdd, M, h, J, b, bounds.tau_max)
+        xi = b - J @ qdd
+        tau = np.maximum(np.minimum(M @ qdd + h, bounds.tau_max), bounds.neg_tau_max)
+        # qdd.sum() without its Python wrapper
+        return math.isfinite(np.add.reduce(qdd)), xi, tau, math.sqrt(xi @ xi)
 
     def _update_clearance(self, pairs, lo, hi) -> int:
         """Set the clearance rows to those of ``pairs`` that can bind within

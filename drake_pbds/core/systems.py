@@ -39,6 +39,7 @@ from pydrake.systems.framework import (
 )
 
 from drake_pbds.core.collision import ObstaclePairs
+from drake_pbds.core.kernels import compiled
 from drake_pbds.core.observer import DisturbanceObserver
 from drake_pbds.core.qp import LIMIT_KINDS, InverseDynamicsQp, QpLimits
 from drake_pbds.core.robot import RobotModel
@@ -65,6 +66,12 @@ DIAGNOSTICS = (
 _NOT_SOLVED = (0.0, 0.0, 0.0, 0.0)  # success, fallback, iterations, slack_norm
 _NO_MASKS = (0.0,) * len(LIMIT_KINDS)
 _sum = np.add.reduce  # ndarray.sum without its Python wrapper (~1 us per call in the loop)
+
+
+def _sum_is_finite(x, qdd_d, xdd_d, J, jdv, S) -> bool:
+    """Whether the QP block's inputs (vectors) have a finite sum: a sum is
+    finite iff every term is (one check for all the inputs)."""
+    return math.isfinite(_sum(np.concatenate((x, qdd_d, xdd_d, J, jdv, S))))
 assert list(DIAGNOSTICS[6:10]) == [f"{k}_active" for k in LIMIT_KINDS]
 
 
@@ -302,6 +309,7 @@ class QpInverseDynamicsController(LeafSystem):
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
         self._bits = 2.0 ** np.arange(n)
         self._identity = np.eye(m).reshape(-1)  # the metric when task_metric is unconnected
+        self._inputs_finite = compiled("sum_is_finite") or _sum_is_finite
 
     def limits(self, context) -> QpLimits:
         """The limits in this system's ``context``."""
@@ -336,8 +344,7 @@ class QpInverseDynamicsController(LeafSystem):
         memory = discrete_state.get_mutable_vector(self._memory).get_mutable_value()
         bounds = self._bounds.Eval(context)
         observer = self.observer
-        # a sum is finite iff every term is (one check for all the inputs)
-        if not math.isfinite(_sum(np.concatenate((x, qdd_d, xdd_d, J, jdv, S)))):
+        if not self._inputs_finite(x, qdd_d, xdd_d, J, jdv, S):
             memory[1] += 1
             if observer is not None:
                 observer.forget(memory[self._obs])
