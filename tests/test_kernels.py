@@ -348,15 +348,41 @@ def test_observer_kernels_are_the_observer(rng):
 
 
 def test_input_check_kernel_is_the_qp_block_s(rng):
-    """Finite inputs, one NaN or infinity anywhere, read-only views as Drake's ports give."""
+    """Finite inputs, one NaN or infinity anywhere; read-only views as Drake's
+    ports give, J and S as matrices."""
     from drake_pbds.core.systems import _sum_is_finite
 
     kernel = kernels.compiled("sum_is_finite")
-    sizes = (14, 7, 3, 21, 3, 9)
+    shapes = ((14,), (7,), (3,), (3, 7), (3,), (3, 3))
     for trial in range(40):
-        inputs = [rng.normal(size=k) for k in sizes]
+        inputs = [rng.normal(size=k) for k in shapes]
         if trial % 2:
-            which = int(rng.integers(len(sizes)))
-            inputs[which][rng.integers(sizes[which])] = (np.nan, np.inf, -np.inf)[trial % 3]
+            which = inputs[int(rng.integers(len(shapes)))].reshape(-1)
+            which[rng.integers(which.size)] = (np.nan, np.inf, -np.inf)[trial % 3]
         inputs[0].flags.writeable = False
         assert kernel(*inputs) == _sum_is_finite(*inputs) == (trial % 2 == 0)
+
+
+def test_qp_kernels_refuse_arrays_of_the_wrong_size(rng):
+    """numba does not check indices: a wrong size raises, as numpy does,
+    instead of reading or writing past an array."""
+    from drake_pbds.core.observer import DisturbanceObserver
+    from drake_pbds.core.qp import InverseDynamicsQp, QpLimits
+
+    n = 7
+    limits = QpLimits(np.full(n, 50.0), np.full(n, 10.0), np.full(n, 1.5), -np.full(n, 2.0),
+                      np.full(n, 2.0), np.full(n, 4.0))
+    qp = InverseDynamicsQp(n, 3, limits, 1e-3)
+    x = _qp_instance(rng)
+    h = np.append(x["h"], 1.0)  # one joint too many
+    for kernel in (qp._terms_kernel, None):
+        qp._terms_kernel = kernel
+        with pytest.raises(ValueError):
+            qp.terms(x["M"], h, x["J"], x["xdd_d"], x["Jdot_qd"], x["qdd_d"], x["task_metric"],
+                     qp.bounds)
+    obs = DisturbanceObserver(n, 1e-3, 0.02)
+    v = np.zeros(n + 1)  # one joint too many for the memory
+    for kernel in (obs._remember_kernel, None):
+        obs._remember_kernel = kernel
+        with pytest.raises(ValueError):
+            obs.remember(obs.initial(), v, v, np.eye(n + 1), v, v)

@@ -328,7 +328,7 @@ def active_limits(qdd, tau, lo, hi, kinds, tau_active, box_tol):
 # What Drake copies at once is written into the caller's scratch arrays (a
 # returned array costs ~0.5 us to box).
 
-_HELPERS += ("_total",)
+_HELPERS += ("_total", "_all_are")
 
 
 def qp_terms(M, h, J, xdd_d, Jdot_qd, qdd_d, S, Q, R, w, tau_max, H, g, lb, ub, b):
@@ -337,6 +337,12 @@ def qp_terms(M, h, J, xdd_d, Jdot_qd, qdd_d, S, Q, R, w, tau_max, H, g, lb, ub, 
     g = M R h - Q qdd_d - w J^T S b (Q, R diagonal, given by their
     diagonals) and the torque rows' bounds lb = -tau_max - h, ub = tau_max - h."""
     m, n = J.shape
+    # numba does not check indices: sizes that do not match J's would read
+    # and write past the arrays (numpy raises)
+    if not (_all_are((M.shape[0], M.shape[1], h.size, qdd_d.size, Q.size, R.size, tau_max.size,
+                      H.shape[0], H.shape[1], g.size, lb.size, ub.size), n)
+            and _all_are((S.shape[0], S.shape[1], xdd_d.size, Jdot_qd.size, b.size), m)):
+        raise ValueError("qp_terms: the arrays' sizes do not match J's shape")
     for k in range(m):
         b[k] = xdd_d[k] - Jdot_qd[k]
     wSJ = np.empty((m, n))
@@ -407,6 +413,10 @@ def observer_remember(memory, estimate, v, M, h, tau, inv_dt):
     """:meth:`~drake_pbds.core.observer.DisturbanceObserver.remember`, in
     place: memory = [estimate, v, M / dt (row-major), h - tau, 1]."""
     n = v.shape[0]
+    # numba does not check indices: sizes that do not match would write past the memory
+    if not (memory.size == n * n + 3 * n + 1
+            and _all_are((M.shape[0], M.shape[1], estimate.size, h.size, tau.size), n)):
+        raise ValueError("observer_remember: the arrays' sizes do not match the memory's")
     for i in range(n):
         memory[i] = estimate[i]
         memory[n + i] = v[i]
@@ -417,7 +427,7 @@ def observer_remember(memory, estimate, v, M, h, tau, inv_dt):
 
 
 def sum_is_finite(x, qdd_d, xdd_d, J, jdv, S):
-    """Whether the sum of the QP block's inputs (vectors) is finite, as in
+    """Whether the sum of the QP block's inputs is finite, as in
     :meth:`~drake_pbds.core.systems.QpInverseDynamicsController._update`
     (a sum is finite iff every term is, short of an overflow)."""
     return math.isfinite(_total(x) + _total(qdd_d) + _total(xdd_d) + _total(J) + _total(jdv)
@@ -425,8 +435,16 @@ def sum_is_finite(x, qdd_d, xdd_d, J, jdv, S):
 
 
 def _total(a):
-    """The sum of a vector's numbers."""
+    """The sum of an array's numbers."""
     s = 0.0
-    for i in range(a.shape[0]):
-        s += a[i]
+    for x in a.flat:
+        s += x
     return s
+
+
+def _all_are(sizes, n):
+    """Whether every number of the tuple ``sizes`` is ``n``."""
+    for size in sizes:
+        if size != n:
+            return False
+    return True

@@ -66,13 +66,13 @@ DIAGNOSTICS = (
 _NOT_SOLVED = (0.0, 0.0, 0.0, 0.0)  # success, fallback, iterations, slack_norm
 _NO_MASKS = (0.0,) * len(LIMIT_KINDS)
 _sum = np.add.reduce  # ndarray.sum without its Python wrapper (~1 us per call in the loop)
+assert list(DIAGNOSTICS[6:10]) == [f"{k}_active" for k in LIMIT_KINDS]
 
 
 def _sum_is_finite(x, qdd_d, xdd_d, J, jdv, S) -> bool:
-    """Whether the QP block's inputs (vectors) have a finite sum: a sum is
-    finite iff every term is (one check for all the inputs)."""
-    return math.isfinite(_sum(np.concatenate((x, qdd_d, xdd_d, J, jdv, S))))
-assert list(DIAGNOSTICS[6:10]) == [f"{k}_active" for k in LIMIT_KINDS]
+    """Whether the QP block's inputs have a finite sum: a sum is finite iff
+    every term is (one check for all the inputs)."""
+    return math.isfinite(_sum(np.concatenate((x, qdd_d, xdd_d, J, jdv, S), axis=None)))
 
 
 @dataclass(frozen=True)
@@ -308,7 +308,7 @@ class QpInverseDynamicsController(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
         self._bits = 2.0 ** np.arange(n)
-        self._identity = np.eye(m).reshape(-1)  # the metric when task_metric is unconnected
+        self._identity = np.eye(m)  # the metric when task_metric is unconnected
         self._inputs_finite = compiled("sum_is_finite") or _sum_is_finite
 
     def limits(self, context) -> QpLimits:
@@ -329,19 +329,18 @@ class QpInverseDynamicsController(LeafSystem):
         x = ports["estimated_state"].EvalBasicVector(context).get_value()
         if self._reference.HasValue(context):
             r = self._reference.Eval(context)
-            qdd_d, xdd_d, J, jdv, S = r.qdd_d, r.xdd_d, r.J.reshape(-1), r.Jdot_qd, \
-                r.A.reshape(-1)
+            qdd_d, xdd_d, J, jdv, S = r.qdd_d, r.xdd_d, r.J, r.Jdot_qd, r.A
         else:
             qdd_d = ports["desired_acceleration"].EvalBasicVector(context).get_value()
             xdd_d = ports["task_acceleration"].EvalBasicVector(context).get_value()
-            J = ports["task_jacobian"].EvalBasicVector(context).get_value()
+            J = ports["task_jacobian"].EvalBasicVector(context).get_value().reshape(m, n)
             jdv = ports["task_bias"].EvalBasicVector(context).get_value()
             metric_port = ports["task_metric"]
-            S = (metric_port.EvalBasicVector(context).get_value()
+            S = (metric_port.EvalBasicVector(context).get_value().reshape(m, m)
                  if metric_port.HasValue(context) else self._identity)
         pbds_us = (time.perf_counter() - t0) * 1e6
         # updated in place: Drake starts discrete_state as a copy of the current one
-        memory = discrete_state.get_mutable_vector(self._memory).get_mutable_value()
+        memory = discrete_state.get_mutable_value(self._memory)
         bounds = self._bounds.Eval(context)
         observer = self.observer
         if not self._inputs_finite(x, qdd_d, xdd_d, J, jdv, S):
@@ -364,8 +363,8 @@ class QpInverseDynamicsController(LeafSystem):
                 h_qp = h - estimate
             pairs = (self._pairs.Eval(context)
                      if self._pairs is not None and self._pairs.HasValue(context) else None)
-            sol = self.qp.solve(M, h_qp, J.reshape(m, n), jdv, qdd_d, xdd_d, q, v,
-                                S.reshape(m, m), memory[self._z], bounds, pairs)
+            sol = self.qp.solve(M, h_qp, J, jdv, qdd_d, xdd_d, q, v, S, memory[self._z], bounds,
+                                pairs)
             tau, qdd = sol.tau, sol.qdd
             if observer is not None:
                 observer.remember(memory[self._obs], estimate, v, M, h, tau)
@@ -374,7 +373,8 @@ class QpInverseDynamicsController(LeafSystem):
             memory[0] += not sol.success
             ref = np.concatenate([qdd_d, xdd_d])
             solved, invalid = (sol.success, sol.fallback, sol.iterations, sol.slack_norm), 0.0
-            masks, qp_us = (sol.active @ self._bits).tolist(), (sol.update_us, sol.solve_us)
+            # ndarray.dot: @ takes numpy's slower path for a bool by a float array (~1 us)
+            masks, qp_us = sol.active.dot(self._bits).tolist(), (sol.update_us, sol.solve_us)
             rows = sol.clearance_rows
         step_us = (time.perf_counter() - t0) * 1e6
         success, fallback, iterations, slack = solved
