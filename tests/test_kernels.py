@@ -321,6 +321,13 @@ def test_qp_recovery_kernel_is_the_qp_s_recovery(rng):
             _close(fast[1:], slow[1:])
             clipped += int(np.count_nonzero(np.abs(slow[2]) == 50.0))
     assert clipped > 0
+    h = x["h"].copy()
+    h[2] = np.nan  # a NaN torque stays NaN: the clip does not make it finite
+    fast = qp.recover(np.zeros(n), x["M"], h, x["J"], b, qp.bounds)[2]
+    qp._recovery_kernel = None
+    slow = qp.recover(np.zeros(n), x["M"], h, x["J"], b, qp.bounds)[2]
+    np.testing.assert_array_equal(np.isnan(fast), np.isnan(slow))
+    assert np.isnan(fast[2])
 
 
 def test_observer_kernels_are_the_observer(rng):
