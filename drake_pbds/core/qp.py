@@ -95,7 +95,10 @@ DEFAULT_OSQP_OPTIONS = {
     # there, but 3x the iterations and a failure (max_iter) where tight limits
     # make the demand infeasible; check_termination 15 (OSQP's 25) saves ~2 us
     # per solve at 7e-6 (p99); rho, adaptive rho and warm_starting change
-    # nothing measurable (Drake warm-starts the primal from the guess anyway)
+    # nothing measurable (Drake warm-starts the primal from the guess anyway;
+    # adaptive_rho 0, adaptive_rho_interval 25, warm_starting 0: the same qdd
+    # to the bit). Of a Solve's time, OSQP's setup is ~1/4, its 25 iterations
+    # ~2/5, Drake's own parsing and result ~1/3 (OsqpSolverDetails' times)
     "eps_abs": 1e-5,
     "eps_rel": 1e-5,
     # infeasible demands (tight limits) start from a stale active set and can
