@@ -387,6 +387,9 @@ def test_qp_kernels_refuse_arrays_of_the_wrong_size(rng):
         with pytest.raises(ValueError):
             qp.terms(x["M"], h, x["J"], x["xdd_d"], x["Jdot_qd"], x["qdd_d"], x["task_metric"],
                      qp.bounds)
+    with pytest.raises(ValueError, match="q's"):  # a box of one joint too few
+        qp.acceleration_bounds(np.zeros(n), np.zeros(n),
+                               out=(np.empty(n - 1), np.empty(n), np.empty((3, 2, n))))
     obs = DisturbanceObserver(n, 1e-3, 0.02)
     v = np.zeros(n + 1)  # one joint too many for the memory
     for kernel in (obs._remember_kernel, None):

@@ -274,18 +274,19 @@ def spring_damper(y, J, jdv, xd, target, stiffness, damping):
 
 
 def acceleration_box(q, v, sides_dt, v_max_dt, a_max, limit, sides, two_a_dt2, a_brake2,
-                     a_brake, neg_a_max):
+                     a_brake, neg_a_max, lo, hi, kinds):
     """``(lo, hi, kinds)`` of
-    :meth:`~drake_pbds.core.qp.InverseDynamicsQp.acceleration_bounds`: per
+    :meth:`~drake_pbds.core.qp.InverseDynamicsQp.acceleration_bounds`,
+    written into those arrays (a returned array costs ~0.5 us to box): per
     side s (rows: towards the upper, the lower limit) the bounds on s qdd of
     the kinds acceleration (a_max), velocity ((v_max - s v) / dt) and viable
     position (sqrt(a^2 + 2 a room / dt^2) - a - s v / dt, room = the
     distance to the limit, >= 0); hi = max(min over kinds, -a_max) and
     lo = min(-min over kinds of the lower side, hi)."""
     n = q.shape[0]
-    kinds = np.empty((3, 2, n))
-    lo = np.empty(n)
-    hi = np.empty(n)
+    # numba does not check indices: sizes that do not match q's would write past the arrays
+    if not (_all_are((v.size, lo.size, hi.size, kinds.shape[2]), n) and kinds.shape[:2] == (3, 2)):
+        raise ValueError("acceleration_box: the arrays' sizes do not match q's")
     for j in range(n):
         for s in range(2):
             towards = sides_dt[s, 0] * v[j]
@@ -299,7 +300,6 @@ def acceleration_box(q, v, sides_dt, v_max_dt, a_max, limit, sides, two_a_dt2, a
         down = _nan_min3(kinds[0, 1, j], kinds[1, 1, j], kinds[2, 1, j])
         hi[j] = up if math.isnan(up) else max(up, neg_a_max[j])
         lo[j] = math.nan if math.isnan(down) or math.isnan(hi[j]) else min(-down, hi[j])
-    return lo, hi, kinds
 
 
 def active_limits(qdd, tau, lo, hi, kinds, tau_active, box_tol):

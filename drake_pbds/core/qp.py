@@ -260,10 +260,11 @@ class InverseDynamicsQp:
         self._active_kernel = compiled("active_limits")
         self._terms_kernel = compiled("qp_terms")
         self._recovery_kernel = compiled("qp_recovery")
-        # the terms kernel's outputs [H (Fortran-ordered), g, lb, ub, b]: scratch
-        # that Drake copies from at once (the object keeps no run state)
+        # the kernels' outputs within one solve (the object keeps no run state):
+        # the terms [H (Fortran-ordered), g, lb, ub, b] and the box [lo, hi, kinds]
         self._scratch = (np.zeros((n, n), order="F"), np.zeros(n), np.zeros(n), np.zeros(n),
                          np.zeros(task_dim))
+        self._box_scratch = (np.zeros(n), np.zeros(n), np.zeros((3, 2, n)))
         self.bounds = self.prepare(limits)
         self._check_options(osqp_options)
 
@@ -289,16 +290,19 @@ class InverseDynamicsQp:
                              f"expected {self.n}")
         return LimitBounds(limits, self.dt)
 
-    def acceleration_bounds(self, q: np.ndarray, v: np.ndarray, bounds=None):
+    def acceleration_bounds(self, q: np.ndarray, v: np.ndarray, bounds=None, out=None):
         """The merged acceleration box (lo, hi) and the bounds it was merged
         from: ``kinds[k, s]`` bounds the acceleration towards the upper
         (s = 0) or lower (s = 1) limit, i.e. side * qdd, for the kinds
         k = acceleration, velocity, position. ``bounds``: from
-        :meth:`prepare` (None: the constructor's limits)."""
+        :meth:`prepare` (None: the constructor's limits). ``out``: arrays
+        (lo, hi, kinds) for the kernel to write into (None: new ones)."""
         c = self.bounds if bounds is None else bounds
         if self._box_kernel is not None:  # the same, compiled (core/kernels.py)
-            return self._box_kernel(q, v, c.sides_dt, c.v_max_dt, c.a_max, c.limit, c.sides,
-                                    c.two_a_dt2, c.a_brake2, c.a_brake, c.neg_a_max)
+            lo, hi, kinds = out or (np.empty(self.n), np.empty(self.n), np.empty((3, 2, self.n)))
+            self._box_kernel(q, v, c.sides_dt, c.v_max_dt, c.a_max, c.limit, c.sides,
+                             c.two_a_dt2, c.a_brake2, c.a_brake, c.neg_a_max, lo, hi, kinds)
+            return lo, hi, kinds
         towards = c.sides_dt * v  # velocity towards each side's limit, / dt
         kinds = np.empty((3, 2, self.n))
         kinds[0] = c.a_max
@@ -338,7 +342,7 @@ class InverseDynamicsQp:
         H, g, lb, ub, b = self.terms(M, h, J, xdd_d, Jdot_qd, qdd_d, task_metric, c)
         self._cost.UpdateCoefficients(H, g, 0.0, True)
         self._torque.UpdateCoefficients(M, lb, ub)
-        lo, hi, kinds = self.acceleration_bounds(q, v, c)
+        lo, hi, kinds = self.acceleration_bounds(q, v, c, self._box_scratch)
         self._qdd_box.set_bounds(lo, hi)
         rows = 0 if self.clearance is None else self._update_clearance(pairs, lo, hi)
         res = self._result
