@@ -95,7 +95,10 @@ DEFAULT_OSQP_OPTIONS = {
     # there, but 3x the iterations and a failure (max_iter) where tight limits
     # make the demand infeasible; check_termination 15 (OSQP's 25) saves ~2 us
     # per solve at 7e-6 (p99); rho, adaptive rho and warm_starting change
-    # nothing measurable (Drake warm-starts the primal from the guess anyway)
+    # nothing measurable (Drake warm-starts the primal from the guess anyway;
+    # adaptive_rho 0, adaptive_rho_interval 25, warm_starting 0: the same qdd
+    # to the bit). Of a Solve's time, OSQP's setup is ~1/4, its 25 iterations
+    # ~2/5, Drake's own parsing and result ~1/3 (OsqpSolverDetails' times)
     "eps_abs": 1e-5,
     "eps_rel": 1e-5,
     # infeasible demands (tight limits) start from a stale active set and can
@@ -206,10 +209,7 @@ class QpSolution:
     clearance_rows: int = 0      # clearance rows in use this step
     update_us: float = 0.0       # wall time updating the program
     solve_us: float = 0.0        # wall time of OSQP's Solve (Drake's setup included)
-
-    @property
-    def slack_norm(self) -> float:
-        return math.sqrt(self.xi @ self.xi)
+    slack_norm: float = 0.0      # |xi|
 
 
 class InverseDynamicsQp:
@@ -258,6 +258,13 @@ class InverseDynamicsQp:
         self._torque_weighted = bool(R.any())
         self._box_kernel = compiled("acceleration_box")
         self._active_kernel = compiled("active_limits")
+        self._terms_kernel = compiled("qp_terms")
+        self._recovery_kernel = compiled("qp_recovery")
+        # the kernels' outputs within one solve (the object keeps no run state):
+        # the terms [H (Fortran-ordered), g, lb, ub, b] and the box [lo, hi, kinds]
+        self._scratch = (np.zeros((n, n), order="F"), np.zeros(n), np.zeros(n), np.zeros(n),
+                         np.zeros(task_dim))
+        self._box_scratch = (np.zeros(n), np.zeros(n), np.zeros((3, 2, n)))
         self.bounds = self.prepare(limits)
         self._check_options(osqp_options)
 
@@ -283,16 +290,19 @@ class InverseDynamicsQp:
                              f"expected {self.n}")
         return LimitBounds(limits, self.dt)
 
-    def acceleration_bounds(self, q: np.ndarray, v: np.ndarray, bounds=None):
+    def acceleration_bounds(self, q: np.ndarray, v: np.ndarray, bounds=None, out=None):
         """The merged acceleration box (lo, hi) and the bounds it was merged
         from: ``kinds[k, s]`` bounds the acceleration towards the upper
         (s = 0) or lower (s = 1) limit, i.e. side * qdd, for the kinds
         k = acceleration, velocity, position. ``bounds``: from
-        :meth:`prepare` (None: the constructor's limits)."""
+        :meth:`prepare` (None: the constructor's limits). ``out``: arrays
+        (lo, hi, kinds) for the kernel to write into (None: new ones)."""
         c = self.bounds if bounds is None else bounds
         if self._box_kernel is not None:  # the same, compiled (core/kernels.py)
-            return self._box_kernel(q, v, c.sides_dt, c.v_max_dt, c.a_max, c.limit, c.sides,
-                                    c.two_a_dt2, c.a_brake2, c.a_brake, c.neg_a_max)
+            lo, hi, kinds = out or (np.empty(self.n), np.empty(self.n), np.empty((3, 2, self.n)))
+            self._box_kernel(q, v, c.sides_dt, c.v_max_dt, c.a_max, c.limit, c.sides,
+                             c.two_a_dt2, c.a_brake2, c.a_brake, c.neg_a_max, lo, hi, kinds)
+            return lo, hi, kinds
         towards = c.sides_dt * v  # velocity towards each side's limit, / dt
         kinds = np.empty((3, 2, self.n))
         kinds[0] = c.a_max
@@ -329,6 +339,42 @@ class InverseDynamicsQp:
         c = self.bounds if bounds is None else bounds
         if task_metric is None:
             task_metric = self._identity
+        H, g, lb, ub, b = self.terms(M, h, J, xdd_d, Jdot_qd, qdd_d, task_metric, c)
+        self._cost.UpdateCoefficients(H, g, 0.0, True)
+        self._torque.UpdateCoefficients(M, lb, ub)
+        lo, hi, kinds = self.acceleration_bounds(q, v, c, self._box_scratch)
+        self._qdd_box.set_bounds(lo, hi)
+        rows = 0 if self.clearance is None else self._update_clearance(pairs, lo, hi)
+        res = self._result
+        if guess is None:
+            guess = np.zeros(self.n)
+        t1 = time.perf_counter()
+        self._solver.Solve(self.prog, guess, self._options, res)
+        t2 = time.perf_counter()
+        update_us, solve_us = (t1 - t0) * 1e6, (t2 - t1) * 1e6
+        qdd = res.get_x_val()
+        iterations = res.get_solver_details().iter
+        finite, xi, tau, slack_norm = self.recover(qdd, M, h, J, b, c)
+        if res.is_success() and finite:
+            return QpSolution(qdd, tau, xi, True, False, iterations,
+                              self._active(qdd, tau, lo, hi, kinds, c), qdd, rows, update_us,
+                              solve_us, slack_norm)
+        sol = self.fallback(M, h, v, lo, hi, iterations, c)
+        sol.clearance_rows = rows
+        # even a failed solve's last iterate is the best warm start
+        sol.z = qdd if finite else guess
+        sol.update_us, sol.solve_us = update_us, solve_us
+        return sol
+
+    def terms(self, M, h, J, xdd_d, Jdot_qd, qdd_d, task_metric, bounds):
+        """The step's terms (H, g, lb, ub, b) of the program (module
+        docstring): b = xdd_d - Jdot_qd, the cost's H and g, the torque
+        rows' bounds lb <= M qdd <= ub. With the kernel they are this
+        object's scratch arrays, overwritten by the next call."""
+        if self._terms_kernel is not None:  # the same, compiled (core/kernels.py)
+            self._terms_kernel(M, h, J, xdd_d, Jdot_qd, qdd_d, task_metric, self._Q, self._R,
+                               self._slack_weight, bounds.tau_max, *self._scratch)
+            return self._scratch
         b = xdd_d - Jdot_qd
         wSJ = task_metric @ J
         wSJ *= self._slack_weight
@@ -340,35 +386,19 @@ class InverseDynamicsQp:
             MR = M * self._R  # M R (R diagonal)
             H += MR @ M
             g += MR @ h
-        self._cost.UpdateCoefficients(H, g, 0.0, True)
-        tmax = c.tau_max
-        self._torque.UpdateCoefficients(M, c.neg_tau_max - h, tmax - h)
-        lo, hi, kinds = self.acceleration_bounds(q, v, c)
-        self._qdd_box.set_bounds(lo, hi)
-        rows = 0 if self.clearance is None else self._update_clearance(pairs, lo, hi)
-        res = self._result
-        if guess is None:
-            guess = np.zeros(self.n)
-        t1 = time.perf_counter()
-        self._solver.Solve(self.prog, guess, self._options, res)
-        t2 = time.perf_counter()
-        update_us, solve_us = (t1 - t0) * 1e6, (t2 - t1) * 1e6
-        qdd = res.get_x_val()
-        iterations = int(res.get_solver_details().iter)
-        finite = math.isfinite(np.add.reduce(qdd))  # qdd.sum() without its Python wrapper
-        if res.is_success() and finite:
-            xi = b - J @ qdd
-            # OSQP meets the torque rows to its tolerance only
-            tau = np.maximum(np.minimum(M @ qdd + h, tmax), c.neg_tau_max)
-            return QpSolution(qdd, tau, xi, True, False, iterations,
-                              self._active(qdd, tau, lo, hi, kinds, c), qdd, rows, update_us,
-                              solve_us)
-        sol = self.fallback(M, h, v, lo, hi, iterations, c)
-        sol.clearance_rows = rows
-        # even a failed solve's last iterate is the best warm start
-        sol.z = qdd if finite else guess
-        sol.update_us, sol.solve_us = update_us, solve_us
-        return sol
+        return H, g, bounds.neg_tau_max - h, bounds.tau_max - h, b
+
+    def recover(self, qdd, M, h, J, b, bounds):
+        """(finite, xi, tau, |xi|) of OSQP's ``qdd``: whether it is finite,
+        the task residual xi = b - J qdd and the torque tau = M qdd + h,
+        clipped to the limits (OSQP meets the torque rows to its tolerance
+        only)."""
+        if self._recovery_kernel is not None:  # the same, compiled (core/kernels.py)
+            return self._recovery_kernel(qdd, M, h, J, b, bounds.tau_max)
+        xi = b - J @ qdd
+        tau = np.maximum(np.minimum(M @ qdd + h, bounds.tau_max), bounds.neg_tau_max)
+        # qdd.sum() without its Python wrapper
+        return math.isfinite(np.add.reduce(qdd)), xi, tau, math.sqrt(xi @ xi)
 
     def _update_clearance(self, pairs, lo, hi) -> int:
         """Set the clearance rows to those of ``pairs`` that can bind within
