@@ -281,6 +281,85 @@ def test_a_cache_that_cannot_be_written_compiles_in_memory():
     assert ok and np.allclose(x, 0.5)
 
 
+
+# -- a task's accumulate: its kernel and its term of Eq. 8 in one call ----------
+
+
+def _accumulate_cases(rng):
+    """(task, draw a state) of every task with ``accumulate``, on random parameters."""
+    from drake_pbds.core.manifolds import EuclideanState
+    from drake_pbds.core.task_maps import Identity, SphereSurfaceDistance
+    from drake_pbds.core.tasks import PointAttractor, SphereDamping, SpringDamper
+
+    sphere = Sphere([0.7, 0.0, 0.5], 0.3)
+    n = 7
+    lower, upper = -rng.uniform(1.0, 3.0, n), rng.uniform(1.0, 3.0, n)
+
+    def on_sphere():
+        return _sphere_state(rng, sphere)
+
+    def k_centers(k):
+        dirs = rng.normal(size=(k, 3))
+        return sphere.center + sphere.radius * dirs / np.linalg.norm(dirs, axis=1)[:, None]
+
+    yield (SpringDamper(SphereSurfaceDistance(sphere), rng.uniform(1, 50), rng.uniform(0, 10),
+                        rng.uniform(0.5, 5), [rng.uniform(-0.02, 0.02)]),
+           lambda: EuclideanState(sphere.center + rng.normal(0.0, 0.4, 3), rng.normal(size=3)))
+    yield (SpringDamper(Identity(Euclidean(n)), rng.uniform(0, 5), rng.uniform(0, 5),
+                        rng.uniform(0.01, 1), rng.normal(size=n), name="posture"),
+           lambda: Euclidean(n).state(rng.normal(size=n), rng.normal(size=n)))
+    yield (JointLimitBarrier(lower, upper, rng.uniform(0.005, 0.05), rng.uniform(1, 3),
+                             rng.uniform(0.5, 2), length_scale=rng.uniform(0.3, 1)),
+           lambda: Euclidean(n).state(rng.uniform(lower - 0.01, upper + 0.01),
+                                      rng.normal(size=n)))
+    for k, moving in ((1, False), (3, False), (4, True)):
+        yield (ObstacleAvoidance(sphere, k_centers(k), rng.uniform(0.01, 0.1, k),
+                                 a=rng.uniform(0.1, 1), b=rng.uniform(1, 4),
+                                 weight=rng.uniform(0.5, 3),
+                                 velocities=rng.normal(0.0, 0.3, (k, 3)) if moving else None),
+               on_sphere)
+    yield (PointAttractor(sphere, k_centers(1)[0], rng.uniform(1, 20), rng.uniform(0, 5),
+                          rng.uniform(0.5, 3)), on_sphere)
+    yield (SphereDamping(sphere, rng.uniform(0.5, 10), rng.uniform(0.1, 3)), on_sphere)
+
+
+def test_accumulate_adds_the_numpy_terms_to_the_normal_equations(rng):
+    """A task's accumulate into a random (A, B) is A + J^T diag(W) J,
+    B + J^T diag(W) b of its numpy terms (its kernel off)."""
+    names = []
+    for task, draw in _accumulate_cases(rng):
+        assert task.accumulate is not None, task.name
+        names.append(type(task).__name__)
+        for _ in range(20):
+            state = draw()
+            m = state.xd.size
+            A0, B0 = rng.normal(size=(m, m)), rng.normal(size=m)
+            A, B = A0.copy(), B0.copy()
+            task.accumulate(A, B, state)
+            kernel, task._kernel = task._kernel, None
+            try:
+                J, W, b = task.terms(state)
+            finally:
+                task._kernel = kernel
+            _close((A, B), (A0 + J.T @ (W[:, None] * J), B0 + J.T @ (W * b)))
+    assert set(names) == {"SpringDamper", "JointLimitBarrier", "ObstacleAvoidance",
+                          "PointAttractor", "SphereDamping"}
+
+
+def test_tasks_without_a_fused_kernel_have_no_accumulate(monkeypatch):
+    """The chordal attractor (no kernel) and every task built with the
+    kernels off: the tree sums their terms."""
+    from drake_pbds.core.tasks import PointAttractor, SpringDamper
+    from drake_pbds.core.task_maps import Identity
+
+    sphere = Sphere([0.7, 0.0, 0.5], 0.3)
+    goal = sphere.center + [0.0, 0.0, 0.3]
+    assert PointAttractor(sphere, goal, 1.0, potential="chordal").accumulate is None
+    monkeypatch.setenv("DRAKE_PBDS_KERNELS", "numpy")
+    assert PointAttractor(sphere, goal, 1.0).accumulate is None
+    assert SpringDamper(Identity(Euclidean(2)), 1.0, 1.0).accumulate is None
+
+
 # -- the S^2 node's kernels (issue 18, speed from structure) --------------------
 
 

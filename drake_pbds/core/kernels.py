@@ -3,7 +3,9 @@ numba is installed (the ``fast`` extra) and not turned off.
 
 Each kernel is one task's whole per-step arithmetic in one call: on a few
 numbers numpy's per-call overhead (~1 us per operation) is most of the
-cost, and a task here is 5-20 operations. The task's numpy code (in
+cost, and a task here is 5-20 operations. A task's ``*_into`` kernel (its
+``accumulate``) calls its kernel and adds the result into its node's
+normal equations, so that nothing is returned to Python. The task's numpy code (in
 :mod:`drake_pbds.core.tasks`) stays the reference and the fallback: it is
 what runs without numba or with ``DRAKE_PBDS_KERNELS=numpy``, and
 ``tests/test_kernels.py`` pins each kernel to it on random inputs. Every
@@ -396,6 +398,64 @@ def sphere_damping(x, xd, radius, damping, weight):
     for i in range(2):
         b[i] = -damping * xd[i] - (2.0 * xd[i] * vs - vv * x[i])
     return W, b
+
+
+
+# -- a task's term of its node's normal equations, in one call ------------------
+# (issue 18, "speed from structure": a task's ``accumulate``) Each ``*_into``
+# kernel is its task's kernel above followed by the sum of its rows into the
+# node's (A, B), so that no J, W, b reach Python: normal_equations for dense
+# rows, add_diagonal for rows of +-I.
+
+_HELPERS += ("normal_equations", "spring_damper", "geodesic_barrier", "joint_limit_barrier",
+             "geodesic_attractor", "sphere_damping", "add_diagonal")
+
+
+def add_diagonal(A, B, W, b, sign):
+    """:func:`normal_equations` for J = sign I (sign +-1), by its diagonal:
+    A_ii += W_i and B_i += sign W_i b_i, in place."""
+    for i in range(W.shape[0]):
+        A[i, i] += W[i]
+        B[i] += sign * (W[i] * b[i])
+
+
+def spring_damper_into(A, B, y, J, jdv, xd, target, stiffness, damping, weights):
+    """A += J^T W J and B += J^T W b with W = diag(``weights``) and b of
+    :func:`spring_damper`, in place."""
+    normal_equations(A, B, J, weights, spring_damper(y, J, jdv, xd, target, stiffness, damping))
+
+
+def geodesic_barrier_into(A, B, vectors, points_T, offsets, rates_T, moving, scale, r, a_m, b,
+                          weight, xd):
+    """A += J^T W J and B += J^T W b with (J, W, b) of
+    :func:`geodesic_barrier`, in place."""
+    J, W, rhs = geodesic_barrier(vectors, points_T, offsets, rates_T, moving, scale, r, a_m, b,
+                                 weight, xd)
+    normal_equations(A, B, J, W, rhs)
+
+
+def joint_limit_barrier_into(A, B, x, xd, lower, upper, a_m, b, weight, floor):
+    """A += J^T W J and B += J^T W b with (W, b) of
+    :func:`joint_limit_barrier` and J = [I; -I], in place: by the diagonal,
+    A_jj += W_lo,j + W_hi,j and B_j += W_lo,j b_lo,j - W_hi,j b_hi,j."""
+    W, rhs = joint_limit_barrier(x, xd, lower, upper, a_m, b, weight, floor)
+    n = x.shape[0]
+    add_diagonal(A, B, W[:n], rhs[:n], 1.0)
+    add_diagonal(A, B, W[n:], rhs[n:], -1.0)
+
+
+def geodesic_attractor_into(A, B, vectors, goal, r2, stiffness, damping, xd, weights):
+    """A += J^T W J and B += J^T W b with W = diag(``weights``) and (J, b)
+    of :func:`geodesic_attractor`, in place."""
+    J, rhs = geodesic_attractor(vectors, goal, r2, stiffness, damping, xd)
+    normal_equations(A, B, J, weights, rhs)
+
+
+def sphere_damping_into(A, B, x, xd, radius, damping, weight):
+    """A += W and B += W b with (W, b) of :func:`sphere_damping` (J = I),
+    in place."""
+    W, rhs = sphere_damping(x, xd, radius, damping, weight)
+    add_diagonal(A, B, W, rhs, 1.0)
 
 
 def acceleration_box(q, v, sides_dt, v_max_dt, a_max, limit, sides, two_a_dt2, a_brake2,

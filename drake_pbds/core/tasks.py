@@ -17,6 +17,12 @@ evaluation (None: the task's ``defaults``, its constructor's values);
 The PBDS block resolves what arrives on its ``task_parameters`` input, so a
 task object is never mutated between steps.
 
+``accumulate(A, B, state, params)``, where a task has it (its compiled
+kernel, core/kernels.py; None without numba or with the kernels off), adds
+the task's term of its node's normal equations, A += J^T W J and
+B += J^T W b of ``terms``, into (A, B) in place in one compiled call (no J,
+W, b reach Python); the tree uses it, else it sums what ``terms`` returns.
+
 ``energy(state, params)`` is the task's weighted DS energy
 ``w (|yd|^2_H / 2 + phi)``, defined where W = w H; their sum never
 increases along the pulled-back DS.
@@ -98,6 +104,17 @@ class Task:
     parameter_names: tuple = ()
     name: str
     defaults: object
+    # A += J^T W J and B += J^T W b of terms, in place, in one compiled call;
+    # None: the task has no such kernel (or the kernels are off). A subclass
+    # that changes terms changes accumulate too (or sets it to None).
+    accumulate = None
+
+    def _fuse(self, kernel: str | None):
+        """Look up the compiled kernel of :meth:`accumulate` (``kernel``,
+        core/kernels.py); without it the task has no ``accumulate`` (None)."""
+        self._into = None if kernel is None else compiled(kernel)
+        if self._into is None:
+            self.accumulate = None
 
     def resolve(self, overrides=None):
         """The parameter object for ``overrides`` (a mapping of some of
@@ -140,6 +157,7 @@ class SpringDamper(Task):
         self.map, self.name = task_map, name
         self._m = task_map.codomain.dim
         self._kernel = compiled("spring_damper")
+        self._fuse("spring_damper_into")
         self.defaults = self._make(stiffness, damping, weight,
                                    np.zeros(self._m) if target is None else target)
 
@@ -161,6 +179,13 @@ class SpringDamper(Task):
                                               p.damping)
         yd = J @ state.xd
         return J, p.weights, -p.stiffness * (y - p.target) - p.damping * yd - jdv
+
+    def accumulate(self, A, B, state, p: GainParameters | None = None):
+        """A += J^T W J, B += J^T W b of :meth:`terms`, in place, in one
+        compiled call (W = w I, b = -k (y - y*) - d J xd - Jdot xd)."""
+        p = self.defaults if p is None else p
+        y, J, jdv, _ = self.map.evaluate(state)
+        self._into(A, B, y, J, jdv, state.xd, p.target, p.stiffness, p.damping, p.weights)
 
     def energy(self, state, p: GainParameters | None = None):
         p = self.defaults if p is None else p
@@ -341,7 +366,9 @@ class PointAttractor(Task):
         self.potential = potential
         self.map = POTENTIALS[potential](sphere, goal)
         self.defaults = self._make(goal, stiffness, damping, weight)
-        self._kernel = compiled("geodesic_attractor") if potential == "geodesic" else None
+        geodesic = potential == "geodesic"
+        self._kernel = compiled("geodesic_attractor") if geodesic else None
+        self._fuse("geodesic_attractor_into" if geodesic else None)
 
     def _make(self, goal, stiffness, damping, weight) -> AttractorParameters:
         _positive(self.name, stiffness=stiffness, weight=weight)
@@ -366,6 +393,13 @@ class PointAttractor(Task):
         y, J, jdv, _ = self.map.at(state, p.direction)
         yd = J @ state.xd
         return J, p.weights, -p.stiffness - p.damping * yd - jdv
+
+    def accumulate(self, A, B, state, p: AttractorParameters | None = None):
+        """A += J^T W J, B += J^T W b of :meth:`terms`, in place, in one
+        compiled call (the geodesic potential: W = w, b = -k - d J xd - Jdot xd)."""
+        p = self.defaults if p is None else p
+        self._into(A, B, state.vectors, p.direction, self.map.sphere.radius ** 2, p.stiffness,
+                   p.damping, state.xd, p.weights)
 
     def energy(self, state, p: AttractorParameters | None = None):
         p = self.defaults if p is None else p
@@ -396,6 +430,7 @@ class SphereDamping(Task):
         self.map = Identity(sphere)
         self.defaults = self._make(damping, weight)
         self._kernel = compiled("sphere_damping")
+        self._fuse("sphere_damping_into")
 
     def _make(self, damping, weight) -> DampingParameters:
         _positive(self.name, damping=damping, weight=weight)
@@ -409,6 +444,12 @@ class SphereDamping(Task):
             return self.map.jacobian, W, b
         w = p.weight * self.sphere.metric_scale(x)
         return self.map.jacobian, np.array([w, w]), -p.damping * xd - Sphere.christoffel(x, xd)
+
+    def accumulate(self, A, B, state, p: DampingParameters | None = None):
+        """A += W and B += W b of :meth:`terms` (J = I), in place, in one
+        compiled call (W = w lambda^2 I, b = -d xd - Gamma(xd, xd))."""
+        p = self.defaults if p is None else p
+        self._into(A, B, state.x, state.xd, self.sphere.radius, p.damping, p.weight)
 
     def energy(self, state, p: DampingParameters | None = None):
         p = self.defaults if p is None else p
@@ -460,6 +501,7 @@ class ObstacleAvoidance(Task):
         d = self.defaults
         self.map = GeodesicDistances(sphere, d.centers, offsets=d.radii)
         self._kernel = compiled("geodesic_barrier")
+        self._fuse("geodesic_barrier_into")
 
     def _make(self, centers, radii, velocities, a, b, weight) -> ObstacleParameters:
         sphere, name = self.sphere, self.name
@@ -503,6 +545,15 @@ class ObstacleAvoidance(Task):
         y, J, jdv, drift = self.map.at(state, p.directions_T, p.radii, p.rates_T)
         # L sdd(y/L, yd/L) with a is the metric in metres with a L^b: one formula
         return approach_barrier_terms(y, J, jdv, drift, state.xd, p)
+
+    def accumulate(self, A, B, state, p: ObstacleParameters | None = None):
+        """A += J^T W J, B += J^T W b of :meth:`terms`, in place, in one
+        compiled call (W_ii = w while yd_i < 0, b_i = ydd_i - (Jdot xd)_i)."""
+        p = self.defaults if p is None else p
+        moving = p.rates_T is not None
+        self._into(A, B, state.vectors, p.directions_T, p.radii,
+                   p.rates_T if moving else p.directions_T, moving, state.scale,
+                   self.sphere.radius, p.a_m, p.b, p.weight, state.xd)
 
 
 @dc.dataclass(frozen=True)
@@ -566,6 +617,7 @@ class JointLimitBarrier(DistanceBarrier):
                  name: str = "joint_limits", length_scale: float = 1.0):
         super().__init__(JointLimitDistances(lower, upper), a, b, weight, length_scale, name)
         self._kernel = compiled("joint_limit_barrier")
+        self._fuse("joint_limit_barrier_into")
 
     def terms(self, state, p: BarrierParameters | None = None):
         p = self.defaults if p is None else p
@@ -581,6 +633,15 @@ class JointLimitBarrier(DistanceBarrier):
         excess = np.expm1(np.minimum(p.a_m / p.b * y ** -p.b, 20.0))
         w = (yd < 0.0) * (p.weight * excess)
         return J, w, barrier_acceleration(y, yd, p.a_m, p.b)
+
+    def accumulate(self, A, B, state, p: BarrierParameters | None = None):
+        """A += J^T W J, B += J^T W b of :meth:`terms`, in place, in one
+        compiled call; J = [I; -I], so by the diagonal:
+        A_jj += W_lo,j + W_hi,j, B_j += W_lo,j b_lo,j - W_hi,j b_hi,j."""
+        p = self.defaults if p is None else p
+        m = self.map
+        self._into(A, B, state.x, state.xd, m.lower, m.upper, p.a_m, p.b, p.weight,
+                   1e-6 * self.length_scale)
 
 
 @dc.dataclass(frozen=True)

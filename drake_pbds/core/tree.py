@@ -278,8 +278,8 @@ class PbdsTree:
         """Every node's normal equations (A, B) in its coordinates, its
         subtree's pulled back into it (the plan's node order)."""
         A, B = [], []
-        for node, state in zip(plan.nodes, states):
-            Ai, Bi = self._node_equations(node, state, params)
+        for (m, tasks), state in zip(plan.tasks, states):
+            Ai, Bi = self._node_equations(m, tasks, state, params)
             A.append(Ai)
             B.append(Bi)
         pullback = self._pullback
@@ -293,12 +293,17 @@ class PbdsTree:
                 B[parent] += Jt @ (B[child] - A[child] @ jdv)
         return A, B
 
-    def _node_equations(self, node: Node, state, params):
-        """(A, B) of Eq. 8 over ``node``'s own tasks at ``state``."""
-        m = node.manifold.dim
+    def _node_equations(self, m: int, tasks, state, params):
+        """(A, B) of Eq. 8 over a node's own ``tasks`` (the plan's (name,
+        accumulate, terms) of each) at ``state``, ``m`` the node's dimension:
+        each task's accumulate where it has one (its kernel adds its term in
+        place, in one call), else the sums of what its terms return."""
         A, B = np.zeros((m, m)), np.zeros(m)
-        for task in node.tasks:
-            J, W, b = task.terms(state, params[task.name])
+        for name, accumulate, terms in tasks:
+            if accumulate is not None:
+                accumulate(A, B, state, params[name])
+                continue
+            J, W, b = terms(state, params[name])
             if W.ndim == 1 and self._normal_equations is not None:  # compiled, in place
                 self._normal_equations(A, B, J, W, b)
             else:
@@ -317,7 +322,9 @@ class _Plan:
     (child, parent) index pairs in post-order (a child is pulled back once
     its subtree is, siblings in order: the sums of a depth-first pass),
     ``composed`` the nodes (``start`` excluded) whose Jacobian w.r.t. the
-    root is needed: the ``tracked`` ones and their ancestors, in pre-order.
+    root is needed: the ``tracked`` ones and their ancestors, in pre-order;
+    ``tasks`` per node its dimension and its tasks' (name, accumulate or
+    None, terms), looked up once.
     """
 
     def __init__(self, start: Node, tracked: list):
@@ -342,6 +349,9 @@ class _Plan:
         self.composed = tuple(sorted(composed))
         self.tracked = tuple(index[node.name] for node in tracked)
         self._pushes = tuple(_push(node) for node in nodes[1:])
+        self.tasks = tuple((node.manifold.dim, tuple(
+            (task.name, getattr(task, "accumulate", None), task.terms) for task in node.tasks))
+            for node in nodes)
 
     def states(self, state) -> tuple:
         """(every node's state, its edge's (J, Jdot*v); None for ``start``)
