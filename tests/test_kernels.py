@@ -360,6 +360,27 @@ def test_tasks_without_a_fused_kernel_have_no_accumulate(monkeypatch):
     assert SpringDamper(Identity(Euclidean(2)), 1.0, 1.0).accumulate is None
 
 
+def test_a_subclass_that_overrides_terms_alone_gets_its_terms_summed():
+    """accumulate is SpringDamper's own sum: a subclass with other terms
+    must not be summed by it."""
+    from drake_pbds.core.tasks import SpringDamper
+    from drake_pbds.core.task_maps import Identity
+    from drake_pbds.core.tree import PbdsTree
+
+    class Doubled(SpringDamper):
+        def terms(self, state, p=None):
+            J, W, b = super().terms(state, p)
+            return J, W, 2.0 * b
+
+    R2 = Euclidean(2)
+    for task, factor in ((SpringDamper(Identity(R2), 3.0, 1.0, target=[1.0, 0.0]), 1.0),
+                         (Doubled(Identity(R2), 3.0, 1.0, target=[1.0, 0.0]), 2.0)):
+        tree = PbdsTree(R2)
+        tree.add_task("Q", task)
+        qdd = tree.evaluate([0.0, 0.0], [0.0, 0.0]).qdd
+        np.testing.assert_allclose(qdd, [3.0 * factor, 0.0], rtol=1e-12)
+
+
 # -- the S^2 node's kernels (issue 18, speed from structure) --------------------
 
 

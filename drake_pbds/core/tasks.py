@@ -105,8 +105,9 @@ class Task:
     name: str
     defaults: object
     # A += J^T W J and B += J^T W b of terms, in place, in one compiled call;
-    # None: the task has no such kernel (or the kernels are off). A subclass
-    # that changes terms changes accumulate too (or sets it to None).
+    # None: the task has no such kernel (or the kernels are off). The tree
+    # uses it only where terms and accumulate come from the same class (a
+    # subclass that overrides terms alone gets its own terms summed).
     accumulate = None
 
     def _fuse(self, kernel: str | None):

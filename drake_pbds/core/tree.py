@@ -350,7 +350,7 @@ class _Plan:
         self.tracked = tuple(index[node.name] for node in tracked)
         self._pushes = tuple(_push(node) for node in nodes[1:])
         self.tasks = tuple((node.manifold.dim, tuple(
-            (task.name, getattr(task, "accumulate", None), task.terms) for task in node.tasks))
+            (task.name, _accumulator(task), task.terms) for task in node.tasks))
             for node in nodes)
 
     def states(self, state) -> tuple:
@@ -362,6 +362,17 @@ class _Plan:
             states.append(child)
             edges.append((J, jdv))
         return states, edges
+
+
+def _accumulator(task):
+    """The task's ``accumulate`` if it sums the task's own ``terms`` (both
+    from one class of its MRO), else None (the tree then sums ``terms``)."""
+    accumulate = getattr(task, "accumulate", None)
+    if accumulate is None:
+        return None
+    mro = type(task).__mro__
+    owner = [next((k for k in mro if name in vars(k)), None) for name in ("terms", "accumulate")]
+    return accumulate if owner[0] is owner[1] else None
 
 
 def _push(node: Node):
