@@ -1,9 +1,10 @@
-"""Compiled kernels for the hottest leaf tasks of the tree (numba), used when
-numba is installed (the ``fast`` extra) and not turned off.
+"""Compiled kernels (numba) for the per-step arithmetic of the tree's hottest
+leaf tasks, maps and sums, and of the QP block, used when numba is installed
+(the ``fast`` extra) and not turned off.
 
-Each kernel is one task's whole per-step arithmetic in one call: on a few
-numbers numpy's per-call overhead (~1 us per operation) is most of the
-cost, and a task here is 5-20 operations. A task's ``*_into`` kernel (its
+Each kernel is one task's (or one step of the QP block's) whole arithmetic
+in one call: on a few numbers numpy's per-call overhead (~1 us per
+operation) is most of the cost, and a task here is 5-20 operations. A task's ``*_into`` kernel (its
 ``accumulate``) calls its kernel and adds the result into its node's
 normal equations, so that nothing is returned to Python. The task's numpy code (in
 :mod:`drake_pbds.core.tasks`) stays the reference and the fallback: it is
@@ -458,6 +459,17 @@ def sphere_damping_into(A, B, x, xd, radius, damping, weight):
     add_diagonal(A, B, W, rhs, 1.0)
 
 
+# --- The QP block's per-step arithmetic (issue 18) ---------------------------
+# InverseDynamicsQp's acceleration box, limit flags, terms and recovery,
+# the disturbance observer's two steps and the QP block's check of its
+# inputs, one call each; the numpy code in core/qp.py, core/observer.py and
+# core/systems.py is the reference.
+# What Drake copies at once is written into the caller's scratch arrays (a
+# returned array costs ~0.5 us to box).
+
+_HELPERS += ("_total", "_all_are")
+
+
 def acceleration_box(q, v, sides_dt, v_max_dt, a_max, limit, sides, two_a_dt2, a_brake2,
                      a_brake, neg_a_max, lo, hi, kinds):
     """``(lo, hi, kinds)`` of
@@ -504,16 +516,6 @@ def active_limits(qdd, tau, lo, hi, kinds, tau_active, box_tol):
                     if kinds[k, s, j] <= bound:
                         act[1 + k, j] = True
     return act
-
-
-# --- The QP block's per-step arithmetic (issue 18) ---------------------------
-# InverseDynamicsQp's terms and recovery, the disturbance observer's two
-# steps and the QP block's check of its inputs, one call each; the numpy
-# code in core/qp.py, core/observer.py and core/systems.py is the reference.
-# What Drake copies at once is written into the caller's scratch arrays (a
-# returned array costs ~0.5 us to box).
-
-_HELPERS += ("_total", "_all_are")
 
 
 def qp_terms(M, h, J, xdd_d, Jdot_qd, qdd_d, S, Q, R, w, tau_max, H, g, lb, ub, b):
