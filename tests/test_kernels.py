@@ -3,6 +3,7 @@ of the tasks they replace, on random inputs."""
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -31,6 +32,7 @@ def _both(task, state, params=None):
 
 
 def _close(fast, slow):
+    assert len(fast) == len(slow)
     for a, b in zip(fast, slow):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
 
@@ -205,6 +207,12 @@ def test_acceleration_box_kernel_is_the_qp_s_box(rng):
         fast = qp.acceleration_bounds(q, v)
         kernel, qp._box_kernel = qp._box_kernel, None
         slow = qp.acceleration_bounds(q, v)
+        # both write into the arrays they are given, and return those
+        for qp._box_kernel in (kernel, None):
+            out = (np.full(n, np.nan), np.full(n, np.nan), np.full((3, 2, n), np.nan))
+            written = qp.acceleration_bounds(q, v, out=out)
+            assert all(a is b for a, b in zip(written, out))
+            _close(out, slow)
         qp._box_kernel = kernel
         assert kernel is not None
         _close(fast, slow)
@@ -381,6 +389,65 @@ def test_a_subclass_that_overrides_terms_alone_gets_its_terms_summed():
         np.testing.assert_allclose(qdd, [3.0 * factor, 0.0], rtol=1e-12)
 
 
+def test_the_in_place_kernels_refuse_sizes_that_do_not_match():
+    """numba does not check indices: a mismatch is a ValueError, as in numpy,
+    not a write past the arrays."""
+    J = np.ones((3, 5))
+    with pytest.raises(ValueError, match="normal_equations"):
+        kernels.compiled("normal_equations")(np.zeros((2, 2)), np.zeros(2), J, np.ones(3),
+                                             np.ones(3))
+    with pytest.raises(ValueError, match="normal_equations"):
+        kernels.compiled("normal_equations")(np.zeros((5, 5)), np.zeros(5), J, np.ones(2),
+                                             np.ones(3))
+    with pytest.raises(ValueError, match="pullback"):
+        kernels.compiled("pullback")(np.zeros((5, 5)), np.zeros(5), J, np.eye(2), np.zeros(2),
+                                     np.zeros(2))
+    with pytest.raises(ValueError, match="add_diagonal"):
+        kernels.compiled("add_diagonal")(np.zeros((2, 2)), np.zeros(2), np.ones(4), np.ones(4),
+                                         1.0)
+
+
+def test_a_task_whose_jacobian_does_not_fit_its_node_is_refused():
+    """A custom task's J with the wrong number of columns: a ValueError
+    from the tree with the kernels and without (numpy's own)."""
+    from drake_pbds.core.task_maps import Identity
+    from drake_pbds.core.tree import PbdsTree
+
+    class Wrong:
+        name, map = "wrong", Identity(Euclidean(2))
+
+        def terms(self, state, p=None):
+            return np.ones((3, 50)), np.ones(3), np.ones(3)
+
+    tree = PbdsTree(Euclidean(2))
+    tree.add_task("Q", Wrong())
+    for kernel in (tree._normal_equations, None):
+        tree._normal_equations = kernel
+        with pytest.raises(ValueError):
+            tree.evaluate([0.0, 0.0], [0.0, 0.0])
+
+
+@pytest.mark.parametrize("compiled_too", [False, True])
+def test_the_geodesic_ratios_are_their_closed_forms_either_side_of_the_series(compiled_too):
+    """theta / sin and kappa = (1 - theta cot theta) / sin^2 either side of
+    the switch to their series at 1e-3, against the closed form where it is
+    accurate and the Taylor series (1 + theta^2/6, 1/3 + 2 theta^2/15; the
+    next terms are below 1e-12 there) near 0. The kernel and the numpy code
+    share this function, so their comparisons cannot catch a fault in it."""
+    ratios = kernels.compiled("geodesic_ratios") if compiled_too else \
+        getattr(kernels.geodesic_ratios, "py_func", kernels.geodesic_ratios)
+    for theta in (1e-9, 1e-6, 5e-4, 0.999e-3, 1.001e-3, 2e-3, 0.1, 1.0, 2.5, 3.1):
+        ratio, kappa = ratios(theta, math.cos(theta), math.sin(theta))
+        if theta < 0.05:
+            want = (1.0 + theta ** 2 / 6.0, 1.0 / 3.0 + 2.0 * theta ** 2 / 15.0)
+            tol = 1e-9 if theta > 1e-3 else 1e-12  # the closed form loses digits near 0
+        else:
+            want = (theta / math.sin(theta),
+                    (1.0 - theta / math.tan(theta)) / math.sin(theta) ** 2)
+            tol = 1e-12
+        np.testing.assert_allclose((ratio, kappa), want, rtol=tol)
+
+
 # -- the S^2 node's kernels (issue 18, speed from structure) --------------------
 
 
@@ -405,13 +472,14 @@ def test_sphere_retraction_kernel_is_the_map_and_the_state(rng):
 
     sphere = Sphere([0.7, 0.0, 0.5], 0.3)
     retraction = SphereRetraction(sphere)
-    kernel = retraction._kernel
-    assert kernel is not None
+    kernel, sphere_kernel = retraction._kernel, sphere._kernel
+    assert kernel is not None and sphere_kernel is not None
     for _ in range(30):
         state = EuclideanState(sphere.center + rng.normal(0.0, 0.4, 3), rng.normal(size=3))
         for chart in (None, 0, 1):
             results = []
-            for retraction._kernel in (kernel, None):
+            # the numpy side with the sphere's own numpy state too
+            for retraction._kernel, sphere._kernel in ((kernel, sphere_kernel), (None, None)):
                 (x, J, jdv, c), (st, J2, jdv2) = (retraction.evaluate(state, chart),
                                                   retraction.evaluate_state(state, chart))
                 assert c == st.chart

@@ -4,20 +4,24 @@ leaf tasks, maps and sums, and of the QP block, used when numba is installed
 
 Each kernel is one task's (or one step of the QP block's) whole arithmetic
 in one call: on a few numbers numpy's per-call overhead (~1 us per
-operation) is most of the cost, and a task here is 5-20 operations. A task's ``*_into`` kernel (its
-``accumulate``) calls its kernel and adds the result into its node's
-normal equations, so that nothing is returned to Python. The task's numpy code (in
-:mod:`drake_pbds.core.tasks`) stays the reference and the fallback: it is
-what runs without numba or with ``DRAKE_PBDS_KERNELS=numpy``, and
-``tests/test_kernels.py`` pins each kernel to it on random inputs. Every
-kernel implements the formula of its task's docstring; the loops are over
-a task's rows.
+operation) is most of the cost, and a task here is 5-20 operations. A
+task's ``*_into`` kernel (its ``accumulate``) calls its kernel and adds the
+result into its node's normal equations, so that nothing is returned to
+Python. The numpy code of the object that uses a kernel (a task in
+:mod:`drake_pbds.core.tasks`, a map, the sphere, the tree, the QP, the
+observer) stays the reference and the fallback: it is what runs without
+numba or with ``DRAKE_PBDS_KERNELS=numpy``, and ``tests/test_kernels.py``
+pins each kernel to it on random inputs. Every kernel implements the
+formula of its docstring. numba does not check indices: the kernels that
+write into arrays they are given check the sizes first (ValueError, as
+numpy would raise).
 
-numba is imported on the first use of a kernel (building a tree, a task,
-a map or a sphere: each looks its kernels up once, when built), never at
-import of the package; compiled code is cached on disk (``cache=True``:
-next to this file, or numba's user-wide cache when that is read-only; in
-memory only when neither is writable), so only the first process compiles.
+numba is imported on the first use of a kernel (building a tree, task,
+map, sphere, QP or observer: each looks its kernels up once, when built),
+never at import of the package; compiled code is cached on disk
+(``cache=True``: next to this file, or numba's user-wide cache when that is
+read-only; in memory only when neither is writable), so only the first
+process compiles.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ import numpy as np
 _compiled: dict = {}
 _DISABLED = "numpy"  # DRAKE_PBDS_KERNELS=numpy: the numpy path everywhere
 # the functions the kernels call (a kernel calls only compiled functions), compiled with them
-_HELPERS = ("_cross", "_mv", "_nan_min3", "sphere_embedding", "geodesic_ratios")
+_HELPERS = ("_cross", "_mv", "_nan_min3", "_all_are", "sphere_embedding", "geodesic_ratios")
 
 
 def compiled(name: str):
@@ -159,6 +163,14 @@ def tool_axis_alignment(R, p, center, J6, a6, xd):
     return z + u, J, jdv
 
 
+def _all_are(sizes, n):
+    """Whether every number of the tuple ``sizes`` is ``n``."""
+    for size in sizes:
+        if size != n:
+            return False
+    return True
+
+
 def _nan_min3(a, b, c):
     """min(a, b, c), NaN if any is (Python's min skips a NaN after the first)."""
     if math.isnan(a) or math.isnan(b) or math.isnan(c):
@@ -227,8 +239,12 @@ def spd_solve(A, B, rcond):
 def normal_equations(A, B, J, W, b):
     """A += J^T W J and B += J^T W b, in place: one task's term of its
     node's normal equations (Eq. 8), W given by its diagonal."""
-    n = J.shape[1]
-    for r in range(J.shape[0]):
+    m, n = J.shape
+    # numba does not check indices: sizes that do not match J's would write
+    # past A and B (numpy raises)
+    if not (_all_are((A.shape[0], A.shape[1], B.size), n) and _all_are((W.size, b.size), m)):
+        raise ValueError("normal_equations: the sizes of A, B, W and b do not match J's shape")
+    for r in range(m):
         w = W[r]
         wb = w * b[r]
         for i in range(n):
@@ -242,6 +258,9 @@ def pullback(A, B, J, Ac, Bc, jdv):
     """A += J^T Ac J and B += J^T (Bc - Ac jdv), in place: a child's normal
     equations brought to its parent through the edge map (J, Jdot*v)."""
     m, n = J.shape
+    if not (_all_are((A.shape[0], A.shape[1], B.size), n)
+            and _all_are((Ac.shape[0], Ac.shape[1], Bc.size, jdv.size), m)):
+        raise ValueError("pullback: the sizes of A, B, Ac, Bc and jdv do not match J's shape")
     r = Bc.copy()
     for i in range(m):
         for k in range(m):
@@ -415,7 +434,10 @@ _HELPERS += ("normal_equations", "spring_damper", "geodesic_barrier", "joint_lim
 def add_diagonal(A, B, W, b, sign):
     """:func:`normal_equations` for J = sign I (sign +-1), by its diagonal:
     A_ii += W_i and B_i += sign W_i b_i, in place."""
-    for i in range(W.shape[0]):
+    n = W.shape[0]
+    if not _all_are((A.shape[0], A.shape[1], B.size, b.size), n):
+        raise ValueError("add_diagonal: the sizes of A, B and b do not match W's")
+    for i in range(n):
         A[i, i] += W[i]
         B[i] += sign * (W[i] * b[i])
 
@@ -467,7 +489,7 @@ def sphere_damping_into(A, B, x, xd, radius, damping, weight):
 # What Drake copies at once is written into the caller's scratch arrays (a
 # returned array costs ~0.5 us to box).
 
-_HELPERS += ("_total", "_all_are")
+_HELPERS += ("_total",)
 
 
 def acceleration_box(q, v, sides_dt, v_max_dt, a_max, limit, sides, two_a_dt2, a_brake2,
@@ -627,11 +649,3 @@ def _total(a):
     for x in a.flat:
         s += x
     return s
-
-
-def _all_are(sizes, n):
-    """Whether every number of the tuple ``sizes`` is ``n``."""
-    for size in sizes:
-        if size != n:
-            return False
-    return True

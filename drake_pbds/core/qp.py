@@ -296,15 +296,14 @@ class InverseDynamicsQp:
         (s = 0) or lower (s = 1) limit, i.e. side * qdd, for the kinds
         k = acceleration, velocity, position. ``bounds``: from
         :meth:`prepare` (None: the constructor's limits). ``out``: arrays
-        (lo, hi, kinds) for the kernel to write into (None: new ones)."""
+        (lo, hi, kinds) to write into and return (None: new ones)."""
         c = self.bounds if bounds is None else bounds
+        lo, hi, kinds = out or (np.empty(self.n), np.empty(self.n), np.empty((3, 2, self.n)))
         if self._box_kernel is not None:  # the same, compiled (core/kernels.py)
-            lo, hi, kinds = out or (np.empty(self.n), np.empty(self.n), np.empty((3, 2, self.n)))
             self._box_kernel(q, v, c.sides_dt, c.v_max_dt, c.a_max, c.limit, c.sides,
                              c.two_a_dt2, c.a_brake2, c.a_brake, c.neg_a_max, lo, hi, kinds)
             return lo, hi, kinds
         towards = c.sides_dt * v  # velocity towards each side's limit, / dt
-        kinds = np.empty((3, 2, self.n))
         kinds[0] = c.a_max
         np.subtract(c.v_max_dt, towards, out=kinds[1])
         # (sqrt(a^2 dt^2 + 2 a room) - a dt - side v) / dt
@@ -317,8 +316,8 @@ class InverseDynamicsQp:
         np.subtract(room, c.a_brake, out=kinds[2])
         kinds[2] -= towards
         bound = np.minimum.reduce(kinds)  # kinds.min(axis=0) without its Python wrapper
-        hi = np.maximum(bound[0], c.neg_a_max)  # outside the viable set: brake at most amax
-        lo = np.minimum(-bound[1], hi)
+        np.maximum(bound[0], c.neg_a_max, out=hi)  # outside the viable set: brake at most amax
+        np.minimum(-bound[1], hi, out=lo)
         return lo, hi, kinds
 
     def solve(self, M, h, J, Jdot_qd, qdd_d, xdd_d, q, v, task_metric=None, guess=None,

@@ -26,6 +26,9 @@ import numpy as np
 from drake_pbds.core.kernels import compiled, geodesic_ratios
 from drake_pbds.core.manifolds import NORTH, SOUTH, Euclidean, Sphere, SphereState
 
+# the plain function (the numpy reference), also when a kernel compiled it first
+geodesic_ratios = getattr(geodesic_ratios, "py_func", geodesic_ratios)
+
 _TINY = 1e-9  # |sin(theta)| below which a distance's gradient is undefined
 
 
