@@ -471,10 +471,14 @@ def frozen_heap():
 
 
 def simulate(sim: Simulation, duration: float | None = None, on_progress=None):
-    """Run the closed loop (after its initialization, the heap frozen:
-    :func:`frozen_heap`); returns (simulator, logs). ``on_progress(t)`` is
+    """Run the closed loop (the controller warmed up first, then, after its
+    initialization, the heap frozen: :func:`frozen_heap`); returns
+    (simulator, logs). ``on_progress(t)`` is
     called about every 0.1 s of simulated time."""
     duration = sim.config.duration if duration is None else duration
+    # numba loads its cached kernels on their first call (~0.4 s): before the
+    # loop, so that the first logged step times the controller, not the load
+    sim.controller.warm_up(sim.q0)
     simulator = sim.simulator()
     t, chunk = 0.0, 0.1
     with frozen_heap():

@@ -169,7 +169,8 @@ def test_qp_that_always_fails_brakes_and_holds_the_arm(monkeypatch):
     assert np.all(diag[:, COL["success"]] == 0)
     # every control update failed and was counted (one logged sample per update)
     assert len(solves) > 0 and not any(solves)
-    assert m["qp_failures"] == len(solves) == np.unique(logs["t"]).size
+    # (less simulate's warm-up solve, in a scratch Context, before the loop)
+    assert m["qp_failures"] == len(solves) - 1 == np.unique(logs["t"]).size
     n = sim.q0.size
     assert np.max(np.abs(logs["state"][:, n:])) < 1e-2
     assert np.max(np.abs(logs["state"][:, :n] - sim.q0)) < 1e-3

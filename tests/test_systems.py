@@ -63,8 +63,9 @@ def test_each_controller_runs_once_per_control_period(period, monkeypatch):
     duration = 0.05
     simulate(sim, duration)
     periods = int(round(duration / period))
-    # one update per period, plus the initialization update at t = 0
-    assert calls == {"tree": periods + 1, "qp": periods + 1}
+    # one update per period, plus the initialization update at t = 0 and
+    # simulate's warm-up step (in a scratch Context) before the loop
+    assert calls == {"tree": periods + 2, "qp": periods + 2}
 
 
 def _dynamics_at(sim, q, v):
