@@ -1,52 +1,48 @@
 """drake_pbds: hybrid QP-PBDS control of torque-controlled robot arms in Drake.
 
-The public API (the controller library in :mod:`drake_pbds.core`) is
-importable from here: ``from drake_pbds import PbdsTree, add_pbds_qp_controller``.
+The public API, what a user builds a controller from: the task manifolds,
+the maps between them, the leaf tasks, the tree, the limits and the builder
+that wires the PBDS and QP blocks into a ``DiagramBuilder``, and the sources
+that move task parameters while it runs::
+
+    from drake_pbds import PbdsTree, SphereAttractor, add_pbds_qp_controller
+
+Everything here comes from the library layer, :mod:`drake_pbds.core`.
 Names are loaded on first use, so that ``import drake_pbds`` (and the
 command line's error messages) does not wait for Drake.
 """
 
-import importlib
-
 __version__ = "0.1.0"
 
-_EXPORTS = {
-    "drake_pbds.core.manifolds": ("Euclidean", "Sphere", "NORTH", "SOUTH"),
-    "drake_pbds.core.task_maps": ("Identity", "FunctionMap", "JointLimitDistances",
-                                  "SphereRetraction", "SphereSurfaceDistance",
-                                  "GeodesicDistances", "HalfSquaredGeodesicDistance",
-                                  "PlaneDistance", "BallDistances", "stereographic_chart"),
-    "drake_pbds.core.tasks": ("Task", "SpringDamper", "PointAttractor", "SphereDamping",
-                              "ObstacleAvoidance", "JointLimitBarrier", "EuclideanAttractor",
-                              "OrientationAttractor", "DistanceBarrier", "BallObstacles",
-                              "rotation_error_angle"),
-    "drake_pbds.core.tree": ("PbdsTree", "TaskParameters", "TreeResult", "NodeResult"),
-    "drake_pbds.core.robot": ("RobotModel", "ModelWorkspace", "ToolPosition",
-                              "ToolAxisAlignment", "BodyFrame", "FrameKinematics", "BodyPoint",
-                              "BodyAxis", "FrameRotation"),
-    "drake_pbds.core.qp": ("InverseDynamicsQp", "QpLimits", "QpSolution",
-                           "DEFAULT_OSQP_OPTIONS", "ClearanceConstraints"),
-    "drake_pbds.core.collision": ("make_scene_plant", "SceneRobotModel", "SceneWorkspace",
-                                  "RobotGeometry", "ObstacleDistances", "ObstaclePairs",
-                                  "WholeBodyObstacles", "ObstacleTrajectorySource"),
-    "drake_pbds.core.observer": ("DisturbanceObserver",),
-    "drake_pbds.core.systems": ("PbdsController", "QpInverseDynamicsController",
-                                "TaskParameterMux", "DIAGNOSTICS"),
-    "drake_pbds.core.builder": ("add_pbds_qp_controller", "PbdsQpController", "plant_limits"),
-}
-_WHERE = {name: module for module, names in _EXPORTS.items() for name in names}
-
-__all__ = sorted(_WHERE) + ["__version__"]
+__all__ = [
+    # task manifolds
+    "Euclidean", "Sphere",
+    # maps (the tree's edges)
+    "Identity", "FunctionMap", "SphereRetraction", "SphereSurfaceDistance", "PlaneDistance",
+    "BallDistances",
+    # the robot and maps out of its configuration space
+    "add_robot", "RobotModel", "BodyFrame", "BodyPoint", "BodyAxis", "FrameRotation",
+    "ToolPosition", "ToolAxisAlignment", "tool_pose_joints",
+    # leaf tasks
+    "SpringDamper", "JointPosture", "EuclideanAttractor", "SphereAttractor", "SphereDamping", "SphereObstacles",
+    "OrientationAttractor", "DistanceBarrier", "JointLimitBarrier", "BallObstacles",
+    "WholeBodyObstacles", "make_scene_plant", "SceneRobotModel",
+    # the tree, its parameters and what moves them
+    "PbdsTree", "TaskParameters", "TaskParameterMux", "ObstacleTrajectorySource",
+    # limits and the builder
+    "QpLimits", "ClearanceConstraints", "plant_limits", "add_pbds_qp_controller",
+]
 
 
 def __getattr__(name):
-    module = _WHERE.get(name)
-    if module is None:
+    if name not in __all__:
         raise AttributeError(f"module 'drake_pbds' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
+    from drake_pbds import core
+
+    value = getattr(core, name)
     globals()[name] = value
     return value
 
 
 def __dir__():
-    return __all__
+    return __all__ + ["__version__"]

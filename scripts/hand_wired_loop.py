@@ -29,9 +29,9 @@ from drake_pbds import (
     Euclidean,
     Identity,
     JointLimitBarrier,
-    ObstacleAvoidance,
+    SphereObstacles,
     PbdsTree,
-    PointAttractor,
+    SphereAttractor,
     RobotModel,
     Sphere,
     SphereDamping,
@@ -43,7 +43,7 @@ from drake_pbds import (
     add_pbds_qp_controller,
     plant_limits,
 )
-from drake_pbds.models import add_robot
+from drake_pbds.core import add_robot
 
 URL = "package://drake_models/iiwa_description/sdf/iiwa14_no_collision.sdf"
 LINK, OFFSET = "iiwa_link_7", np.array([0.0, 0.0, 0.1])
@@ -98,9 +98,9 @@ def main() -> None:
     tree = PbdsTree(Euclidean(7, "Q"), "q")
     tree.add_node("ee", "q", ToolPosition(model))
     tree.add_node("s2", "ee", SphereRetraction(sphere))
-    tree.add_task("s2", PointAttractor(sphere, goal, stiffness=10.0))
+    tree.add_task("s2", SphereAttractor(sphere, goal, stiffness=10.0))
     tree.add_task("s2", SphereDamping(sphere, damping=5.0))
-    tree.add_task("s2", ObstacleAvoidance(sphere, [obstacle], [0.05]))  # a = 0.04, b = 3
+    tree.add_task("s2", SphereObstacles(sphere, [obstacle], [0.05]))  # a = 0.04, b = 3
     tree.add_task("ee", SpringDamper(SphereSurfaceDistance(sphere), 400.0, 40.0, name="surface"))
     tree.add_task("q", SpringDamper(ToolAxisAlignment(model, sphere.center), 100.0, 20.0,
                                     weight=10.0, name="tool_axis"))

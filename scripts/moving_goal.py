@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from drake_pbds.config import load_scenario
-from drake_pbds.core.manifolds import Sphere
-from drake_pbds.core.systems import TaskParameterMux
-from drake_pbds.diagram import build
-from drake_pbds.scenario import ATTRACTOR, geometry
+from drake_pbds.scenario.config import load_scenario
+from drake_pbds.core import Sphere
+from drake_pbds.core import TaskParameterMux
+from drake_pbds.scenario.diagram import build
+from drake_pbds.scenario.sphere_scene import ATTRACTOR, geometry
 
 DEFAULT = Path(__file__).resolve().parents[1] / "diagrams" / "iiwa_sphere_obstacles.yaml"
 

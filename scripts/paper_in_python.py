@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The paper's scenario built in Python, without a YAML file.
 
-The ScenarioConfig dataclasses of drake_pbds.config are the YAML schema:
+The ScenarioConfig dataclasses of drake_pbds.scenario.config are the YAML schema:
 fill them in code, validate them (the same checks as for a file), build the
 Drake diagram and run it.
 
@@ -10,7 +10,7 @@ Drake diagram and run it.
 
 import argparse
 
-from drake_pbds.config import (
+from drake_pbds.scenario.config import (
     AttractorConfig,
     BarrierConfig,
     GainConfig,
@@ -21,8 +21,8 @@ from drake_pbds.config import (
     TasksConfig,
     validate,
 )
-from drake_pbds.diagram import build, simulate
-from drake_pbds.metrics import compute_metrics
+from drake_pbds.scenario.diagram import build, simulate
+from drake_pbds.analysis.metrics import compute_metrics
 
 
 def paper_config(duration: float) -> ScenarioConfig:

@@ -7,9 +7,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from drake_pbds.core.manifolds import Sphere
-from drake_pbds.core.tasks import ObstacleAvoidance, PointAttractor, SphereDamping
-from drake_pbds.core.tree import PbdsTree
+from drake_pbds.core import Sphere
+from drake_pbds.core import SphereObstacles, SphereAttractor, SphereDamping
+from drake_pbds.core import PbdsTree
 
 
 def _unit(v) -> np.ndarray:
@@ -61,10 +61,10 @@ def s2_scenario(unit_sphere):
 
     def make_tree(obstacles: bool = True) -> PbdsTree:
         tree = PbdsTree(sc.sphere, "S")
-        tree.add_task("S", PointAttractor(sc.sphere, sc.goal, sc.stiffness))
+        tree.add_task("S", SphereAttractor(sc.sphere, sc.goal, sc.stiffness))
         tree.add_task("S", SphereDamping(sc.sphere, sc.damping))
         if obstacles:
-            tree.add_task("S", ObstacleAvoidance(sc.sphere, [sc.obstacle], [sc.obstacle_radius],
+            tree.add_task("S", SphereObstacles(sc.sphere, [sc.obstacle], [sc.obstacle_radius],
                                                  a=sc.a, b=sc.b))
         return tree
 
@@ -84,7 +84,7 @@ def s2_scenario(unit_sphere):
 def s2_fan(s2_scenario):
     """The fan of trajectories of the S^2 DS with the obstacle, chart switching
     at every step (computed once: it is the slowest part of the tests)."""
-    from drake_pbds.ds_rollout import rollout_sphere_ds
+    from drake_pbds.analysis.ds_rollout import rollout_sphere_ds
 
     sc = s2_scenario
     tree = sc.make_tree(obstacles=True)

@@ -1,3 +1,51 @@
 """The controller library: manifolds, task maps, tasks, the PBDS tree, the
 inverse-dynamics QP, the two Drake LeafSystems and the builder that wires
-them. It knows no scenario file and no command line."""
+them. It knows no scenario file and no command line.
+
+The layers above import the library from here (``from drake_pbds.core
+import PbdsTree``), never from its modules, so that the modules can be
+reorganised without touching them; users import the public API from
+:mod:`drake_pbds`. Names are loaded on first use.
+"""
+
+import importlib
+
+_EXPORTS = {
+    "manifolds": ("Euclidean", "Sphere", "NORTH", "SOUTH", "angle_between"),
+    "linalg": ("tangent_basis",),
+    "task_maps": ("Identity", "FunctionMap", "JointLimitDistances", "SphereRetraction",
+                  "SphereSurfaceDistance", "GeodesicDistances", "HalfSquaredGeodesicDistance",
+                  "HalfSquaredChordalDistance", "PlaneDistance", "BallDistances"),
+    "tasks": ("Task", "SpringDamper", "JointPosture", "SphereAttractor", "SphereDamping", "SphereObstacles",
+              "JointLimitBarrier", "EuclideanAttractor", "OrientationAttractor",
+              "DistanceBarrier", "BallObstacles", "rotation_error_angle"),
+    "tree": ("PbdsTree", "TaskParameters"),
+    "robot": ("RobotModel", "ToolPosition", "ToolAxisAlignment", "BodyFrame", "BodyPoint",
+              "BodyAxis", "FrameRotation"),
+    "start_pose": ("tool_pose_joints", "default_ik_seed"),
+    "models": ("add_robot", "ModelError", "MODELS_ENV"),
+    "qp": ("InverseDynamicsQp", "QpLimits", "ClearanceConstraints", "LIMIT_KINDS",
+           "DEFAULT_OSQP_OPTIONS"),
+    "collision": ("make_scene_plant", "SceneRobotModel", "WholeBodyObstacles",
+                  "ObstacleTrajectorySource"),
+    "observer": ("DisturbanceObserver",),
+    "systems": ("PbdsController", "QpInverseDynamicsController", "TaskParameterMux",
+                "TaskReference", "DIAGNOSTICS", "declare_workspace"),
+    "builder": ("add_pbds_qp_controller", "PbdsQpController", "plant_limits"),
+}
+_WHERE = {name: module for module, names in _EXPORTS.items() for name in names}
+
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name):
+    module = _WHERE.get(name)
+    if module is None:
+        raise AttributeError(f"module 'drake_pbds.core' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"drake_pbds.core.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return __all__

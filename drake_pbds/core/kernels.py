@@ -67,7 +67,7 @@ def _jit(numba, function):
 
 def geodesic_barrier(vectors, points_T, offsets, rates_T, moving, scale, r, a_m, b, weight,
                      xd):
-    """``(J, W, b)`` of :class:`~drake_pbds.core.tasks.ObstacleAvoidance`:
+    """``(J, W, b)`` of :class:`~drake_pbds.core.tasks.SphereObstacles`:
     the geodesic distances y_i = r theta_i - offset_i of
     :meth:`~drake_pbds.core.task_maps.GeodesicDistances.at` (points moving
     at ``rates_T`` when ``moving``) and the approach-only barrier DS of
@@ -364,7 +364,7 @@ def sphere_retraction(p, pd, center, chart):
 
 
 def geodesic_attractor(vectors, goal, r2, stiffness, damping, xd):
-    """``(J, b)`` of :class:`~drake_pbds.core.tasks.PointAttractor` on
+    """``(J, b)`` of :class:`~drake_pbds.core.tasks.SphereAttractor` on
     y = d^2 / 2 (:class:`~drake_pbds.core.task_maps.HalfSquaredGeodesicDistance`,
     r2 = r^2): with (c, cd, cdd, dc) = the rows of ``vectors`` dotted with
     the goal g, theta = atan2(|g x u|, c): J = -r^2 (theta / sin) dc^T,

@@ -93,7 +93,7 @@ class TaskReference(NamedTuple):
     A: np.ndarray
 
 
-def _declare_workspace(system: LeafSystem, model: RobotModel):
+def declare_workspace(system: LeafSystem, model: RobotModel):
     """A cache entry holding this Context's ModelWorkspace: allocated with
     the Context (and copied with it), never out of date (it is scratch)."""
     return system.DeclareCacheEntry(
@@ -143,7 +143,7 @@ class PbdsController(LeafSystem):
         self._state_port = self.DeclareVectorInputPort("estimated_state", 2 * n)
         self._params_port = self.DeclareAbstractInputPort(
             "task_parameters", AbstractValue.Make(TaskParameters()))
-        self._workspace = _declare_workspace(self, model)
+        self._workspace = declare_workspace(self, model)
         self._params = self.DeclareCacheEntry(
             "resolved_task_parameters",
             ValueProducer(allocate=lambda: AbstractValue.Make(object()), calc=self._resolve),
@@ -280,7 +280,7 @@ class QpInverseDynamicsController(LeafSystem):
                               qp.prepare(self.limits(context)))),
             {self.abstract_parameter_ticket(AbstractParameterIndex(self._limits))},
         )
-        self._workspace = _declare_workspace(self, model)
+        self._workspace = declare_workspace(self, model)
         # the safe torque until the first valid state: hold the arm where it starts
         gravity_force = np.zeros(n)  # tau_g; the hold torque is -tau_g
         if initial_q is not None:

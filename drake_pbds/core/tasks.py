@@ -196,6 +196,19 @@ class SpringDamper(Task):
         return p.weight * 0.5 * (yd @ yd + p.stiffness * (e @ e))
 
 
+class JointPosture(SpringDamper):
+    """The joints' spring-damper toward a posture: :class:`SpringDamper` on
+    the identity map of the configuration space ``root`` (a Euclidean
+    manifold), y* = ``target`` (rad). The regularizer that makes the root's
+    A full rank; with stiffness 0 it is a joint damping alone.
+    Parameters: ``stiffness``, ``damping``, ``weight``, ``target``.
+    """
+
+    def __init__(self, root, target, stiffness: float = 1.0, damping: float = 5.0,
+                 weight: float = 1.0, name: str = "posture"):
+        super().__init__(Identity(root), stiffness, damping, weight, target, name)
+
+
 def rotation_error_angle(R, R_target) -> float:
     """The angle (rad, in [0, pi]) of the rotation R_target^T R, from its
     skew part and its trace by atan2: accurate near 0 and near pi (unlike
@@ -338,7 +351,7 @@ class AttractorParameters:
 POTENTIALS = {"geodesic": HalfSquaredGeodesicDistance, "chordal": HalfSquaredChordalDistance}
 
 
-class PointAttractor(Task):
+class SphereAttractor(Task):
     """Attractor to a goal on S^2 (Table 1, row P).
 
     Leaf R with metric 1 through y, potential phi = k y and dissipation d:
@@ -470,7 +483,7 @@ class ObstacleParameters:
     rates_T: np.ndarray | None  # (3, k) their rates, 1/s (None: all at rest)
 
 
-class ObstacleAvoidance(Task):
+class SphereObstacles(Task):
     """Obstacles on S^2 (Table 1, row O), all obstacles of a node in one task.
 
     Leaf R^k, y_i = geodesic distance to obstacle i's boundary (distance to
@@ -566,7 +579,7 @@ class BarrierParameters:
 
 
 class DistanceBarrier(Task):
-    """The obstacle DS of :class:`ObstacleAvoidance` on any map to distances
+    """The obstacle DS of :class:`SphereObstacles` on any map to distances
     y in R^k (a half-space: :class:`~drake_pbds.core.task_maps.PlaneDistance`;
     balls: :class:`~drake_pbds.core.task_maps.BallDistances`; ...).
 
@@ -610,7 +623,7 @@ class JointLimitBarrier(DistanceBarrier):
     metric's excess over the Euclidean one, W_ii = w (H_ii - 1) =
     w expm1(a / (b y^b)), with the exponent capped at 20 so that A stays
     well conditioned. y is read in units of ``length_scale`` (rad, default
-    1) as for :class:`ObstacleAvoidance`. Parameters: ``a``, ``b``,
+    1) as for :class:`SphereObstacles`. Parameters: ``a``, ``b``,
     ``weight``.
     """
 

@@ -122,7 +122,7 @@ class TreeResult:
 class PbdsTree:
     """A PBDS tree rooted at ``root_manifold`` (the configuration space)."""
 
-    def __init__(self, root_manifold, root_name: str = "Q"):
+    def __init__(self, root_manifold, root_name: str = "q"):
         self.root = Node(root_name, root_manifold)
         self._nodes = {root_name: self.root}
         self._tasks: dict = {}

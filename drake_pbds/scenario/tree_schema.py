@@ -1,0 +1,381 @@
+"""The ``tree`` section of a scenario file: a PBDS tree declared in YAML.
+
+A tree is its root (the robot's configuration space R^n, named ``root``),
+``nodes`` (each a task manifold reached from its ``parent`` through an edge
+``map``) and leaf ``tasks`` (each on a ``node``, with its own map to its leaf
+manifold and its DS parameters). Maps, manifolds and tasks are chosen by a
+YAML tag, the name of their dataclass below::
+
+    tree:
+      nodes:
+        - {name: ee, parent: q, manifold: !Euclidean {dim: 3}, map: !BodyPoint {}}
+      tasks:
+        - !PointAttractor {name: reach, node: ee, goal: [0.5, 0.2, 0.4], stiffness: 10}
+
+:mod:`drake_pbds.scenario.declared_tree` builds the :class:`~drake_pbds.core.tree.PbdsTree`
+from it and checks what needs the model (domains, frames, cycles). Units:
+m, s, rad; frames are frames of the robot's model ("" means the tool frame,
+``robot.tool_frame`` with ``robot.tool_offset`` / ``robot.tool_pose``).
+
+No ``from __future__ import annotations``: Drake's YAML loader reads the
+field types at run time.
+"""
+
+import dataclasses as dc
+
+from pydrake.common.schema import Rotation
+
+REQUIRED = {"required": True}
+
+
+def _vector(*values):
+    return dc.field(default_factory=lambda: list(values))
+
+
+@dc.dataclass
+class SpherePoint:
+    """A point on a sphere: ``direction`` from the centre (any length), or
+    an explicit ``point`` in the world frame (must lie on the sphere)."""
+
+    direction: list[float] | None = None
+    point: list[float] | None = None
+
+
+@dc.dataclass
+class ObstacleConfig:
+    """A cap on the sphere: centre (a point on it) and geodesic radius, m."""
+
+    center: SpherePoint = dc.field(default_factory=SpherePoint, metadata=REQUIRED)
+    radius: float = dc.field(default=0.05, metadata=REQUIRED)
+
+
+# -- manifolds of the nodes ----------------------------------------------------
+@dc.dataclass
+class Euclidean:
+    """R^dim."""
+
+    dim: int = dc.field(default=3, metadata=REQUIRED)
+
+
+@dc.dataclass
+class Sphere:
+    """S^2 of ``center`` (m) and ``radius`` (m), in stereographic charts."""
+
+    center: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
+    radius: float = dc.field(default=0.0, metadata=REQUIRED)
+
+
+ManifoldConfig = Euclidean | Sphere
+
+
+# -- task maps (edges, and the maps of leaf tasks) -------------------------------
+@dc.dataclass
+class Identity:
+    """M -> M (the default map of a task: the DS acts on the node itself)."""
+
+
+@dc.dataclass
+class BodyPoint:
+    """Q -> R^3: a point fixed in ``frame`` at ``offset`` (m), in the world."""
+
+    frame: str = ""
+    offset: list[float] = _vector(0.0, 0.0, 0.0)
+
+
+@dc.dataclass
+class BodyAxis:
+    """Q -> S^2 (the unit sphere at the origin): the world direction of
+    ``axis`` (unit vector in ``frame``)."""
+
+    frame: str = ""
+    axis: list[float] = _vector(0.0, 0.0, 1.0)
+
+
+@dc.dataclass
+class FrameRotation:
+    """Q -> R^9: the frame's rotation matrix R_WF, columns stacked."""
+
+    frame: str = ""
+
+
+@dc.dataclass
+class ToolAxisAlignment:
+    """Q -> R^3: z_tool + (p - center) / |p - center|; zero when the tool
+    z-axis points at ``center`` (the paper's axis task)."""
+
+    center: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
+
+
+@dc.dataclass
+class SphereRetraction:
+    """R^3 -> S^2: radial retraction onto the child node's sphere."""
+
+
+@dc.dataclass
+class BallDistance:
+    """R^3 -> R: |p - center| - radius (negative inside the ball), m."""
+
+    center: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
+    radius: float = dc.field(default=0.0, metadata=REQUIRED)
+
+
+@dc.dataclass
+class PlaneDistance:
+    """R^3 -> R: n . (p - point), the signed distance to the plane through
+    ``point`` with normal ``normal`` (positive on the normal's side), m."""
+
+    normal: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
+    point: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
+
+
+MapConfig = (Identity | BodyPoint | BodyAxis | FrameRotation | ToolAxisAlignment
+             | SphereRetraction | BallDistance | PlaneDistance)
+
+
+@dc.dataclass
+class NodeConfig:
+    name: str = dc.field(default="", metadata=REQUIRED)
+    parent: str = dc.field(default="", metadata=REQUIRED)
+    manifold: ManifoldConfig = dc.field(default_factory=Euclidean, metadata=REQUIRED)
+    map: MapConfig = dc.field(default_factory=Identity, metadata=REQUIRED)
+    chart: str | None = None
+    """"north" or "south" to fix a sphere node's chart (default: chosen at
+    each step away from its pole)."""
+
+
+# -- leaf tasks ------------------------------------------------------------------
+@dc.dataclass
+class SpringDamper:
+    """H = I, phi = k |y - target|^2 / 2, D = d I, W = w I on ``map``'s R^m
+    (target default 0): holds a distance at a value, e.g. on a plane."""
+
+    name: str = dc.field(default="", metadata=REQUIRED)
+    node: str = dc.field(default="", metadata=REQUIRED)
+    map: MapConfig = dc.field(default_factory=Identity)
+    stiffness: float = 0.0
+    damping: float = 0.0
+    weight: float = 1.0
+    target: list[float] | None = None
+
+
+@dc.dataclass
+class JointPosture:
+    """SpringDamper on the root's joints toward ``target`` (rad; default the
+    initial joints): the regularizer that makes the root's A full rank."""
+
+    name: str = dc.field(default="", metadata=REQUIRED)
+    node: str = dc.field(default="", metadata=REQUIRED)
+    stiffness: float = 1.0
+    damping: float = 5.0
+    weight: float = 1.0
+    target: list[float] | None = None
+
+
+@dc.dataclass
+class JointLimitBarrier:
+    """Barrier exp(a / (b (y/L)^b)) at both ends of every joint (root only),
+    y the distance to the limit, rad; L = length_scale, rad."""
+
+    name: str = dc.field(default="", metadata=REQUIRED)
+    node: str = dc.field(default="", metadata=REQUIRED)
+    a: float = 0.01
+    b: float = 2.0
+    weight: float = 1.0
+    length_scale: float = 1.0
+
+
+@dc.dataclass
+class SphereAttractor:
+    """Attractor to ``goal`` on a sphere node: potential k y with
+    y = |p - goal|^2 / 2 ("chordal", smooth everywhere) or d^2 / 2
+    ("geodesic", the paper's, a cone at the goal's antipode)."""
+
+    name: str = dc.field(default="", metadata=REQUIRED)
+    node: str = dc.field(default="", metadata=REQUIRED)
+    goal: SpherePoint = dc.field(default_factory=SpherePoint, metadata=REQUIRED)
+    stiffness: float = 10.0
+    damping: float = 0.0
+    weight: float = 1.0
+    potential: str = "chordal"
+
+
+@dc.dataclass
+class SphereDamping:
+    """Damping D = d I with the round metric on a sphere node."""
+
+    name: str = dc.field(default="", metadata=REQUIRED)
+    node: str = dc.field(default="", metadata=REQUIRED)
+    damping: float = 5.0
+    weight: float = 1.0
+
+
+@dc.dataclass
+class SphereObstacles:
+    """Caps on a sphere node (geodesic distance to each cap's boundary),
+    barrier exp(a / (b (y/L)^b)), L = length_scale (m; default the radius)."""
+
+    name: str = dc.field(default="", metadata=REQUIRED)
+    node: str = dc.field(default="", metadata=REQUIRED)
+    obstacles: list[ObstacleConfig] = dc.field(default_factory=list, metadata=REQUIRED)
+    a: float = 0.04
+    b: float = 3.0
+    weight: float = 1.0
+    length_scale: float | None = None
+
+
+@dc.dataclass
+class PointAttractor:
+    """Attractor to ``goal`` on a Euclidean node (through ``map``): H = I,
+    potential "soft_norm" k l^2 (sqrt(1 + |e|^2 / l^2) - 1) (smooth, linear
+    far away: the approach speed does not grow with the distance) or
+    "quadratic" k |e|^2 / 2; l = length_scale (the map's unit)."""
+
+    name: str = dc.field(default="", metadata=REQUIRED)
+    node: str = dc.field(default="", metadata=REQUIRED)
+    goal: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
+    map: MapConfig = dc.field(default_factory=Identity)
+    stiffness: float = 10.0
+    damping: float = 5.0
+    weight: float = 1.0
+    potential: str = "soft_norm"
+    length_scale: float = 0.1
+
+
+@dc.dataclass
+class OrientationAttractor:
+    """Spring-damper of ``frame``'s rotation toward ``target`` (``!Rpy {deg:
+    [r, p, y]}`` or ``!AngleAxis {angle_deg, axis}``, world frame) on
+    R^9: phi = k |R - R*|_F^2 / 2 = 2 k (1 - cos theta) (root node)."""
+
+    name: str = dc.field(default="", metadata=REQUIRED)
+    node: str = dc.field(default="", metadata=REQUIRED)
+    target: Rotation.Rpy | Rotation.AngleAxis = dc.field(default_factory=Rotation.Rpy,
+                                                          metadata=REQUIRED)
+    frame: str = ""
+    stiffness: float = 10.0
+    damping: float = 5.0
+    weight: float = 1.0
+
+
+@dc.dataclass
+class DistanceBarrier:
+    """Barrier exp(a / (b (y/L)^b)) on a distance ``map`` (e.g. a plane's
+    half-space, a ball), approach-only: acts while the distance shrinks."""
+
+    name: str = dc.field(default="", metadata=REQUIRED)
+    node: str = dc.field(default="", metadata=REQUIRED)
+    map: MapConfig = dc.field(default_factory=Identity, metadata=REQUIRED)
+    a: float = 0.04
+    b: float = 3.0
+    weight: float = 1.0
+    length_scale: float = 0.1
+
+
+@dc.dataclass
+class Ball:
+    """A ball in R^3: ``center`` (m), ``radius`` (m)."""
+
+    center: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
+    radius: float = dc.field(default=0.0, metadata=REQUIRED)
+
+
+@dc.dataclass
+class BallObstacles:
+    """Balls in R^3 avoided by a point node (|p - c| - r each), barrier as
+    DistanceBarrier."""
+
+    name: str = dc.field(default="", metadata=REQUIRED)
+    node: str = dc.field(default="", metadata=REQUIRED)
+    balls: list[Ball] = dc.field(default_factory=list, metadata=REQUIRED)
+    a: float = 0.04
+    b: float = 3.0
+    weight: float = 1.0
+    length_scale: float = 0.1
+
+
+# -- whole-body obstacles (drake_pbds.scenario.obstacle_paths plays their paths) ---------
+@dc.dataclass
+class Static:
+    """The ball stays at its ``center``."""
+
+
+@dc.dataclass
+class Linear:
+    """Back and forth between the ball's ``center`` and ``to`` (m) at
+    ``speed`` (m/s), from ``start_time`` (s; at rest at ``center`` before)."""
+
+    to: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
+    speed: float = dc.field(default=0.0, metadata=REQUIRED)
+    start_time: float = 0.0
+
+
+@dc.dataclass
+class Circle:
+    """Around the circle through the ball's ``center``, centred at
+    ``center`` (m) in the plane normal to ``axis`` (right-handed about it),
+    at ``speed`` (m/s), from ``start_time`` (s)."""
+
+    center: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
+    axis: list[float] = _vector(0.0, 0.0, 1.0)
+    speed: float = dc.field(default=0.0, metadata=REQUIRED)
+    start_time: float = 0.0
+
+
+PathConfig = Static | Linear | Circle
+
+
+@dc.dataclass
+class MovingBall(Ball):
+    """A ball obstacle: ``center`` at t = 0 (m), ``radius`` (m), ``path``."""
+
+    path: PathConfig = dc.field(default_factory=Static)
+
+
+@dc.dataclass
+class ClearanceConfig:
+    """The QP's hard clearance rows (drake_pbds.core.qp.ClearanceConstraints):
+    per pair within the activation distance, dd' + k1 dd + k2 (d - d_min) >= 0;
+    k1 in 1/s, k2 in 1/s^2, d_min in m, at most ``max_pairs`` rows."""
+
+    enabled: bool = True
+    k1: float = 20.0
+    k2: float = 100.0
+    d_min: float = 0.01
+    max_pairs: int = 32
+
+
+@dc.dataclass
+class WholeBodyObstacles:
+    """Balls avoided by every collision geometry of the robot (root node
+    only; the model needs collision geometry): each (geometry, ball) pair
+    within ``activation`` (m) is a leaf with the barrier
+    exp(a / (b (d/L)^b)) on its distance d, approach-only, L = length_scale
+    (m); ``clearance`` adds the QP's hard clearance rows."""
+
+    name: str = dc.field(default="", metadata=REQUIRED)
+    node: str = dc.field(default="", metadata=REQUIRED)
+    balls: list[MovingBall] = dc.field(default_factory=list, metadata=REQUIRED)
+    activation: float = 0.2
+    a: float = 1.0
+    b: float = 3.0
+    weight: float = 1.0
+    length_scale: float = 1.0
+    clearance: ClearanceConfig = dc.field(default_factory=ClearanceConfig)
+
+
+TaskConfig = (SpringDamper | JointPosture | JointLimitBarrier | SphereAttractor | SphereDamping
+              | SphereObstacles | PointAttractor | OrientationAttractor | DistanceBarrier
+              | BallObstacles | WholeBodyObstacles)
+
+
+@dc.dataclass
+class TreeConfig:
+    root: str = "q"
+    """Name of the root node, the robot's configuration space."""
+    nodes: list[NodeConfig] = dc.field(default_factory=list)
+    tasks: list[TaskConfig] = dc.field(default_factory=list)
+
+
+def tag(value) -> str:
+    """The YAML tag of a map, manifold or task config: its class name."""
+    return type(value).__name__

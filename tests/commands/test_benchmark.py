@@ -1,0 +1,121 @@
+"""The benchmark command runs end to end and reports every figure (the
+values are the machine's: nothing is asserted about them)."""
+
+import argparse
+import gc
+import json
+import os
+import resource
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drake_pbds.commands.benchmark import DEFAULT_DIAGRAM, OBSTACLE_COUNTS, _median, _with_obstacles, latency
+from drake_pbds.commands.cli import UserError
+from drake_pbds.scenario.config import load_scenario, validate
+from drake_pbds.hardware.lcm_control import DEFAULT_PRIORITY, RealTime, realtime_request
+from drake_pbds.scenario.sphere_scene import geometry
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.slow
+def test_benchmark_writes_all_figures(tmp_path):
+    out = tmp_path / "bench.json"
+    res = subprocess.run([sys.executable, "-m", "drake_pbds.commands.cli", "benchmark", "--steps", "200",
+                          "--scaling-steps", "50", "--json", str(out)],
+                         cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    r = json.loads(out.read_text())
+    figures = ["pbds_us", "qp_update_us", "qp_solve_us", "system_overhead_us", "loop_step_us",
+               "realtime_factor", "baseline_step_us", "baseline_ratio", "per_obstacle_us",
+               "python_calls_per_step"]
+    jitter = ("median", "p99", "p99_9", "max", "over_1ms_per_10k")
+    for key in figures + [f"{s}.{k}" for s in ("controller_step_us", "loop_jitter_us")
+                          for k in jitter] + [f"obstacle_scaling.{n}" for n in OBSTACLE_COUNTS]:
+        value = r
+        for part in key.split("."):
+            value = value[part]
+        assert np.isfinite(value), key
+    assert r["steps"] == 200
+    for line in ("controller step", "wall time per step", "p99.9", "> 1 ms", "baseline",
+                 "obstacle scaling"):
+        assert line in res.stdout
+
+
+def test_scaling_scenarios_have_the_asked_obstacle_count_and_stay_valid():
+    config = load_scenario(DEFAULT_DIAGRAM)
+    for count in OBSTACLE_COUNTS:
+        c = _with_obstacles(config, count)
+        validate(c)  # no obstacle covers the start or the goal
+        assert len(geometry(c).obstacle_radii) == count
+    assert len(config.obstacles) == 1  # the paper's scenario itself is not changed
+
+
+def test_latency_counts_the_steps_over_1ms_per_10k():
+    us = np.full(20000, 300.0)
+    us[[5, 500, 7000]] = (1000.0, 1000.5, 25000.0)  # 1000 us itself is not over
+    j = latency(us)
+    assert j["over_1ms_per_10k"] == 1.0
+    assert (j["median"], j["max"]) == (300.0, 25000.0)
+    assert j["p99"] == 300.0 and j["p99_9"] == 300.0
+
+
+def test_compare_interleaves_versions_and_counts_the_same_calls_for_the_same_code(tmp_path):
+    out = tmp_path / "compare.json"
+    res = subprocess.run([sys.executable, "-m", "drake_pbds.commands.cli", "benchmark", "--compare",
+                          "HEAD", "HEAD", "--rounds", "2", "--steps", "20", "--call-steps", "20",
+                          "--json", str(out)],
+                         cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    versions = json.loads(out.read_text())["versions"]
+    assert [len(v["rounds"]) for v in versions] == [2, 2]
+    calls = [r["python_calls_per_step"] for v in versions for r in v["rounds"]]
+    assert calls[0] > 50 and calls == [calls[0]] * 4  # deterministic for one code version
+    assert "Python calls per step" in res.stdout
+
+
+def test_the_median_over_rounds_goes_cell_by_cell_through_a_table():
+    rounds = [{"a": 1.0, "table": [{"us": 10.0}, {"us": 40.0}]},
+              {"a": 3.0, "table": [{"us": 30.0}, {"us": 20.0}]},
+              {"a": 2.0, "table": [{"us": 20.0}, {"us": 30.0}]}]
+    assert _median(rounds) == {"a": 2.0, "table": [{"us": 20.0}, {"us": 30.0}]}
+
+
+def _args(**kw):
+    return argparse.Namespace(**{"realtime": True, "priority": None, "cpu": None, **kw})
+
+
+def test_realtime_options_are_checked():
+    assert realtime_request(_args(realtime=False)) is None
+    assert realtime_request(_args()) == (DEFAULT_PRIORITY, None)
+    assert realtime_request(_args(priority=0)) == (0, None)
+    for bad, message in ((_args(priority=100), "--priority: must be 0 or from 1 to 99"),
+                         (_args(cpu=4096), "--cpu: CPU 4096 is not one"),
+                         (_args(realtime=False, cpu=0), "--cpu: goes with --realtime")):
+        with pytest.raises(UserError, match=message):
+            realtime_request(bad)
+
+
+def test_realtime_says_what_it_may_not_do_and_turns_the_collector_off(monkeypatch):
+    def refused(*args):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refused)
+    monkeypatch.setattr(os, "geteuid", lambda: 1000)
+    monkeypatch.setattr(resource, "getrlimit", lambda kind: (8 << 20, 8 << 20))
+    lines = []
+    try:
+        rt = RealTime(50, None, log=lines.append)
+        assert not gc.isenabled() and gc.get_freeze_count() > 0
+    finally:
+        gc.unfreeze()
+        gc.enable()
+    assert lines == [f"realtime: {line}" for line in rt.lines]
+    text = "\n".join(lines)
+    assert "SCHED_FIFO priority 50 not permitted (EPERM)" in text
+    assert "memory not locked: the memlock limit is 8192 KiB" in text
+    assert "garbage collector frozen" in text
