@@ -44,7 +44,7 @@ tree:
     - !SpringDamper
       name: surface
       node: ee
-      map: !BallDistance {center: [0.7, 0.0, 0.5], radius: 0.3}
+      map: !SphereSurfaceDistance {center: [0.7, 0.0, 0.5], radius: 0.3}
       stiffness: 400.0
       damping: 40.0
       weight: 100.0
@@ -56,6 +56,6 @@ tree:
       damping: 20.0
       weight: 0.1
     - !JointLimitBarrier {name: joint_limits, node: q, a: 0.01, b: 2.0, weight: 1.0}
-    - !JointPosture {name: joint_damping, node: q, stiffness: 1.0, damping: 5.0, weight: 1.0}
+    - !JointPosture {name: posture, node: q, stiffness: 1.0, damping: 5.0, weight: 1.0}
 qp:
   tracked_node: ee

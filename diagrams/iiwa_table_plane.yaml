@@ -15,7 +15,7 @@ tree:
       manifold: !Sphere {center: [0, 0, 0], radius: 1.0}
       map: !BodyAxis {axis: [0, 0, 1]}   # the tool z-axis, a unit vector
   tasks:
-    - !PointAttractor {name: reach, node: ee, goal: [0.55, 0.25, 0.3], stiffness: 10.0,
+    - !EuclideanAttractor {name: reach, node: ee, goal: [0.55, 0.25, 0.3], stiffness: 10.0,
                        damping: 6.0, potential: soft_norm, length_scale: 0.1}
     - !SpringDamper
       name: table

@@ -14,7 +14,7 @@ tree:
   nodes:
     - {name: ee, parent: q, manifold: !Euclidean {dim: 3}, map: !BodyPoint {}}
   tasks:
-    - !PointAttractor {name: reach, node: ee, goal: [0.45, 0.3, 0.45], stiffness: 10.0,
+    - !EuclideanAttractor {name: reach, node: ee, goal: [0.45, 0.3, 0.45], stiffness: 10.0,
                        damping: 6.0, potential: soft_norm, length_scale: 0.15}
     - !WholeBodyObstacles
       name: balls

@@ -5,8 +5,11 @@ into the core's :class:`~drake_pbds.core.tree.PbdsTree` for one robot model:
 nodes in the order of their parents (any order in the file), every map's
 domain checked against its parent's manifold and its codomain against the
 node's, every task's against its node. Each mistake is a
-:class:`~drake_pbds.scenario.config.ConfigError` that names the file, the key path
-(``tree.nodes[2].map``) and what is wrong.
+:class:`~drake_pbds.scenario.errors.ConfigError` that names the file, the key path
+(``tree.nodes[2].map``) and what is wrong (the values that need no model are
+checked before: :mod:`drake_pbds.scenario.validation`). Each schema class
+builds the core class of its name, by one method of the builder
+(``_MAPS``, ``_TASKS``).
 
 It also says what each task is for (:class:`TaskRole`), so that the
 metrics can give the figures that fit the tree: goal distances of the
@@ -20,22 +23,24 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.common.schema import Rotation
 
-from drake_pbds.scenario import tree_schema as ts
-from drake_pbds.scenario.config import ConfigError, sphere_point
 from drake_pbds import core
-from drake_pbds.core import SceneRobotModel, WholeBodyObstacles
-from drake_pbds.core import NORTH, SOUTH
 from drake_pbds.core import (
+    NORTH,
+    SOUTH,
     BodyAxis,
     BodyFrame,
     BodyPoint,
     FrameRotation,
+    PbdsTree,
     RobotModel,
+    SceneRobotModel,
     ToolAxisAlignment,
     ToolPosition,
+    WholeBodyObstacles,
 )
-from drake_pbds.core import PbdsTree
-from drake_pbds.scenario.obstacle_paths import check_path
+from drake_pbds.scenario import tree_schema as ts
+from drake_pbds.scenario.errors import ConfigError
+from drake_pbds.scenario.validation import sphere_point
 
 CHARTS = {"north": NORTH, "south": SOUTH}
 
@@ -219,145 +224,154 @@ class _Builder:
     def _map(self, spec, domain, codomain, where: str):
         """The map ``spec`` declares, from ``domain`` (codomain: the node's
         manifold, which a retraction needs)."""
-        model = self.model
+        make = _MAPS.get(type(spec))
+        if make is None:  # a schema type not built here
+            raise self.error(where, f"unknown map !{ts.tag(spec)}")
         try:
-            if isinstance(spec, ts.Identity):
-                return core.Identity(domain)
-            if isinstance(spec, ts.BodyPoint):
-                frame = self._frame(spec.frame, f"{where}.frame", spec.offset)
-                return ToolPosition(model) if frame is model.tool else BodyPoint(model, frame)
-            if isinstance(spec, ts.BodyAxis):
-                return BodyAxis(model, self._frame(spec.frame, f"{where}.frame"), spec.axis)
-            if isinstance(spec, ts.FrameRotation):
-                return FrameRotation(model, self._frame(spec.frame, f"{where}.frame"))
-            if isinstance(spec, ts.ToolAxisAlignment):
-                return ToolAxisAlignment(model, spec.center)
-            if isinstance(spec, ts.SphereRetraction):
-                if not isinstance(codomain, core.Sphere):
-                    raise ValueError(f"a retraction goes to a sphere, but the node is {codomain}")
-                return core.SphereRetraction(codomain)
-            if isinstance(spec, ts.BallDistance):
-                return core.SphereSurfaceDistance(core.Sphere(spec.center, spec.radius))
-            if isinstance(spec, ts.PlaneDistance):
-                return core.PlaneDistance(spec.normal, spec.point)
+            return make(self, spec, domain, codomain, where)
         except ConfigError:
             raise
         except ValueError as err:
             raise self.error(where, str(err)) from None
-        raise self.error(where, f"unknown map !{ts.tag(spec)}")  # a schema type not built here
+
+    def _body_point(self, spec, domain, codomain, where):
+        frame = self._frame(spec.frame, f"{where}.frame", spec.offset)
+        return ToolPosition(self.model) if frame is self.model.tool else \
+            BodyPoint(self.model, frame)
+
+    def _retraction(self, spec, domain, codomain, where):
+        if not isinstance(codomain, core.Sphere):
+            raise ValueError(f"a retraction goes to a sphere, but the node is {codomain}")
+        return core.SphereRetraction(codomain)
 
     # -- tasks -----------------------------------------------------------------
     def _task(self, spec, node, where: str):
         """(task, role kind) for ``spec`` on ``node``."""
-        def need(kind_of_node: str, ok: bool):
-            if not ok:
-                raise self.error(f"{where}.node", f"!{ts.tag(spec)} acts on {kind_of_node}, "
-                                 f"but node {node.name!r} is {_named(node.manifold)}")
-
-        root = node is self.tree.root
-        m = node.manifold
+        make = _TASKS.get(type(spec))
+        if make is None:
+            raise self.error(where, f"unknown task !{ts.tag(spec)}")
+        need = _NEEDS.get(type(spec))
+        if need is not None and not need[1](self, node):
+            raise self.error(f"{where}.node", f"!{ts.tag(spec)} acts on {need[0]}, but node "
+                             f"{node.name!r} is {_named(node.manifold)}")
         try:
-            if isinstance(spec, ts.SpringDamper):
-                task_map = self._map(spec.map, m, None, f"{where}.map")
-                kind = CONSTRAINT if isinstance(spec.map, (ts.BallDistance, ts.PlaneDistance)) \
-                    else REGULARIZER
-                return core.SpringDamper(task_map, spec.stiffness, spec.damping, spec.weight,
-                                          target=spec.target, name=spec.name), kind
-            if isinstance(spec, ts.JointPosture):
-                need("the root (the joints)", root)
-                target = self.q0 if spec.target is None else spec.target
-                return core.JointPosture(m, target, spec.stiffness, spec.damping, spec.weight,
-                                         name=spec.name), REGULARIZER
-            if isinstance(spec, ts.JointLimitBarrier):
-                need("the root (the joints)", root)
-                return core.JointLimitBarrier(self.q_lower, self.q_upper, spec.a, spec.b,
-                                               spec.weight, name=spec.name,
-                                               length_scale=spec.length_scale), REGULARIZER
-            if isinstance(spec, (ts.SphereAttractor, ts.SphereDamping, ts.SphereObstacles)):
-                need("a sphere", isinstance(m, core.Sphere))
-                task, kind = self._sphere_task(spec, m, where)
-                # a direction's goal (the node is a frame's axis): its figure is an angle
-                if kind == GOAL and isinstance(node.map, BodyAxis):
-                    kind = ORIENTATION_GOAL
-                return task, kind
-            if isinstance(spec, ts.PointAttractor):
-                task_map = self._map(spec.map, m, None, f"{where}.map")
-                return core.EuclideanAttractor(task_map, spec.goal, spec.stiffness, spec.damping,
-                                                spec.weight, potential=spec.potential,
-                                                length_scale=spec.length_scale,
-                                                name=spec.name), GOAL
-            if isinstance(spec, ts.OrientationAttractor):
-                need("the root (the joints)", root)
-                rotation = FrameRotation(self.model, self._frame(spec.frame, f"{where}.frame"))
-                target = Rotation(value=spec.target).GetDeterministicValue()
-                return core.OrientationAttractor(rotation, target, spec.stiffness, spec.damping,
-                                                  spec.weight, name=spec.name), ORIENTATION_GOAL
-            if isinstance(spec, ts.DistanceBarrier):
-                task_map = self._map(spec.map, m, None, f"{where}.map")
-                return core.DistanceBarrier(task_map, spec.a, spec.b, spec.weight,
-                                             length_scale=spec.length_scale,
-                                             name=spec.name), CLEARANCE
-            if isinstance(spec, ts.BallObstacles):
-                need("R^3 (a point)", m.same_as(core.Euclidean(3)))
-                centers = np.array([b.center for b in spec.balls], float).reshape(-1, 3) \
-                    if all(len(b.center) == 3 for b in spec.balls) else None
-                if centers is None:
-                    raise ValueError("every ball's center must be 3 numbers")
-                return core.BallObstacles(centers, [b.radius for b in spec.balls], spec.a,
-                                           spec.b, spec.weight, length_scale=spec.length_scale,
-                                           name=spec.name), CLEARANCE
-            if isinstance(spec, ts.WholeBodyObstacles):
-                need("the root (the joints)", root)
-                return self._whole_body(spec, where), BODY_CLEARANCE
+            return make(self, spec, node, where)
         except ConfigError:
             raise
         except ValueError as err:
             raise self.error(where, str(err)) from None
-        raise self.error(where, f"unknown task !{ts.tag(spec)}")
 
-    def _whole_body(self, spec: ts.WholeBodyObstacles, where: str) -> WholeBodyObstacles:
+    def _spring_damper(self, spec, node, where):
+        task_map = self._map(spec.map, node.manifold, None, f"{where}.map")
+        kind = CONSTRAINT if isinstance(spec.map, (ts.SphereSurfaceDistance, ts.PlaneDistance)) \
+            else REGULARIZER
+        return core.SpringDamper(task_map, spec.stiffness, spec.damping, spec.weight,
+                                 target=spec.target, name=spec.name), kind
+
+    def _posture(self, spec, node, where):
+        target = self.q0 if spec.target is None else spec.target
+        return core.JointPosture(node.manifold, target, spec.stiffness, spec.damping,
+                                 spec.weight, name=spec.name), REGULARIZER
+
+    def _joint_limits(self, spec, node, where):
+        return core.JointLimitBarrier(self.q_lower, self.q_upper, spec.a, spec.b, spec.weight,
+                                      name=spec.name, length_scale=spec.length_scale), REGULARIZER
+
+    def _euclidean_attractor(self, spec, node, where):
+        task_map = self._map(spec.map, node.manifold, None, f"{where}.map")
+        return core.EuclideanAttractor(task_map, spec.goal, spec.stiffness, spec.damping,
+                                       spec.weight, potential=spec.potential,
+                                       length_scale=spec.length_scale, name=spec.name), GOAL
+
+    def _orientation(self, spec, node, where):
+        rotation = FrameRotation(self.model, self._frame(spec.frame, f"{where}.frame"))
+        target = Rotation(value=spec.target).GetDeterministicValue()
+        return core.OrientationAttractor(rotation, target, spec.stiffness, spec.damping,
+                                         spec.weight, name=spec.name), ORIENTATION_GOAL
+
+    def _distance_barrier(self, spec, node, where):
+        task_map = self._map(spec.map, node.manifold, None, f"{where}.map")
+        return core.DistanceBarrier(task_map, spec.a, spec.b, spec.weight,
+                                    length_scale=spec.length_scale, name=spec.name), CLEARANCE
+
+    def _ball_obstacles(self, spec, node, where):
+        if not all(len(b.center) == 3 for b in spec.balls):
+            raise ValueError("every ball's center must be 3 numbers")
+        centers = np.array([b.center for b in spec.balls], float).reshape(-1, 3)
+        return core.BallObstacles(centers, [b.radius for b in spec.balls], spec.a, spec.b,
+                                  spec.weight, length_scale=spec.length_scale,
+                                  name=spec.name), CLEARANCE
+
+    def _whole_body(self, spec, node, where):
         if not isinstance(self.model, SceneRobotModel) or not len(self.model.geometry):
             raise self.error(where, "!WholeBodyObstacles needs the robot's collision geometry, "
                              "but robot.model_url has none on its moving bodies (e.g. use "
                              "iiwa14_spheres_collision.urdf)")
-        if not spec.balls:
-            raise self.error(f"{where}.balls", "needs at least one ball")
-        for i, ball in enumerate(spec.balls):
-            at = f"{where}.balls[{i}]"
-            if len(ball.center) != 3 or not np.all(np.isfinite(ball.center)):
-                raise self.error(f"{at}.center", f"must be 3 finite numbers, got {ball.center}")
-            if not (np.isfinite(ball.radius) and ball.radius > 0):
-                raise self.error(f"{at}.radius", f"must be positive (m), got {ball.radius!r}")
-            problem = check_path(ball)
-            if problem is not None:
-                key, what = problem.split(": ", 1)
-                raise self.error(f"{at}.path.{key}", f"!{ts.tag(ball.path)}: {what}")
-        c = spec.clearance
-        for key in ("k1", "k2", "max_pairs"):
-            if not (np.isfinite(getattr(c, key)) and getattr(c, key) > 0):
-                raise self.error(f"{where}.clearance.{key}",
-                                 f"must be positive, got {getattr(c, key)!r}")
-        if not (np.isfinite(c.d_min) and c.d_min >= 0):
-            raise self.error(f"{where}.clearance.d_min", f"must be a non-negative margin (m), "
-                             f"got {c.d_min!r}")
         return WholeBodyObstacles(self.model, [b.center for b in spec.balls],
                                   [b.radius for b in spec.balls], activation=spec.activation,
                                   a=spec.a, b=spec.b, weight=spec.weight,
-                                  length_scale=spec.length_scale, name=spec.name)
+                                  length_scale=spec.length_scale, name=spec.name), BODY_CLEARANCE
 
-    def _sphere_task(self, spec, sphere, where: str):
-        c, r = sphere.center, sphere.radius
-        if isinstance(spec, ts.SphereAttractor):
-            goal = sphere_point(spec.goal, c, r, self.file, f"tree.{where}.goal")
-            return core.SphereAttractor(sphere, goal, spec.stiffness, spec.damping, spec.weight,
-                                        name=spec.name, potential=spec.potential), GOAL
-        if isinstance(spec, ts.SphereDamping):
-            return core.SphereDamping(sphere, spec.damping, spec.weight, name=spec.name), \
-                REGULARIZER
-        centers = [sphere_point(o.center, c, r, self.file, f"tree.{where}.obstacles[{i}].center")
+    def _sphere_attractor(self, spec, node, where):
+        sphere = node.manifold
+        goal = sphere_point(spec.goal, sphere.center, sphere.radius, self.file,
+                            f"tree.{where}.goal")
+        task = core.SphereAttractor(sphere, goal, spec.stiffness, spec.damping, spec.weight,
+                                    name=spec.name, potential=spec.potential)
+        # a direction's goal (the node is a frame's axis): its figure is an angle
+        return task, ORIENTATION_GOAL if isinstance(node.map, BodyAxis) else GOAL
+
+    def _sphere_damping(self, spec, node, where):
+        return core.SphereDamping(node.manifold, spec.damping, spec.weight,
+                                  name=spec.name), REGULARIZER
+
+    def _sphere_obstacles(self, spec, node, where):
+        sphere = node.manifold
+        centers = [sphere_point(o.center, sphere.center, sphere.radius, self.file,
+                                f"tree.{where}.obstacles[{i}].center")
                    for i, o in enumerate(spec.obstacles)]
-        if not centers:
-            raise ValueError("needs at least one obstacle")
         return core.SphereObstacles(sphere, np.array(centers), [o.radius for o in spec.obstacles],
-                                       spec.a, spec.b, spec.weight, name=spec.name,
-                                       length_scale=spec.length_scale), CLEARANCE
+                                    spec.a, spec.b, spec.weight, name=spec.name,
+                                    length_scale=spec.length_scale), CLEARANCE
+
+
+def _is_root(builder, node) -> bool:
+    return node is builder.tree.root
+
+
+_MAPS = {  # schema class -> builder of the core map of the same name
+    ts.Identity: lambda b, spec, domain, codomain, where: core.Identity(domain),
+    ts.BodyPoint: _Builder._body_point,
+    ts.BodyAxis: lambda b, spec, domain, codomain, where: BodyAxis(
+        b.model, b._frame(spec.frame, f"{where}.frame"), spec.axis),
+    ts.FrameRotation: lambda b, spec, domain, codomain, where: FrameRotation(
+        b.model, b._frame(spec.frame, f"{where}.frame")),
+    ts.ToolAxisAlignment: lambda b, spec, domain, codomain, where: ToolAxisAlignment(
+        b.model, spec.center),
+    ts.SphereRetraction: _Builder._retraction,
+    ts.SphereSurfaceDistance: lambda b, spec, domain, codomain, where: core.SphereSurfaceDistance(
+        core.Sphere(spec.center, spec.radius)),
+    ts.PlaneDistance: lambda b, spec, domain, codomain, where: core.PlaneDistance(
+        spec.normal, spec.point),
+}
+_TASKS = {  # schema class -> builder of (the core task of the same name, its role kind)
+    ts.SpringDamper: _Builder._spring_damper,
+    ts.JointPosture: _Builder._posture,
+    ts.JointLimitBarrier: _Builder._joint_limits,
+    ts.SphereAttractor: _Builder._sphere_attractor,
+    ts.SphereDamping: _Builder._sphere_damping,
+    ts.SphereObstacles: _Builder._sphere_obstacles,
+    ts.EuclideanAttractor: _Builder._euclidean_attractor,
+    ts.OrientationAttractor: _Builder._orientation,
+    ts.DistanceBarrier: _Builder._distance_barrier,
+    ts.BallObstacles: _Builder._ball_obstacles,
+    ts.WholeBodyObstacles: _Builder._whole_body,
+}
+_ROOT_ONLY = ("the root (the joints)", _is_root)
+_ON_SPHERE = ("a sphere", lambda b, node: isinstance(node.manifold, core.Sphere))
+_NEEDS = {  # what node a task acts on: (said as, test)
+    ts.JointPosture: _ROOT_ONLY, ts.JointLimitBarrier: _ROOT_ONLY,
+    ts.OrientationAttractor: _ROOT_ONLY, ts.WholeBodyObstacles: _ROOT_ONLY,
+    ts.SphereAttractor: _ON_SPHERE, ts.SphereDamping: _ON_SPHERE, ts.SphereObstacles: _ON_SPHERE,
+    ts.BallObstacles: ("R^3 (a point)", lambda b, node: node.manifold.same_as(core.Euclidean(3))),
+}

@@ -4,16 +4,17 @@
       |                         |                             |- attractor P
       |- tool axis alignment    |- hold on the sphere         |- damping D
       |- joint-limit barrier    (surface distance)            |- obstacles O_i
-      |- joint posture/damping
+      |- joint posture
 
 The retraction alone leaves the radial direction free; the surface task on
 ``ee`` holds the tool point on the sphere. The QP tracks node ``ee``.
 
 The scene's keys (``sphere``, ``start``, ``goal``, ``obstacles``, ``tasks``)
-are a shorthand: :func:`sphere_tree_config` expands them to the tree a file
-would declare (:mod:`drake_pbds.scenario.tree_schema`), which
-:mod:`drake_pbds.scenario.declared_tree` builds. :func:`geometry` gives the scene's
-points and shapes, of the sphere scene or of a declared tree.
+are a shorthand, and :func:`expand` is the one place that knows it: it gives
+the tree a file would declare (``diagrams/iiwa_sphere_obstacles_tree.yaml``
+spells it out) and the start (the tool point at ``start``, its z-axis at the
+centre). Everything after it (:func:`drake_pbds.scenario.scene.resolve`)
+sees a tree and a start, whichever the file gave.
 
 The task names below are the keys of the controller's ``task_parameters``
 input (e.g. ``{ATTRACTOR: {"goal": point}}`` moves the goal).
@@ -21,153 +22,43 @@ input (e.g. ``{ATTRACTOR: {"goal": point}}`` moves the goal).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
 from drake_pbds.scenario import tree_schema as ts
-from drake_pbds.scenario.config import ConfigError, ScenarioConfig, sphere_point
-from drake_pbds.scenario.declared_tree import build_subtree
-from drake_pbds.core import Sphere
-from drake_pbds.core import PbdsTree
+from drake_pbds.scenario.config import ScenarioConfig, SphereConfig, TasksConfig
+from drake_pbds.scenario.geometry import Geometry, tool_point_nodes  # noqa: F401 (above use them)
+from drake_pbds.scenario.robot import Start
+from drake_pbds.scenario.validation import sphere_point
 
 ROOT, EE, S2 = "q", "ee", "s2"
 # task names
 ATTRACTOR, SPHERE_DAMPING, OBSTACLES = "attractor", "sphere_damping", "obstacles"
-SURFACE, TOOL_AXIS, JOINT_LIMITS, JOINT_DAMPING = (
-    "surface", "tool_axis", "joint_limits", "joint_damping")
+SURFACE, TOOL_AXIS, JOINT_LIMITS, POSTURE = (
+    "surface", "tool_axis", "joint_limits", "posture")
 
 
-@dataclass
-class Geometry:
-    """The scenario's points and shapes in the world frame, for the checks
-    before a run, the tool-point figures and the pictures.
-
-    ``sphere``: the sphere the tool point moves on (None if none);
-    ``start``, ``goal``: the tool point's (``goal`` None when no task
-    attracts the tool point); ``obstacle_*``: caps on the sphere; ``balls_*``:
-    balls in R^3 the tool point avoids; ``planes``: (point, normal) of the
-    planes of its distance tasks; ``body_ball_*``: the balls the whole arm
-    avoids (``!WholeBodyObstacles``), centres at t = 0.
-    """
-
-    sphere: Sphere | None
-    start: np.ndarray | None
-    goal: np.ndarray | None
-    obstacle_centers: np.ndarray  # (k, 3)
-    obstacle_radii: np.ndarray    # (k,)
-    ball_centers: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    ball_radii: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    planes: list = field(default_factory=list)
-    body_ball_centers: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    body_ball_radii: np.ndarray = field(default_factory=lambda: np.zeros(0))
-
-    def obstacle_gaps(self, points) -> np.ndarray:
-        """(N, k) geodesic distances from points (N, 3), radially projected
-        onto the sphere, to each obstacle's boundary (< 0: inside)."""
-        w = np.atleast_2d(np.asarray(points, float)) - self.sphere.center
-        u = w / np.linalg.norm(w, axis=1)[:, None]
-        dirs = (self.obstacle_centers - self.sphere.center) / self.sphere.radius
-        angle = np.arccos(np.clip(u @ dirs.T, -1.0, 1.0))
-        return self.sphere.radius * angle - self.obstacle_radii
-
-    def clearance(self, points) -> float:
-        """Smallest obstacle gap over the points (inf without obstacles)."""
-        if not len(self.obstacle_radii):
-            return float("inf")
-        return float(np.min(self.obstacle_gaps(points)))
-
-
-def geometry(config: ScenarioConfig, file: str = "<config>") -> Geometry:
-    """The scene's geometry: the sphere scene's, or what a tree declares."""
+def expand(config: ScenarioConfig, file: str = "<config>") -> tuple[ts.TreeConfig, Start]:
+    """(tree, start) of the file: its own ``tree`` and ``initial``, or the
+    sphere scene's, the shorthand expanded."""
+    initial = config.initial
     if config.tree is not None:
-        return declared_geometry(config, file)
-    c = np.asarray(config.sphere.center, float)
-    r = config.sphere.radius
-    centers = [sphere_point(o.center, c, r, file, f"obstacles[{i}].center")
-               for i, o in enumerate(config.obstacles)]
-    return Geometry(
-        Sphere(c, r),
-        sphere_point(config.start, c, r, file, "start"),
-        sphere_point(config.goal, c, r, file, "goal"),
-        np.array(centers).reshape(-1, 3),
-        np.array([o.radius for o in config.obstacles], float),
-    )
-
-
-def _tool_point_nodes(spec: ts.TreeConfig) -> tuple[set, dict]:
-    """(names of the nodes that are the tool point, {sphere node: its
-    sphere} of the tool point's retractions)."""
-    points = {n.name for n in spec.nodes if n.parent == spec.root
-              and isinstance(n.map, ts.BodyPoint) and n.map.frame == "" and not any(n.map.offset)}
-    spheres = {n.name: Sphere(n.manifold.center, n.manifold.radius) for n in spec.nodes
-               if n.parent in points and isinstance(n.map, ts.SphereRetraction)
-               and isinstance(n.manifold, ts.Sphere)}
-    return points, spheres
-
-
-def declared_geometry(config: ScenarioConfig, file: str = "<config>") -> Geometry:
-    """The tool point's goal, sphere, balls and planes in a declared tree
-    (the start is initial.tool_position, or None until the joints are known)."""
-    spec = config.tree
-    points, spheres = _tool_point_nodes(spec)
-    goal, sphere = None, next(iter(spheres.values()), None)
-    centers, radii, planes, caps, cap_radii = [], [], [], [], []
-    for i, t in enumerate(spec.tasks):
-        if isinstance(t, ts.SphereObstacles) and t.node in spheres:
-            sp = spheres[t.node]
-            caps += [sphere_point(o.center, sp.center, sp.radius, file,
-                                  f"tree.tasks[{i}].obstacles[{j}].center")
-                     for j, o in enumerate(t.obstacles)]
-            cap_radii += [o.radius for o in t.obstacles]
-        on_point = t.node in points
-        task_map = getattr(t, "map", None)
-        if goal is None and isinstance(t, ts.PointAttractor) and on_point \
-                and isinstance(task_map, ts.Identity) and len(t.goal) == 3:
-            goal = np.asarray(t.goal, float)
-        if goal is None and isinstance(t, ts.SphereAttractor) and t.node in spheres:
-            sp = spheres[t.node]
-            goal = sphere_point(t.goal, sp.center, sp.radius, file, f"tree.tasks[{i}].goal")
-        if isinstance(t, ts.BallObstacles) and on_point:
-            centers += [b.center for b in t.balls]
-            radii += [b.radius for b in t.balls]
-        if on_point and isinstance(task_map, ts.BallDistance) and isinstance(t, ts.DistanceBarrier):
-            centers.append(task_map.center)
-            radii.append(task_map.radius)
-        if on_point and isinstance(task_map, ts.PlaneDistance):
-            planes.append((np.asarray(task_map.point, float), np.asarray(task_map.normal, float)))
-    start = None if config.initial.tool_position is None else \
-        np.asarray(config.initial.tool_position, float)
-    whole = whole_body_task(config, file)
-    balls = [] if whole is None else whole.balls
-    return Geometry(sphere, start, goal, np.array(caps, float).reshape(-1, 3),
-                    np.array(cap_radii, float), np.array(centers, float).reshape(-1, 3),
-                    np.array(radii, float), planes,
-                    np.array([b.center for b in balls], float).reshape(-1, 3),
-                    np.array([b.radius for b in balls], float))
-
-
-def whole_body_task(config: ScenarioConfig, file: str = "<config>") \
-        -> ts.WholeBodyObstacles | None:
-    """The file's ``!WholeBodyObstacles`` task, if it has one (at most one:
-    the QP's clearance rows serve one task)."""
-    found = [(i, t) for i, t in enumerate(tree_config(config).tasks)
-             if isinstance(t, ts.WholeBodyObstacles)]
-    if len(found) > 1:
-        raise ConfigError(f"{file}: tree.tasks[{found[1][0]}]: a second !WholeBodyObstacles "
-                          f"task (merge its balls into {found[0][1].name!r})")
-    return found[0][1] if found else None
+        start = Start(initial.q, initial.tool_position, initial.tool_axis,
+                      "initial.q" if initial.q else "initial.tool_position", initial.ik_seed)
+        return config.tree, start
+    sphere = config.sphere or SphereConfig()
+    center = np.asarray(sphere.center, float)
+    p = sphere_point(config.start, center, sphere.radius, file, "start")
+    start = Start(initial.q, p, center - p,  # the tool z-axis at the centre
+                  "initial.q" if initial.q else "start", initial.ik_seed)
+    return sphere_tree_config(config), start
 
 
 def sphere_tree_config(config: ScenarioConfig) -> ts.TreeConfig:
     """The tree of the sphere scene (the module's diagram), as a file would
-    declare it: the shorthand ``sphere``, ``start``, ``goal``,
-    ``obstacles``, ``tasks`` expands to this, and a file that spells it out
-    builds the same tree (tasks in the same order, so the same sums)."""
-    t = config.tasks
-    center = list(config.sphere.center)
-    retraction = ts.NodeConfig(S2, EE, ts.Sphere(center, config.sphere.radius),
-                               ts.SphereRetraction())
+    declare it, tasks in the same order (so the same sums)."""
+    t = config.tasks or TasksConfig()
+    sphere = config.sphere or SphereConfig()
+    center = list(sphere.center)
     tasks = [
         ts.SphereAttractor(ATTRACTOR, S2, config.goal, t.attractor.stiffness,
                            t.attractor.damping, t.attractor.weight, t.attractor.potential),
@@ -176,7 +67,7 @@ def sphere_tree_config(config: ScenarioConfig) -> ts.TreeConfig:
     if config.obstacles:
         tasks.append(ts.SphereObstacles(OBSTACLES, S2, config.obstacles, t.obstacle.a,
                                         t.obstacle.b, t.obstacle.weight, t.obstacle.length_scale))
-    tasks.append(ts.SpringDamper(SURFACE, EE, ts.BallDistance(center, config.sphere.radius),
+    tasks.append(ts.SpringDamper(SURFACE, EE, ts.SphereSurfaceDistance(center, sphere.radius),
                                  t.surface.stiffness, t.surface.damping, t.surface.weight))
     if t.tool_axis.weight > 0:
         tasks.append(ts.SpringDamper(TOOL_AXIS, ROOT, ts.ToolAxisAlignment(center),
@@ -184,23 +75,35 @@ def sphere_tree_config(config: ScenarioConfig) -> ts.TreeConfig:
                                      t.tool_axis.weight))
     tasks.append(ts.JointLimitBarrier(JOINT_LIMITS, ROOT, t.joint_limits.a, t.joint_limits.b,
                                       t.joint_limits.weight, t.joint_limits.length_scale or 1.0))
-    tasks.append(ts.JointPosture(JOINT_DAMPING, ROOT, t.joint_damping.stiffness,
-                                 t.joint_damping.damping, t.joint_damping.weight))
-    return ts.TreeConfig(ROOT, [ts.NodeConfig(EE, ROOT, ts.Euclidean(3), ts.BodyPoint()),
-                                retraction], tasks)
+    tasks.append(ts.JointPosture(POSTURE, ROOT, t.posture.stiffness, t.posture.damping,
+                                 t.posture.weight))
+    nodes = [ts.NodeConfig(EE, ROOT, ts.Euclidean(3), ts.BodyPoint()),
+             ts.NodeConfig(S2, EE, ts.Sphere(center, sphere.radius), ts.SphereRetraction())]
+    return ts.TreeConfig(ROOT, nodes, tasks)
 
 
+# -- what the layers above call (they may move to drake_pbds.scenario.scene) ------------------
 def tree_config(config: ScenarioConfig) -> ts.TreeConfig:
     """The file's own tree, or the sphere scene's."""
-    return sphere_tree_config(config) if config.tree is None else config.tree
+    return expand(config)[0]
 
 
-def sphere_tree(config: ScenarioConfig, file: str = "<config>") -> PbdsTree:
-    """The pure DS of the tool point's sphere (no robot): the subtree of the
-    file's tree (or the sphere scene's) at that sphere node, on its own."""
-    spec = tree_config(config)
-    _, spheres = _tool_point_nodes(spec)
-    if not spheres:
-        raise ConfigError(f"{file}: tree: the tool point moves on no sphere (no "
-                          "!SphereRetraction of it): there is no S^2 DS to draw")
-    return build_subtree(spec, next(iter(spheres)), file).tree
+def geometry(config: ScenarioConfig, file: str = "<config>"):
+    """The scene's geometry (:func:`drake_pbds.scenario.scene.scene_geometry`)."""
+    from drake_pbds.scenario.scene import scene_geometry
+
+    return scene_geometry(config, file)
+
+
+def whole_body_task(config: ScenarioConfig, file: str = "<config>"):
+    """The file's ``!WholeBodyObstacles`` task, if any."""
+    from drake_pbds.scenario.geometry import whole_body_task as of_tree
+
+    return of_tree(expand(config, file)[0])
+
+
+def sphere_tree(config: ScenarioConfig, file: str = "<config>"):
+    """The pure DS of the tool point's sphere (:func:`drake_pbds.scenario.scene.sphere_tree`)."""
+    from drake_pbds.scenario.scene import sphere_tree as of_scene
+
+    return of_scene(config, file)

@@ -4,28 +4,41 @@ A tree is its root (the robot's configuration space R^n, named ``root``),
 ``nodes`` (each a task manifold reached from its ``parent`` through an edge
 ``map``) and leaf ``tasks`` (each on a ``node``, with its own map to its leaf
 manifold and its DS parameters). Maps, manifolds and tasks are chosen by a
-YAML tag, the name of their dataclass below::
+YAML tag, the name of their dataclass below, which is the name of the core
+class it builds (``!EuclideanAttractor`` builds a
+:class:`~drake_pbds.core.tasks.EuclideanAttractor`)::
 
     tree:
       nodes:
         - {name: ee, parent: q, manifold: !Euclidean {dim: 3}, map: !BodyPoint {}}
       tasks:
-        - !PointAttractor {name: reach, node: ee, goal: [0.5, 0.2, 0.4], stiffness: 10}
+        - !EuclideanAttractor {name: reach, node: ee, goal: [0.5, 0.2, 0.4], stiffness: 10}
 
 :mod:`drake_pbds.scenario.declared_tree` builds the :class:`~drake_pbds.core.tree.PbdsTree`
 from it and checks what needs the model (domains, frames, cycles). Units:
 m, s, rad; frames are frames of the robot's model ("" means the tool frame,
 ``robot.tool_frame`` with ``robot.tool_offset`` / ``robot.tool_pose``).
 
+A required field (``metadata=REQUIRED``) defaults to a value no file
+means (an empty name or list, NaN, 0 dimensions, None):
+:mod:`drake_pbds.scenario.validation` reports a required field still at its
+default as missing, since Drake's loader leaves a key the file omits at the
+field's default.
+
 No ``from __future__ import annotations``: Drake's YAML loader reads the
 field types at run time.
 """
 
 import dataclasses as dc
+import math
 
 from pydrake.common.schema import Rotation
 
 REQUIRED = {"required": True}
+UNSET = math.nan  # the default of a required number
+
+# tags of earlier versions: a file that uses one is told the new name
+RENAMED_TAGS = {"PointAttractor": "EuclideanAttractor", "BallDistance": "SphereSurfaceDistance"}
 
 
 def _vector(*values):
@@ -46,7 +59,7 @@ class ObstacleConfig:
     """A cap on the sphere: centre (a point on it) and geodesic radius, m."""
 
     center: SpherePoint = dc.field(default_factory=SpherePoint, metadata=REQUIRED)
-    radius: float = dc.field(default=0.05, metadata=REQUIRED)
+    radius: float = dc.field(default=UNSET, metadata=REQUIRED)
 
 
 # -- manifolds of the nodes ----------------------------------------------------
@@ -54,7 +67,7 @@ class ObstacleConfig:
 class Euclidean:
     """R^dim."""
 
-    dim: int = dc.field(default=3, metadata=REQUIRED)
+    dim: int = dc.field(default=0, metadata=REQUIRED)
 
 
 @dc.dataclass
@@ -62,7 +75,7 @@ class Sphere:
     """S^2 of ``center`` (m) and ``radius`` (m), in stereographic charts."""
 
     center: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
-    radius: float = dc.field(default=0.0, metadata=REQUIRED)
+    radius: float = dc.field(default=UNSET, metadata=REQUIRED)
 
 
 ManifoldConfig = Euclidean | Sphere
@@ -112,11 +125,12 @@ class SphereRetraction:
 
 
 @dc.dataclass
-class BallDistance:
-    """R^3 -> R: |p - center| - radius (negative inside the ball), m."""
+class SphereSurfaceDistance:
+    """R^3 -> R: |p - center| - radius, the signed distance to the sphere's
+    surface (negative inside the ball), m."""
 
     center: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
-    radius: float = dc.field(default=0.0, metadata=REQUIRED)
+    radius: float = dc.field(default=UNSET, metadata=REQUIRED)
 
 
 @dc.dataclass
@@ -129,15 +143,15 @@ class PlaneDistance:
 
 
 MapConfig = (Identity | BodyPoint | BodyAxis | FrameRotation | ToolAxisAlignment
-             | SphereRetraction | BallDistance | PlaneDistance)
+             | SphereRetraction | SphereSurfaceDistance | PlaneDistance)
 
 
 @dc.dataclass
 class NodeConfig:
     name: str = dc.field(default="", metadata=REQUIRED)
     parent: str = dc.field(default="", metadata=REQUIRED)
-    manifold: ManifoldConfig = dc.field(default_factory=Euclidean, metadata=REQUIRED)
-    map: MapConfig = dc.field(default_factory=Identity, metadata=REQUIRED)
+    manifold: ManifoldConfig | None = dc.field(default=None, metadata=REQUIRED)
+    map: MapConfig | None = dc.field(default=None, metadata=REQUIRED)
     chart: str | None = None
     """"north" or "south" to fix a sphere node's chart (default: chosen at
     each step away from its pole)."""
@@ -224,7 +238,7 @@ class SphereObstacles:
 
 
 @dc.dataclass
-class PointAttractor:
+class EuclideanAttractor:
     """Attractor to ``goal`` on a Euclidean node (through ``map``): H = I,
     potential "soft_norm" k l^2 (sqrt(1 + |e|^2 / l^2) - 1) (smooth, linear
     far away: the approach speed does not grow with the distance) or
@@ -249,8 +263,8 @@ class OrientationAttractor:
 
     name: str = dc.field(default="", metadata=REQUIRED)
     node: str = dc.field(default="", metadata=REQUIRED)
-    target: Rotation.Rpy | Rotation.AngleAxis = dc.field(default_factory=Rotation.Rpy,
-                                                          metadata=REQUIRED)
+    target: Rotation.Rpy | Rotation.AngleAxis | None = dc.field(default=None,
+                                                                 metadata=REQUIRED)
     frame: str = ""
     stiffness: float = 10.0
     damping: float = 5.0
@@ -264,7 +278,7 @@ class DistanceBarrier:
 
     name: str = dc.field(default="", metadata=REQUIRED)
     node: str = dc.field(default="", metadata=REQUIRED)
-    map: MapConfig = dc.field(default_factory=Identity, metadata=REQUIRED)
+    map: MapConfig | None = dc.field(default=None, metadata=REQUIRED)
     a: float = 0.04
     b: float = 3.0
     weight: float = 1.0
@@ -276,7 +290,7 @@ class Ball:
     """A ball in R^3: ``center`` (m), ``radius`` (m)."""
 
     center: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
-    radius: float = dc.field(default=0.0, metadata=REQUIRED)
+    radius: float = dc.field(default=UNSET, metadata=REQUIRED)
 
 
 @dc.dataclass
@@ -305,7 +319,7 @@ class Linear:
     ``speed`` (m/s), from ``start_time`` (s; at rest at ``center`` before)."""
 
     to: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
-    speed: float = dc.field(default=0.0, metadata=REQUIRED)
+    speed: float = dc.field(default=UNSET, metadata=REQUIRED)
     start_time: float = 0.0
 
 
@@ -317,7 +331,7 @@ class Circle:
 
     center: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
     axis: list[float] = _vector(0.0, 0.0, 1.0)
-    speed: float = dc.field(default=0.0, metadata=REQUIRED)
+    speed: float = dc.field(default=UNSET, metadata=REQUIRED)
     start_time: float = 0.0
 
 
@@ -364,7 +378,7 @@ class WholeBodyObstacles:
 
 
 TaskConfig = (SpringDamper | JointPosture | JointLimitBarrier | SphereAttractor | SphereDamping
-              | SphereObstacles | PointAttractor | OrientationAttractor | DistanceBarrier
+              | SphereObstacles | EuclideanAttractor | OrientationAttractor | DistanceBarrier
               | BallObstacles | WholeBodyObstacles)
 
 

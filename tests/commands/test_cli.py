@@ -194,7 +194,7 @@ def _check_tree_svg(path: Path):
     for label in ("q", "ee", "s2", "ToolPosition", "SphereRetraction", "tracked by the QP"):
         assert f">{label}<" in text, label
     for task in ("attractor", "sphere_damping", "obstacles", "surface", "joint_limits",
-                 "joint_damping", "tool_axis"):
+                 "posture", "tool_axis"):
         assert f">{task} (" in text, task
 
 

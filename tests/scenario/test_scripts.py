@@ -8,6 +8,7 @@ import os
 import re
 import subprocess
 import sys
+import types
 import typing
 from pathlib import Path
 
@@ -74,6 +75,9 @@ def config_keys(cls=C.ScenarioConfig, prefix: str = "") -> list[str]:
     hints = typing.get_type_hints(cls)
     for f in dc.fields(cls):
         t = hints[f.name]
+        options = [a for a in typing.get_args(t) if a is not type(None)]
+        if typing.get_origin(t) in (typing.Union, types.UnionType) and len(options) == 1:
+            t = options[0]  # a key that may be left out (None)
         if dc.is_dataclass(t) and t not in LEAVES:
             keys += config_keys(t, f"{prefix}{f.name}.")
         else:
