@@ -8,7 +8,6 @@ import os
 import re
 import subprocess
 import sys
-import types
 import typing
 from pathlib import Path
 
@@ -76,8 +75,8 @@ def config_keys(cls=C.ScenarioConfig, prefix: str = "") -> list[str]:
     for f in dc.fields(cls):
         t = hints[f.name]
         options = [a for a in typing.get_args(t) if a is not type(None)]
-        if typing.get_origin(t) in (typing.Union, types.UnionType) and len(options) == 1:
-            t = options[0]  # a key that may be left out (None)
+        if f.name in C.SPHERE_KEYS and len(options) == 1:
+            t = options[0]  # the sphere scene's keys: None when the file leaves them out
         if dc.is_dataclass(t) and t not in LEAVES:
             keys += config_keys(t, f"{prefix}{f.name}.")
         else:
