@@ -27,6 +27,7 @@ from drake_pbds.scenario.config import (
     OSQP_OPTIONS,
     SPHERE_KEYS,
     ScenarioConfig,
+    SphereConfig,
     TasksConfig,
     osqp_value,
 )
@@ -183,8 +184,7 @@ def sphere_point(p: ts.SpherePoint, center, radius: float, file: str, where: str
 
 
 def _check_sphere_scene(c: ScenarioConfig, check: Checks) -> None:
-    from drake_pbds.scenario.config import SphereConfig
-
+    """The shorthand's own keys (what it expands to is checked with every tree)."""
     sphere = c.sphere or SphereConfig()
     check.vector("sphere.center", sphere.center, 3)
     check.positive("sphere.radius", sphere.radius)
