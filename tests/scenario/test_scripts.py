@@ -74,6 +74,9 @@ def config_keys(cls=C.ScenarioConfig, prefix: str = "") -> list[str]:
     hints = typing.get_type_hints(cls)
     for f in dc.fields(cls):
         t = hints[f.name]
+        options = [a for a in typing.get_args(t) if a is not type(None)]
+        if f.name in C.SPHERE_KEYS and len(options) == 1:
+            t = options[0]  # the sphere scene's keys: None when the file leaves them out
         if dc.is_dataclass(t) and t not in LEAVES:
             keys += config_keys(t, f"{prefix}{f.name}.")
         else:
