@@ -1,5 +1,6 @@
 """The benchmark command runs end to end and reports every figure (the
-values are the machine's: nothing is asserted about them)."""
+values are the machine's: nothing is asserted about them); its real-time
+options. The measurements themselves: tests/analysis/test_benchmark_figures.py."""
 
 import argparse
 import gc
@@ -13,11 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from drake_pbds.commands.benchmark import DEFAULT_DIAGRAM, OBSTACLE_COUNTS, _median, _with_obstacles, latency
+from drake_pbds.analysis.benchmark import OBSTACLE_COUNTS
 from drake_pbds.commands.cli import UserError
-from drake_pbds.scenario.config import load_scenario, validate
 from drake_pbds.hardware.lcm_control import DEFAULT_PRIORITY, RealTime, realtime_request
-from drake_pbds.scenario.sphere_scene import geometry
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -46,24 +45,7 @@ def test_benchmark_writes_all_figures(tmp_path):
         assert line in res.stdout
 
 
-def test_scaling_scenarios_have_the_asked_obstacle_count_and_stay_valid():
-    config = load_scenario(DEFAULT_DIAGRAM)
-    for count in OBSTACLE_COUNTS:
-        c = _with_obstacles(config, count)
-        validate(c)  # no obstacle covers the start or the goal
-        assert len(geometry(c).obstacle_radii) == count
-    assert len(config.obstacles) == 1  # the paper's scenario itself is not changed
-
-
-def test_latency_counts_the_steps_over_1ms_per_10k():
-    us = np.full(20000, 300.0)
-    us[[5, 500, 7000]] = (1000.0, 1000.5, 25000.0)  # 1000 us itself is not over
-    j = latency(us)
-    assert j["over_1ms_per_10k"] == 1.0
-    assert (j["median"], j["max"]) == (300.0, 25000.0)
-    assert j["p99"] == 300.0 and j["p99_9"] == 300.0
-
-
+@pytest.mark.slow
 def test_compare_interleaves_versions_and_counts_the_same_calls_for_the_same_code(tmp_path):
     out = tmp_path / "compare.json"
     res = subprocess.run([sys.executable, "-m", "drake_pbds.commands.cli", "benchmark", "--compare",
@@ -76,13 +58,6 @@ def test_compare_interleaves_versions_and_counts_the_same_calls_for_the_same_cod
     calls = [r["python_calls_per_step"] for v in versions for r in v["rounds"]]
     assert calls[0] > 50 and calls == [calls[0]] * 4  # deterministic for one code version
     assert "Python calls per step" in res.stdout
-
-
-def test_the_median_over_rounds_goes_cell_by_cell_through_a_table():
-    rounds = [{"a": 1.0, "table": [{"us": 10.0}, {"us": 40.0}]},
-              {"a": 3.0, "table": [{"us": 30.0}, {"us": 20.0}]},
-              {"a": 2.0, "table": [{"us": 20.0}, {"us": 30.0}]}]
-    assert _median(rounds) == {"a": 2.0, "table": [{"us": 20.0}, {"us": 30.0}]}
 
 
 def _args(**kw):

@@ -1,8 +1,11 @@
-"""End-to-end tests of the drake-pbds command line, in subprocesses.
+"""Tests of the drake-pbds command line.
 
-One short closed-loop run (0.5 s) is shared by the tests of ``simulate``;
-the bad-input cases are started together (they are independent) and
-checked one by one.
+The end-to-end runs are subprocesses (marked slow: one short closed-loop
+run, 0.5 s, is shared by the tests of ``simulate``). The rest calls
+:func:`drake_pbds.commands.cli.main` in this process, its output captured
+at the file descriptors (C++ output included): the bad-input cases, ``ds``
+on a short fan, ``graph`` (graphviz replaced by stand-ins) and every
+command's help.
 """
 
 from __future__ import annotations
@@ -12,17 +15,19 @@ import json
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import types
 import xml.etree.ElementTree as ET
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 import drake_pbds
+from drake_pbds.analysis.graph_files import render_svg
+from drake_pbds.analysis.run_files import SIMULATE_FILES
 from drake_pbds.commands import cli
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -48,6 +53,22 @@ def run_cli(*args, env=None, cwd=None, timeout=120) -> subprocess.CompletedProce
     return subprocess.run([sys.executable, "-m", "drake_pbds.commands.cli", *map(str, args)],
                           capture_output=True, text=True, env=env or cli_env(), cwd=cwd,
                           timeout=timeout)
+
+
+def run_main(capfd, *args) -> subprocess.CompletedProcess:
+    """``cli.main(args)`` in this process, as a finished process: its exit
+    status and what it wrote to the file descriptors 1 and 2 (C++ output
+    included); the SIGTERM handler main() installs is put back."""
+    capfd.readouterr()
+    handler = signal.getsignal(signal.SIGTERM)
+    try:
+        code = cli.main([str(a) for a in args])
+    except SystemExit as done:  # --help
+        code = done.code
+    finally:
+        signal.signal(signal.SIGTERM, handler)
+    out, err = capfd.readouterr()
+    return subprocess.CompletedProcess(list(args), code, out, err)
 
 
 def meshcat_paths(html: str) -> set[str]:
@@ -77,7 +98,7 @@ def test_simulate_succeeds_with_summary_and_progress(simulate_run):
     assert "realtime_factor" in res.stdout and "tracking_rmse_m.y" in res.stdout
     assert "x real time" in res.stderr          # the tqdm bar's real-time factor
     assert "Traceback" not in res.stderr
-    assert sorted(p.name for p in out.iterdir()) == sorted(cli.SIMULATE_FILES.values())
+    assert sorted(p.name for p in out.iterdir()) == sorted(SIMULATE_FILES.values())
     assert not list(base.glob(".drake-pbds-*"))  # no staging folder left behind
 
 
@@ -116,7 +137,7 @@ def test_simulate_logs_npz(simulate_run):
 @pytest.mark.slow
 def test_simulate_pngs_are_real_images(simulate_run):
     _, out, _ = simulate_run
-    for name in (v for v in cli.SIMULATE_FILES.values() if v.endswith(".png")):
+    for name in (v for v in SIMULATE_FILES.values() if v.endswith(".png")):
         data = (out / name).read_bytes()
         assert data[:8] == PNG_MAGIC, name
         assert len(data) > 10_000, name
@@ -161,9 +182,9 @@ def test_simulate_meshcat_prints_url(tmp_path):
 
 
 # -- ds ----------------------------------------------------------------------------------
-def test_ds_writes_fig4a(tmp_path):
+def test_ds_writes_fig4a(tmp_path, capfd):
     out = tmp_path / "ds"
-    res = run_cli("ds", PAPER, "--samples", "3", "--duration", "2", "--out", out)
+    res = run_main(capfd, "ds", PAPER, "--samples", "3", "--duration", "0.5", "--out", out)
     assert res.returncode == 0, res.stderr
     assert "3 trajectories" in res.stdout
     png = (out / "fig4a_ds.png").read_bytes()
@@ -171,14 +192,18 @@ def test_ds_writes_fig4a(tmp_path):
     assert re.search(r"^from rest: ends [0-9.e+-]+ mm from the goal; closest approach to an "
                      r"obstacle [0-9.]+ mm$", res.stdout, re.M), res.stdout
     data = np.load(out / "ds_trajectories.npz")
-    assert data["p"].shape == (3, 201, 3)
+    assert data["p"].shape == (3, 51, 3)
     assert np.all(data["obstacle_clearance_min_m"] > 0)
 
 
-def test_ds_without_obstacles_says_so(tmp_path):
+def test_ds_without_obstacles_says_so(tmp_path, capfd, monkeypatch):
+    from drake_pbds.analysis import plots
+
+    # the report is the point here, not the figure (test_ds_writes_fig4a draws it)
+    monkeypatch.setattr(plots, "ds_fan", lambda *args, **kwargs: Path(args[8]).write_text("-"))
     (tmp_path / "free.yaml").write_text(GOOD)
-    res = run_cli("ds", tmp_path / "free.yaml", "--samples", "2", "--duration", "1",
-                  "--out", tmp_path / "ds")
+    res = run_main(capfd, "ds", tmp_path / "free.yaml", "--samples", "2", "--duration", "1",
+                   "--out", tmp_path / "ds")
     assert res.returncode == 0, res.stderr
     lines = res.stdout.splitlines()
     assert lines[0].startswith("2 trajectories") and lines[0].endswith("; no obstacles")
@@ -198,17 +223,17 @@ def _check_tree_svg(path: Path):
         assert f">{task} (" in text, task
 
 
-def _fake_dot(folder: Path, body: str) -> dict:
+def _fake_dot(folder: Path, body: str) -> Path:
     folder.mkdir()
     dot = folder / "dot"
     dot.write_text("#!/bin/sh\n" + body)
     dot.chmod(0o755)
-    return cli_env(PATH=f"{folder}{os.pathsep}/usr/bin{os.pathsep}/bin")
+    return folder
 
 
 @pytest.mark.skipif(shutil.which("dot") is None, reason="graphviz 'dot' is not installed")
-def test_graph_with_graphviz(tmp_path):
-    res = run_cli("graph", PAPER, "--out", tmp_path / "g")
+def test_graph_with_graphviz(tmp_path, capfd):
+    res = run_main(capfd, "graph", PAPER, "--out", tmp_path / "g")
     assert res.returncode == 0, res.stderr
     svg = (tmp_path / "g" / "diagram.svg").read_text()
     assert "<svg" in svg and "PbdsController" in svg and "QpInverseDynamicsController" in svg
@@ -216,37 +241,64 @@ def test_graph_with_graphviz(tmp_path):
     _check_tree_svg(tmp_path / "g" / "pbds_tree.svg")
 
 
-def test_graph_without_graphviz_writes_dot(tmp_path):
+def test_graph_without_graphviz_writes_dot(tmp_path, capfd, monkeypatch):
     empty = tmp_path / "empty"
     empty.mkdir()
-    res = run_cli("graph", PAPER, "--out", tmp_path / "g", env=cli_env(PATH=str(empty)))
+    monkeypatch.setenv("PATH", str(empty))
+    res = run_main(capfd, "graph", PAPER, "--out", tmp_path / "g")
     assert res.returncode == 0, res.stderr
-    assert "'dot' is not on PATH" in res.stderr and "diagram.dot" in res.stderr
+    assert res.stderr.startswith("note: graphviz 'dot' is not on PATH")
+    assert f"{tmp_path / 'g' / 'diagram.dot'}" in res.stderr
     assert not (tmp_path / "g" / "diagram.svg").exists()
+    assert sorted(p.name for p in (tmp_path / "g").iterdir()) == ["diagram.dot", "pbds_tree.svg"]
     dot = (tmp_path / "g" / "diagram.dot").read_text()
     assert dot.startswith("digraph") and "PbdsController" in dot
     _check_tree_svg(tmp_path / "g" / "pbds_tree.svg")
+    assert res.stdout.startswith("wrote 2 files to ")
 
 
-def test_graph_when_dot_fails(tmp_path):
-    env = _fake_dot(tmp_path / "bin", 'echo "dot: out of memory" >&2\nexit 3\n')
-    res = run_cli("graph", PAPER, "--out", tmp_path / "g", env=env)
-    assert res.returncode == 0, res.stderr
-    assert "failed: dot: out of memory" in res.stderr
-    assert not (tmp_path / "g" / "diagram.svg").exists()
-    assert (tmp_path / "g" / "diagram.dot").is_file()
+def _render(tmp_path, monkeypatch, dot_body: str | None):
+    """render_svg of a one-node graph with a stand-in for graphviz (None:
+    no dot on PATH): (note, the SVG file)."""
+    if dot_body is None:
+        (tmp_path / "bin").mkdir()
+        monkeypatch.setenv("PATH", str(tmp_path / "bin"))
+    else:  # the system's tools stay (the stand-ins are shell scripts)
+        folder = _fake_dot(tmp_path / "bin", dot_body)
+        monkeypatch.setenv("PATH", f"{folder}{os.pathsep}/usr/bin{os.pathsep}/bin")
+    (tmp_path / "stage").mkdir()
+    dot_file = tmp_path / "stage" / "diagram.dot"
+    dot_file.write_text("digraph { a }\n")
+    svg = tmp_path / "stage" / "diagram.svg"
+    return render_svg(dot_file, svg, tmp_path / "out"), svg
 
 
-def test_graph_calls_dot_tsvg(tmp_path):
+def test_graph_without_dot_says_how_to_render_it(tmp_path, monkeypatch):
+    note, svg = _render(tmp_path, monkeypatch, None)
+    out = tmp_path / "out"
+    assert note == (f"graphviz 'dot' is not on PATH: wrote the diagram as {out / 'diagram.dot'} "
+                    f"instead of an SVG (render it with: dot -Tsvg {out / 'diagram.dot'} -o "
+                    f"{out / 'diagram.svg'})")
+    assert not svg.exists()
+
+
+def test_graph_when_dot_fails(tmp_path, monkeypatch):
+    note, svg = _render(tmp_path, monkeypatch,
+                        'echo "dot: out of memory" >&2\necho partial > "$4"\nexit 3\n')
+    assert "failed: dot: out of memory" in note
+    assert not svg.exists()  # no half-written SVG
+
+
+def test_graph_calls_dot_tsvg(tmp_path, monkeypatch):
     # a stand-in for graphviz that records its arguments and writes a tiny SVG
-    env = _fake_dot(tmp_path / "bin", 'echo "$@" > "$(dirname "$0")/args"\n'
-                    'while [ $# -gt 0 ]; do [ "$1" = -o ] && out="$2"; shift; done\n'
-                    'echo "<svg/>" > "$out"\n')
-    res = run_cli("graph", PAPER, "--out", tmp_path / "g", env=env)
-    assert res.returncode == 0, res.stderr
+    note, svg = _render(tmp_path, monkeypatch,
+                        'echo "$@" > "$(dirname "$0")/args"\n'
+                        'while [ $# -gt 0 ]; do [ "$1" = -o ] && out="$2"; shift; done\n'
+                        'echo "<svg/>" > "$out"\n')
+    assert note == ""
     args = (tmp_path / "bin" / "args").read_text().split()
     assert args[0] == "-Tsvg" and args[1].endswith("diagram.dot")
-    assert (tmp_path / "g" / "diagram.svg").read_text().strip() == "<svg/>"
+    assert svg.read_text().strip() == "<svg/>"
 
 
 # -- bad input ------------------------------------------------------------------------------
@@ -325,20 +377,6 @@ def _bad_cases(tmp: Path) -> dict:
     return cases
 
 
-@pytest.fixture(scope="module")
-def bad_runs(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("bad")
-    cases = _bad_cases(tmp)
-
-    def one(item):
-        name, (argv, env, _, _) = item
-        return name, run_cli(*argv, env=cli_env(**(env or {})))
-
-    with ThreadPoolExecutor(max_workers=4) as pool:
-        results = dict(pool.map(one, cases.items()))
-    return tmp, cases, results
-
-
 BAD_CASES = [*BAD_FILES, "missing_file", "out_under_a_file", "out_is_a_file", "out_unwritable",
              "json_unwritable", "models_dir", "bad_duration", "ds_unknown_key", "graph_ik"]
 
@@ -347,11 +385,7 @@ def test_bad_cases_are_all_checked(tmp_path):
     assert sorted(_bad_cases(tmp_path)) == sorted(BAD_CASES)
 
 
-@pytest.mark.parametrize("case", BAD_CASES)
-def test_bad_input_is_one_clear_error(bad_runs, case):
-    tmp, cases, results = bad_runs
-    argv, _, words, multiline = cases[case]
-    res = results[case]
+def _check_one_clear_error(res, tmp: Path, argv, words, multiline) -> None:
     assert res.returncode == 2, (res.stdout, res.stderr)
     assert res.stderr.startswith("error: "), res.stderr
     assert "Traceback" not in res.stderr
@@ -365,6 +399,21 @@ def test_bad_input_is_one_clear_error(bad_runs, case):
     if out is not None and out.parent == tmp and out.name.startswith("out_"):
         assert not out.exists(), f"{out} was created"
     assert not list(tmp.glob(".drake-pbds-*"))
+
+
+@pytest.mark.parametrize("case", BAD_CASES)
+def test_bad_input_is_one_clear_error(tmp_path, capfd, monkeypatch, case):
+    argv, env, words, multiline = _bad_cases(tmp_path)[case]
+    for name, value in (env or {}).items():
+        monkeypatch.setenv(name, value)
+    _check_one_clear_error(run_main(capfd, *argv), tmp_path, argv, words, multiline)
+
+
+@pytest.mark.slow
+def test_bad_input_is_one_clear_error_from_a_fresh_process(tmp_path):
+    """The same contract through ``python -m drake_pbds.commands.cli``."""
+    argv, _, words, multiline = _bad_cases(tmp_path)["unknown_key"]
+    _check_one_clear_error(run_cli(*argv), tmp_path, argv, words, multiline)
 
 
 # -- benchmark / campaign dispatch -----------------------------------------------------------
@@ -386,6 +435,7 @@ def test_external_command_gets_its_own_arguments(monkeypatch, name):
     assert seen == {"diagram": "x.yaml", "runs": 3}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["benchmark", "campaign"])
 def test_external_command_help_through_the_real_entry_point(name):
     res = run_cli(name, "--help")
@@ -468,9 +518,10 @@ def test_sigterm_leaves_no_partial_files_and_exits_2(tmp_path):
 
 @pytest.mark.parametrize("command", ["simulate", "ds", "graph", "benchmark", "campaign",
                                      "control", "station"])
-def test_every_help_is_complete_plain_text(command):
-    res = run_cli(command, "--help")
+def test_every_help_is_complete_plain_text(command, capfd):
+    res = run_main(capfd, command, "--help")
     assert res.returncode == 0, res.stderr
+    assert res.stdout.startswith(f"usage: drake-pbds {command}")
     assert "``" not in res.stdout and ":func:" not in res.stdout
     description = res.stdout.split("\n\n")[1]
     assert len(description) > 40 and description.rstrip().endswith((".", ")")), description
