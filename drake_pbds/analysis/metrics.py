@@ -197,28 +197,14 @@ def convergence(t: np.ndarray, distance: np.ndarray,
     return bool(t[-1] - t[k] >= SETTLE_S - 1e-9), float(t[k])
 
 
-def compute_metrics(sim: Simulation, logs: dict, reference: ReferenceTrajectory | None = None,
-                    reference_failure: str | None = None) -> dict:
-    """The run's figures and health flags. ``reference`` is the pure DS to
-    track; without it (and without ``reference_failure``, the message of
-    a failed one), it is computed here."""
-    geo = sim.geometry
-    sphere = geo.sphere
-    n = sim.q0.size
-    t = logs["t"]
-    p, pd = logs["ee_p"], logs["ee_v"]
-    q, v = logs["state"][:, :n], logs["state"][:, n:]
-    tau = logs["tau"]
-    diag = logs["diagnostics"][1:]  # the initialization update is not a control step
-    col = {name: i for i, name in enumerate(DIAGNOSTICS)}
-    nominal = sim.nominal_limits
-
-    figures = task_figures(sim, logs)
+def _goal_figures(sim: Simulation, logs: dict, figures: dict) -> dict:
+    """Convergence to the goals: the tool point's, if a task has one (else
+    every position goal's), and every orientation goal's."""
+    t, p, goal = logs["t"], logs["ee_p"], sim.geometry.goal
     goals = [f for f in figures.values() if f["kind"] == GOAL]
     orientations = [f for f in figures.values() if f["kind"] == ORIENTATION_GOAL]
-    # the tool point's goal, if a task has one; else every position goal
-    if geo.goal is not None:
-        distance = np.linalg.norm(p - geo.goal, axis=1)
+    if goal is not None:
+        distance = np.linalg.norm(p - goal, axis=1)
         reached = [convergence(t, distance)]
         goal_final = float(distance[-1])
     else:
@@ -227,58 +213,91 @@ def compute_metrics(sim: Simulation, logs: dict, reference: ReferenceTrajectory 
     reached += [(f["converged"], f["time_to_goal_s"]) for f in orientations]
     converged = bool(reached) and all(c for c, _ in reached)
     times = [ttg for _, ttg in reached]
-    time_to_goal = None if not times or None in times else max(times)
-    whole_body = whole_body_figures(sim, logs)
+    changes = sign_changes_per_second(logs["qdd_qp"], t, CHATTER_ACCELERATION)
+    return {
+        "converged": converged,
+        "time_to_goal_s": None if not times or None in times else max(times),
+        "stalled": not converged and float(np.linalg.norm(logs["ee_v"][-1])) < STALL_SPEED,
+        "chattering": bool(np.max(changes) > CHATTER_RATE),
+        "acceleration_sign_changes_per_s_max": float(np.max(changes)),
+        "goal_distance_final_m": goal_final,
+        "orientation_error_final_rad": max((f["final"] for f in orientations), default=None),
+    }
+
+
+def _clearance(sim: Simulation, logs: dict, figures: dict, whole_body: dict | None) -> float:
+    """The smallest clearance of the run: the tool point's to the sphere's
+    obstacles, else the smallest of the clearance tasks' and the bodies'."""
+    geo = sim.geometry
+    if len(geo.obstacle_radii):
+        return geo.clearance(logs["ee_p"])
     clearances = [f["min"] for f in figures.values() if f["kind"] == CLEARANCE]
     if whole_body is not None:
         clearances.append(whole_body["min_m"])
-    if len(geo.obstacle_radii):
-        clearance = geo.clearance(p)
-    else:
-        clearance = min(clearances, default=float("inf"))
-    deviations = [f["deviation_max"] for f in figures.values() if f["kind"] == CONSTRAINT]
-    stalled = not converged and float(np.linalg.norm(pd[-1])) < STALL_SPEED
-    changes = sign_changes_per_second(logs["qdd_qp"], t, CHATTER_ACCELERATION)
+    return min(clearances, default=float("inf"))
 
+
+def _tracking_figures(sim: Simulation, logs: dict, reference: ReferenceTrajectory | None,
+                      failed: str | None) -> tuple[dict, dict]:
+    """(tracking_rmse_m, reference): the tool point against the pure DS,
+    and what the DS itself does; null figures when it failed."""
+    if reference is None:
+        return ({"x": None, "y": None, "z": None},
+                {"failed": failed, "error_estimate_m": None, "steps": None,
+                 "goal_distance_final_m": None, "deviation_final_m": None, "converged": None})
+    t, p, goal = logs["t"], logs["ee_p"], sim.geometry.goal
+    idx = np.minimum(np.searchsorted(t, reference.t - 1e-9), len(t) - 1)
+    rmse = np.sqrt(np.mean((p[idx] - reference.p) ** 2, axis=0))
+    target = reference.p[-1] if goal is None else goal
+    return ({"x": float(rmse[0]), "y": float(rmse[1]), "z": float(rmse[2])},
+            {"failed": None, "error_estimate_m": reference.error_estimate,
+             "steps": reference.steps,
+             "goal_distance_final_m": None if goal is None else
+             float(np.linalg.norm(reference.p[-1] - target)),
+             "deviation_final_m": float(np.linalg.norm(reference.p[-1] - p[-1])),
+             "converged": None if goal is None else
+             convergence(reference.t, np.linalg.norm(reference.p - target, axis=1))[0]})
+
+
+def _qp_figures(logs: dict) -> dict:
+    """The QP's iterations, how often each limit was active and its
+    largest slack, over the control steps."""
+    diag = logs["diagnostics"][1:]  # the initialization update is not a control step
+    col = {name: i for i, name in enumerate(DIAGNOSTICS)}
+    iterations = diag[:, col["iterations"]]
+    return {"iterations": {"median": float(np.median(iterations)),
+                           "p99": float(np.percentile(iterations, 99)),
+                           "max": float(np.max(iterations))},
+            "limit_active_fraction": {kind: float(np.mean(diag[:, col[f"{kind}_active"]] != 0))
+                                      for kind in LIMIT_KINDS},
+            "slack_max": float(np.max(diag[:, col["slack_norm"]]))}
+
+
+def compute_metrics(sim: Simulation, logs: dict, reference: ReferenceTrajectory | None = None,
+                    reference_failure: str | None = None) -> dict:
+    """The run's figures and health flags. ``reference`` is the pure DS to
+    track; without it (and without ``reference_failure``, the message of
+    a failed one), it is computed here."""
+    sphere = sim.geometry.sphere
+    n = sim.q0.size
+    p, q, v, tau = logs["ee_p"], logs["state"][:, :n], logs["state"][:, n:], logs["tau"]
+    nominal = sim.nominal_limits
+    figures = task_figures(sim, logs)
+    whole_body = whole_body_figures(sim, logs)
+    deviations = [f["deviation_max"] for f in figures.values() if f["kind"] == CONSTRAINT]
     failed = reference_failure
     if reference is None and failed is None:
         try:
             reference = ds_reference(sim, logs)
         except DsIntegrationError as err:
             failed = str(err)
-    if reference is not None:
-        idx = np.minimum(np.searchsorted(t, reference.t - 1e-9), len(t) - 1)
-        err = p[idx] - reference.p
-        rmse = np.sqrt(np.mean(err**2, axis=0))
-        tracking = {"x": float(rmse[0]), "y": float(rmse[1]), "z": float(rmse[2])}
-        goal = reference.p[-1] if geo.goal is None else geo.goal
-        ref_info = {"failed": None, "error_estimate_m": reference.error_estimate,
-                    "steps": reference.steps,
-                    "goal_distance_final_m": None if geo.goal is None else
-                    float(np.linalg.norm(reference.p[-1] - goal)),
-                    "deviation_final_m": float(np.linalg.norm(reference.p[-1] - p[-1])),
-                    "converged": None if geo.goal is None else
-                    convergence(reference.t, np.linalg.norm(reference.p - goal, axis=1))[0]}
-    else:
-        tracking = {"x": None, "y": None, "z": None}
-        ref_info = {"failed": failed, "error_estimate_m": None, "steps": None,
-                    "goal_distance_final_m": None, "deviation_final_m": None,
-                    "converged": None}
-
-    margin = np.minimum(q - nominal.q_min, nominal.q_max - q)
-    iterations = diag[:, col["iterations"]]
-    active = {kind: float(np.mean(diag[:, col[f"{kind}_active"]] != 0)) for kind in LIMIT_KINDS}
+    tracking, ref_info = _tracking_figures(sim, logs, reference, failed)
+    last = logs["diagnostics"][-1]
     return {
-        "duration_s": float(t[-1]),
+        "duration_s": float(logs["t"][-1]),
         "goal_tolerance_m": GOAL_TOLERANCE_M,
-        "converged": converged,
-        "time_to_goal_s": time_to_goal,
-        "stalled": stalled,
-        "chattering": bool(np.max(changes) > CHATTER_RATE),
-        "acceleration_sign_changes_per_s_max": float(np.max(changes)),
-        "goal_distance_final_m": goal_final,
-        "orientation_error_final_rad": max((f["final"] for f in orientations), default=None),
-        "obstacle_clearance_min_m": clearance,
+        **_goal_figures(sim, logs, figures),
+        "obstacle_clearance_min_m": _clearance(sim, logs, figures, whole_body),
         "sphere_deviation_max_m": None if sphere is None else
         float(np.max(np.abs(np.linalg.norm(p - sphere.center, axis=1) - sphere.radius))),
         "constraint_deviation_max_m": max(deviations, default=None),
@@ -286,16 +305,11 @@ def compute_metrics(sim: Simulation, logs: dict, reference: ReferenceTrajectory 
         "reference": ref_info,
         "torque_ratio_max": float(np.max(np.abs(tau) / nominal.tau_max)),
         "velocity_ratio_max": float(np.max(np.abs(v) / nominal.v_max)),
-        "joint_limit_margin_min_rad": float(np.min(margin)),
-        "qp": {
-            "iterations": {"median": float(np.median(iterations)),
-                           "p99": float(np.percentile(iterations, 99)),
-                           "max": float(np.max(iterations))},
-            "limit_active_fraction": active,
-            "slack_max": float(np.max(diag[:, col["slack_norm"]])),
-        },
-        "qp_failures": int(logs["diagnostics"][-1, col["failures"]]),
-        "invalid_states": int(logs["diagnostics"][-1, col["invalid_states"]]),
+        "joint_limit_margin_min_rad": float(np.min(np.minimum(q - nominal.q_min,
+                                                              nominal.q_max - q))),
+        "qp": _qp_figures(logs),
+        "qp_failures": int(last[DIAGNOSTICS.index("failures")]),
+        "invalid_states": int(last[DIAGNOSTICS.index("invalid_states")]),
         "nan_outputs": int(np.count_nonzero(~np.isfinite(tau).all(axis=1))),
         "tasks": figures,
         "whole_body": whole_body,

@@ -235,40 +235,20 @@ def _fig4a_view(s0, g) -> np.ndarray:
     return np.cos(tilt) * mid + np.sin(tilt) * normal
 
 
-def ds_fan(center, radius, goal, start, stiffness, obstacle_centers, obstacle_radii,
-           trajectories, path, nominal=None, title: str = "",
-           potential: str = "geodesic") -> Path:
-    """Paper Fig. 4a: trajectories of the pure S^2 DS from a fan of initial
-    velocities at the start, over the colour map of the attractor's
-    potential k y: y = d^2 / 2 (``"geodesic"``, d the geodesic distance to
-    the goal) or |p - goal|^2 / 2 (``"chordal"``), obstacles red.
-
-    ``trajectories``: list of (N, 3) point arrays; ``nominal``: the one from
-    rest, drawn thicker."""
-    c = np.asarray(center, float)
-    g = (np.asarray(goal, float) - c) / radius
-    s0 = (np.asarray(start, float) - c) / radius
+def _potential_grid(c, radius, g, stiffness, potential, view):
+    """The sphere's grid (X, Y, Z), the attractor's potential phi on it and
+    the geodesic distance d to the goal, and which points face the viewer."""
     X, Y, Z = _sphere_grid(c, radius)
     U = np.stack([X - c[0], Y - c[1], Z - c[2]], axis=-1) / radius
     cos = np.clip(U @ g, -1.0, 1.0)
     d = radius * np.arccos(cos)
     phi = stiffness * (0.5 * d * d if potential == "geodesic" else radius**2 * (1.0 - cos))
-    cmap = colormaps["viridis"]
-    view = _fig4a_view(s0, g)
-    visible = (U @ view) > 0.0
-    norm = Normalize(vmin=0.0, vmax=float(phi[visible].max() if visible.any() else phi.max()))
+    return (X, Y, Z), phi, d, (U @ view) > 0.0
 
-    fig = Figure(figsize=(8.5, 7.5), layout="constrained")
-    ax = fig.add_subplot(projection="3d", computed_zorder=False)
-    ax.plot_surface(X, Y, Z, facecolors=cmap(np.clip(norm(phi), 0.0, 1.0)), rstride=1,
-                    cstride=1, linewidth=0, antialiased=False, shade=False, alpha=0.9, zorder=0)
-    # draw only what faces the viewer (mplot3d has no depth test between artists)
-    def front(p):
-        p = np.asarray(p, float)
-        return np.where((((p - c) / radius) @ view)[:, None] > -0.05, p, np.nan)
 
-    # iso-potential lines: geodesic circles around the goal
-    d_vis = float(d[visible].max()) if visible.any() else float(d.max())
+def _draw_caps(ax, front, c, radius, g, d_vis, obstacle_centers, obstacle_radii) -> None:
+    """Iso-potential lines (geodesic circles around the goal) and the
+    obstacles, red."""
     for rho in np.linspace(0.0, d_vis, 7)[1:-1]:
         ring = front(_cap_boundary(c, radius, g, float(rho), lift=1.004))
         ax.plot(*ring.T, color="white", lw=0.6, ls=":", alpha=0.8, zorder=1)
@@ -278,7 +258,10 @@ def ds_fan(center, radius, goal, start, stiffness, obstacle_centers, obstacle_ra
         fill = Poly3DCollection([_cap_boundary(c, radius, np.asarray(oc) - c, float(rho))],
                                 facecolor=(1.0, 0.1, 0.1, 0.55), edgecolor="none", zorder=2)
         ax.add_collection3d(fill)
-    lift = lambda p: c + 1.012 * (np.asarray(p, float) - c)  # noqa: E731
+
+
+def _draw_paths(ax, front, lift, trajectories, nominal, start, goal) -> None:
+    """The fan (autumn colours), the path from rest (black), start and goal."""
     fan = colormaps["autumn"]
     for i, p in enumerate(trajectories):
         q = front(lift(p))
@@ -291,6 +274,11 @@ def ds_fan(center, radius, goal, start, stiffness, obstacle_centers, obstacle_ra
                depthshade=False)
     ax.scatter(*lift(goal), s=140, marker="*", color="gold", edgecolor="k", zorder=6,
                label="goal", depthshade=False)
+
+
+def _look_along(ax, view, c, radius) -> None:
+    """The camera along ``view``, the sphere's cube in the box; the tick
+    labels of an axis seen end on left out."""
     elev = np.degrees(np.arcsin(np.clip(view[2], -1, 1)))
     azim = np.degrees(np.arctan2(view[1], view[0]))
     ax.view_init(elev=elev, azim=azim)
@@ -304,6 +292,41 @@ def ds_fan(center, radius, goal, start, stiffness, obstacle_centers, obstacle_ra
             axis.set_ticklabels([])
         else:
             axis.set_label_text(f"{name} [m]")
+
+
+def ds_fan(center, radius, goal, start, stiffness, obstacle_centers, obstacle_radii,
+           trajectories, path, nominal=None, title: str = "",
+           potential: str = "geodesic") -> Path:
+    """Paper Fig. 4a: trajectories of the pure S^2 DS from a fan of initial
+    velocities at the start, over the colour map of the attractor's
+    potential k y: y = d^2 / 2 (``"geodesic"``, d the geodesic distance to
+    the goal) or |p - goal|^2 / 2 (``"chordal"``), obstacles red.
+
+    ``trajectories``: list of (N, 3) point arrays; ``nominal``: the one from
+    rest, drawn thicker."""
+    c = np.asarray(center, float)
+    g = (np.asarray(goal, float) - c) / radius
+    s0 = (np.asarray(start, float) - c) / radius
+    view = _fig4a_view(s0, g)
+    (X, Y, Z), phi, d, visible = _potential_grid(c, radius, g, stiffness, potential, view)
+    cmap = colormaps["viridis"]
+    norm = Normalize(vmin=0.0, vmax=float(phi[visible].max() if visible.any() else phi.max()))
+
+    fig = Figure(figsize=(8.5, 7.5), layout="constrained")
+    ax = fig.add_subplot(projection="3d", computed_zorder=False)
+    ax.plot_surface(X, Y, Z, facecolors=cmap(np.clip(norm(phi), 0.0, 1.0)), rstride=1,
+                    cstride=1, linewidth=0, antialiased=False, shade=False, alpha=0.9, zorder=0)
+
+    # draw only what faces the viewer (mplot3d has no depth test between artists)
+    def front(p):
+        p = np.asarray(p, float)
+        return np.where((((p - c) / radius) @ view)[:, None] > -0.05, p, np.nan)
+
+    d_vis = float(d[visible].max()) if visible.any() else float(d.max())
+    _draw_caps(ax, front, c, radius, g, d_vis, obstacle_centers, obstacle_radii)
+    lift = lambda p: c + 1.012 * (np.asarray(p, float) - c)  # noqa: E731
+    _draw_paths(ax, front, lift, trajectories, nominal, start, goal)
+    _look_along(ax, view, c, radius)
     fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=ax, shrink=0.7, pad=0.08,
                  label=("potential k d$^2$/2" if potential == "geodesic" else
                         "potential k |p - goal|$^2$/2") + " [m$^2$/s$^2$] (dotted: iso-lines)")

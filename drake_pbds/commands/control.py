@@ -50,6 +50,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_realtime_arguments(parser)
 
 
+def _print_summary(ctl, context, why: str, wall: float) -> None:
+    """Why and when it stopped, the statuses and commands counted, the
+    controller's step time."""
+    t = context.get_time()
+    print(f"control: stopped at t = {t:.3f} s ({why}, {t / max(wall, 1e-9):.2f}x real time); "
+          f"sent the hold: zero-torque commands for {ctl.watchdog.hold_time * 1e3:g} ms")
+    statuses = ctl.watchdog.counts(context)
+    commands = ctl.command.counts(context)
+    # rates over the controller time since the first status: before it nothing is sent
+    span = t - statuses["first_at"] if statuses["first_at"] is not None else 0.0
+
+    def rate(count):
+        return f"{count / span:.1f}/s" if span > 0 else "-/s"
+
+    print(f"statuses: {statuses['accepted']} accepted ({rate(statuses['accepted'])}), "
+          f"{statuses['rejected']} rejected; watchdog trips: {statuses['trips']}")
+    print(f"commands: {commands['commands']} ({rate(commands['commands'])}), "
+          f"{commands['clipped']} clipped to the effort limits")
+    diag = ctl.loggers["diagnostics"].FindLog(context).data().T
+    # the steps that solved the QP (not those holding without a status)
+    step = diag[diag[:, DIAGNOSTICS.index("invalid_state")] == 0,
+                DIAGNOSTICS.index("step_time_us")]
+    if len(step):
+        print(f"controller step (PBDS + QP): median {np.median(step):.0f} us, p99 "
+              f"{np.percentile(step, 99):.0f} us (sampled every {SUMMARY_LOG_PERIOD * 1e3:g} ms)")
+
+
 def run(args) -> int:
     request = realtime_request(args)
     path, config, driver, duration, lcm, meshcat = open_command(args, not args.no_meshcat)
@@ -77,27 +104,5 @@ def run(args) -> int:
     finally:  # also when the run fails: Drake's receiver stops the process on a status
         send_hold(ctl, simulator)  # for another number of joints (exit status 1)
     wall = time.perf_counter() - wall0
-    context = simulator.get_context()
-    t = context.get_time()
-    print(f"control: stopped at t = {t:.3f} s ({why}, {t / max(wall, 1e-9):.2f}x real time); "
-          f"sent the hold: zero-torque commands for {ctl.watchdog.hold_time * 1e3:g} ms")
-    statuses = ctl.watchdog.counts(context)
-    commands = ctl.command.counts(context)
-    # rates over the controller time since the first status: before it nothing is sent
-    span = t - statuses["first_at"] if statuses["first_at"] is not None else 0.0
-
-    def rate(count):
-        return f"{count / span:.1f}/s" if span > 0 else "-/s"
-
-    print(f"statuses: {statuses['accepted']} accepted ({rate(statuses['accepted'])}), "
-          f"{statuses['rejected']} rejected; watchdog trips: {statuses['trips']}")
-    print(f"commands: {commands['commands']} ({rate(commands['commands'])}), "
-          f"{commands['clipped']} clipped to the effort limits")
-    diag = ctl.loggers["diagnostics"].FindLog(context).data().T
-    # the steps that solved the QP (not those holding without a status)
-    step = diag[diag[:, DIAGNOSTICS.index("invalid_state")] == 0,
-                DIAGNOSTICS.index("step_time_us")]
-    if len(step):
-        print(f"controller step (PBDS + QP): median {np.median(step):.0f} us, p99 "
-              f"{np.percentile(step, 99):.0f} us (sampled every {SUMMARY_LOG_PERIOD * 1e3:g} ms)")
+    _print_summary(ctl, simulator.get_context(), why, wall)
     return 0
