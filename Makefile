@@ -35,7 +35,7 @@ $(STAMP): pyproject.toml
 test: $(STAMP)
 	$(VPY) -m pytest -q
 
-# Everything but the closed-loop runs and end-to-end commands (under a minute)
+# Everything but the closed-loop runs and end-to-end commands (under 30 s)
 test-fast: $(STAMP)
 	$(VPY) -m pytest -q -m "not slow"
 

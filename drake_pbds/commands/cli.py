@@ -341,12 +341,12 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _is_user_error(err: Exception) -> bool:
-    """UserError (ConfigError among them) or models.ModelError (looked up
-    only if loaded: an error of theirs implies they are)."""
+    """UserError (ConfigError among them) or the core's ModelError (looked
+    up only if the core is loaded: one of its errors implies it is)."""
     kinds = [UserError]  # ConfigError is one
-    for module, name in (("drake_pbds.core.models", "ModelError"),):
-        if module in sys.modules:
-            kinds.append(getattr(sys.modules[module], name))
+    core = sys.modules.get("drake_pbds.core")
+    if core is not None:
+        kinds.append(core.ModelError)
     return isinstance(err, tuple(kinds))
 
 

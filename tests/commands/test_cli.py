@@ -55,6 +55,13 @@ def run_cli(*args, env=None, cwd=None, timeout=120) -> subprocess.CompletedProce
                           timeout=timeout)
 
 
+@pytest.fixture(autouse=True)
+def _offline_models(monkeypatch):
+    """In-process runs get the shared models as the subprocesses do (cli_env)."""
+    if not os.environ.get("DRAKE_PBDS_MODELS_DIR") and SHARED_MODELS.is_dir():
+        monkeypatch.setenv("DRAKE_PBDS_MODELS_DIR", str(SHARED_MODELS))
+
+
 def run_main(capfd, *args) -> subprocess.CompletedProcess:
     """``cli.main(args)`` in this process, as a finished process: its exit
     status and what it wrote to the file descriptors 1 and 2 (C++ output
