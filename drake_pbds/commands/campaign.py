@@ -37,7 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", nargs="?", default=str(DEFAULT_SCENARIO),
                         help="base scenario YAML (gains, limits, sphere; its obstacles are "
                              "replaced) [default: %(default)s]")
-    parser.add_argument("--n", type=int, default=20, help="number of runs [%(default)s]")
+    parser.add_argument("--n", "--runs", dest="n", type=int, default=20,
+                        help="number of runs [%(default)s]")
     parser.add_argument("--seed", type=int, default=0, help="campaign seed [%(default)s]")
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
                         help="worker processes of the local engine; 0 runs in this process "
