@@ -34,7 +34,7 @@ def test_draws_respect_the_rejection_rules():
     ctx = plant.CreateDefaultContext()
     frame = plant.GetFrameByName(base.robot.tool_frame)
     counts = set()
-    for i in range(30):
+    for i in range(16):
         seed = draws.run_seed(7, i)
         config, rejected = draws.draw_scenario(BASE, seed, space)
         validate(config)

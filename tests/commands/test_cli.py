@@ -191,7 +191,9 @@ def test_simulate_meshcat_prints_url(tmp_path):
 # -- ds ----------------------------------------------------------------------------------
 def test_ds_writes_fig4a(tmp_path, capfd):
     out = tmp_path / "ds"
-    res = run_main(capfd, "ds", PAPER, "--samples", "3", "--duration", "0.5", "--out", out)
+    # a looser accuracy than the file's 1e-6: the same files, a quarter of the steps
+    res = run_main(capfd, "ds", PAPER, "--samples", "3", "--duration", "0.5", "--accuracy", "1e-4",
+                   "--out", out)
     assert res.returncode == 0, res.stderr
     assert "3 trajectories" in res.stdout
     png = (out / "fig4a_ds.png").read_bytes()
@@ -210,7 +212,7 @@ def test_ds_without_obstacles_says_so(tmp_path, capfd, monkeypatch):
     monkeypatch.setattr(plots, "ds_fan", lambda *args, **kwargs: Path(args[8]).write_text("-"))
     (tmp_path / "free.yaml").write_text(GOOD)
     res = run_main(capfd, "ds", tmp_path / "free.yaml", "--samples", "2", "--duration", "1",
-                   "--out", tmp_path / "ds")
+                   "--accuracy", "1e-4", "--out", tmp_path / "ds")
     assert res.returncode == 0, res.stderr
     lines = res.stdout.splitlines()
     assert lines[0].startswith("2 trajectories") and lines[0].endswith("; no obstacles")
