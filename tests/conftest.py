@@ -1,4 +1,4 @@
-"""Fixtures for the tests of the geometric core (tests/test_geometry.py)."""
+"""Fixtures of the tests of the geometric core (tests/core/test_geometry.py)."""
 
 from __future__ import annotations
 

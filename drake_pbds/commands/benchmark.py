@@ -204,3 +204,13 @@ def _print_compared(versions: list[dict], rounds: int, whole_body: bool) -> None
             label = f"  K {cell['spheres']:.0f} x N {cell['obstacles']:.0f}"
             print(f"{label:<{width}}" + "".join(
                 f"{t[c]['median_us']:7.0f} ({t[c]['p99_us']:3.0f})" for t in tables))
+
+
+if __name__ == "__main__":
+    # a --compare round started by an older drake_pbds, whose driver runs a
+    # tree's drake_pbds/commands/benchmark.py: this tree's worker
+    import sys
+
+    from drake_pbds.analysis.benchmark import _worker
+
+    raise SystemExit(_worker(sys.argv[1:]))

@@ -94,3 +94,22 @@ def test_realtime_says_what_it_may_not_do_and_turns_the_collector_off(monkeypatc
     assert "SCHED_FIFO priority 50 not permitted (EPERM)" in text
     assert "memory not locked: the memlock limit is 8192 KiB" in text
     assert "garbage collector frozen" in text
+
+
+def test_an_older_driver_s_round_in_this_tree_runs_this_tree_s_worker(tmp_path, monkeypatch):
+    """An older ``benchmark --compare`` runs a tree's
+    drake_pbds/commands/benchmark.py as the round's worker: here it is
+    this tree's worker, not a module that does nothing (the driver would
+    read a stale round)."""
+    import runpy
+
+    from drake_pbds.analysis import benchmark as bench
+
+    monkeypatch.setattr(bench, "paper_round", lambda config, steps, calls: {"steps": steps})
+    out = tmp_path / "round.json"
+    monkeypatch.setattr(sys, "argv", ["benchmark.py", str(bench.DEFAULT_DIAGRAM), "20", "10", "0",
+                                      str(out)])
+    with pytest.raises(SystemExit) as done:
+        runpy.run_path(str(ROOT / "drake_pbds" / "commands" / "benchmark.py"), run_name="__main__")
+    assert done.value.code == 0
+    assert json.loads(out.read_text())["round"] == {"steps": 20}
