@@ -50,8 +50,8 @@ def test_compare_interleaves_versions_and_counts_the_same_calls_for_the_same_cod
     out = tmp_path / "compare.json"
     res = subprocess.run([sys.executable, "-m", "drake_pbds.commands.cli", "benchmark", "--compare",
                           "HEAD", "HEAD", "--rounds", "2", "--steps", "20", "--call-steps", "20",
-                          "--json", str(out)],
-                         cwd=ROOT, capture_output=True, text=True, timeout=300)
+                          "--json", str(out)],  # 4 fresh trees, each compiling its kernels
+                         cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stderr
     versions = json.loads(out.read_text())["versions"]
     assert [len(v["rounds"]) for v in versions] == [2, 2]
