@@ -2,8 +2,6 @@
 --compare machinery (drake_pbds.analysis.benchmark_compare), without
 running a closed loop."""
 
-import json
-import sys
 from pathlib import Path
 
 import numpy as np
