@@ -189,30 +189,50 @@ def test_simulate_meshcat_prints_url(tmp_path):
 
 
 # -- ds ----------------------------------------------------------------------------------
-def test_ds_writes_fig4a(tmp_path, capfd):
-    out = tmp_path / "ds"
+def _no_figure(monkeypatch):
+    """plots.ds_fan writes a stand-in: the trajectories and the report are
+    the point (test_ds_writes_fig4a draws the figure)."""
+    from drake_pbds.analysis import plots
+
+    monkeypatch.setattr(plots, "ds_fan", lambda *args, **kwargs: Path(args[8]).write_text("-"))
+
+
+def _ds(capfd, diagram, out, samples, duration):
     # a looser accuracy than the file's 1e-6: the same files, a quarter of the steps
-    res = run_main(capfd, "ds", PAPER, "--samples", "3", "--duration", "0.5", "--accuracy", "1e-4",
-                   "--out", out)
+    return run_main(capfd, "ds", diagram, "--samples", samples, "--duration", duration,
+                    "--accuracy", "1e-4", "--out", out)
+
+
+def test_ds_writes_the_trajectories_and_says_how_they_end(tmp_path, capfd, monkeypatch):
+    _no_figure(monkeypatch)
+    out = tmp_path / "ds"
+    res = _ds(capfd, PAPER, out, 3, 0.5)
     assert res.returncode == 0, res.stderr
-    assert "3 trajectories" in res.stdout
-    png = (out / "fig4a_ds.png").read_bytes()
-    assert png[:8] == PNG_MAGIC and len(png) > 10_000
+    assert re.search(r"^3 trajectories over 0.5 s from initial speed 1 m/s: \d end within 1 mm "
+                     r"of the goal \(worst [0-9.]+ mm\); closest approach to an obstacle [0-9.]+ "
+                     r"mm$", res.stdout, re.M), res.stdout
     assert re.search(r"^from rest: ends [0-9.e+-]+ mm from the goal; closest approach to an "
                      r"obstacle [0-9.]+ mm$", res.stdout, re.M), res.stdout
+    assert res.stdout.splitlines()[-1] == (f"wrote 2 files to {out}/: ds_trajectories.npz, "
+                                           "fig4a_ds.png")
     data = np.load(out / "ds_trajectories.npz")
-    assert data["p"].shape == (3, 51, 3)
+    assert data["p"].shape == (3, 51, 3) and data["v0"].shape == (3, 3)
     assert np.all(data["obstacle_clearance_min_m"] > 0)
 
 
-def test_ds_without_obstacles_says_so(tmp_path, capfd, monkeypatch):
-    from drake_pbds.analysis import plots
+@pytest.mark.slow
+def test_ds_writes_fig4a(tmp_path, capfd):
+    out = tmp_path / "ds"
+    res = _ds(capfd, PAPER, out, 3, 0.5)
+    assert res.returncode == 0, res.stderr
+    png = (out / "fig4a_ds.png").read_bytes()
+    assert png[:8] == PNG_MAGIC and len(png) > 10_000
 
-    # the report is the point here, not the figure (test_ds_writes_fig4a draws it)
-    monkeypatch.setattr(plots, "ds_fan", lambda *args, **kwargs: Path(args[8]).write_text("-"))
+
+def test_ds_without_obstacles_says_so(tmp_path, capfd, monkeypatch):
+    _no_figure(monkeypatch)
     (tmp_path / "free.yaml").write_text(GOOD)
-    res = run_main(capfd, "ds", tmp_path / "free.yaml", "--samples", "2", "--duration", "1",
-                   "--accuracy", "1e-4", "--out", tmp_path / "ds")
+    res = _ds(capfd, tmp_path / "free.yaml", tmp_path / "ds", 2, 1)
     assert res.returncode == 0, res.stderr
     lines = res.stdout.splitlines()
     assert lines[0].startswith("2 trajectories") and lines[0].endswith("; no obstacles")
