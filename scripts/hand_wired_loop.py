@@ -69,7 +69,7 @@ def make_tree(model, sphere, goal, obstacle, limits, q0) -> PbdsTree:
                                     weight=10.0, name="tool_axis"))
     tree.add_task("q", JointLimitBarrier(limits.q_min, limits.q_max, a=0.01, b=2.0))
     tree.add_task("q", JointPosture(tree.root.manifold, q0, stiffness=1.0, damping=5.0,
-                                    name="joint_damping"))
+                                    name="posture"))
     return tree
 
 

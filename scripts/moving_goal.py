@@ -23,7 +23,8 @@ from drake_pbds.scenario.config import load_scenario
 from drake_pbds.core import Sphere
 from drake_pbds.core import TaskParameterMux
 from drake_pbds.scenario.diagram import build
-from drake_pbds.scenario.sphere_scene import ATTRACTOR, geometry
+from drake_pbds.scenario.scene import scene_geometry
+from drake_pbds.scenario.sphere_scene import ATTRACTOR
 
 DEFAULT = Path(__file__).resolve().parents[1] / "diagrams" / "iiwa_sphere_obstacles.yaml"
 
@@ -58,7 +59,7 @@ def main() -> None:
     args = parser.parse_args()
 
     config = load_scenario(args.diagram)
-    geo = geometry(config, args.diagram)
+    geo = scene_geometry(config, args.diagram)
     circle = CirclingGoal(geo.sphere, geo.goal, args.circle, args.period)
     ring = np.array([circle.at(t) for t in np.linspace(0, args.period, 73)])
     if geo.clearance(ring) <= 0:

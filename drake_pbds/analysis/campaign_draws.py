@@ -17,7 +17,7 @@ unreachable:
 - inverse kinematics (tool point on the point, tool z-axis at the centre)
   fails for the start or for the goal (the goal seeded from the start's
   joints), or its solution lies within ``joint_margin`` of a joint limit;
-- ``ConfigError`` from :func:`drake_pbds.scenario.config.validate`.
+- ``ConfigError`` from :func:`drake_pbds.scenario.validation.validate`.
 
 Determinism: run ``i`` of a campaign with seed ``S`` draws from
 ``numpy.random.default_rng(run_seed)``, ``run_seed`` derived from
@@ -162,12 +162,12 @@ def check_base(path):
     frames, models, IK seed, limits) checked once: ConfigError or
     ModelError here, instead of a failure of every run."""
     from drake_pbds.scenario.config import load_scenario
-    from drake_pbds.scenario.diagram import initial_joints
-    from drake_pbds.scenario.sphere_scene import geometry
+    from drake_pbds.scenario.robot import start_joints
+    from drake_pbds.scenario.sphere_scene import expand
 
     config = load_scenario(path)
     _, plant, _ = base_scenario(str(path))
-    initial_joints(plant, config, geometry(config))
+    start_joints(plant, config.robot, expand(config)[1])
     return config
 
 
@@ -191,11 +191,11 @@ def scenario_for(base, start, goal, obstacles, duration=None):
 def _ik(plant, config, limits, space: Space):
     """IK joints of config's start, or (None, reason)."""
     from drake_pbds.scenario.config import ConfigError
-    from drake_pbds.scenario.diagram import initial_joints
-    from drake_pbds.scenario.sphere_scene import geometry
+    from drake_pbds.scenario.robot import start_joints
+    from drake_pbds.scenario.sphere_scene import expand
 
     try:
-        q = initial_joints(plant, config, geometry(config))
+        q = start_joints(plant, config.robot, expand(config)[1])
     except ConfigError:
         return None, "unreachable (IK fails)"
     margin = float(np.min(np.minimum(q - limits.q_min, limits.q_max - q)))
@@ -207,7 +207,8 @@ def _ik(plant, config, limits, space: Space):
 def _accepted(base, plant, limits, draw, seed, space: Space, duration):
     """The ScenarioConfig of a geometric draw with its start joints, or
     (None, why it is rejected)."""
-    from drake_pbds.scenario.config import ConfigError, validate
+    from drake_pbds.scenario.errors import ConfigError
+    from drake_pbds.scenario.validation import validate
 
     start, goal, obstacles = draw
     config = scenario_for(base, start, goal, obstacles, duration)
@@ -251,9 +252,9 @@ def draw_scenario(base_path: str, seed: int, space: Space = Space(), duration=No
 
 def describe(config) -> dict:
     """The drawn part of a scenario, in world coordinates."""
-    from drake_pbds.scenario.sphere_scene import geometry
+    from drake_pbds.scenario.scene import scene_geometry
 
-    geo = geometry(config)
+    geo = scene_geometry(config)
     return {
         "start": np.round(geo.start, 6).tolist(),
         "goal": np.round(geo.goal, 6).tolist(),

@@ -56,10 +56,10 @@ def fan_velocities(start, center, n: int, speed: float):
 def fan_scene(config, path: Path):
     """(geometry, the tool point's sphere tree, its attractor) of a
     scenario; UserError, naming the file, when it has no S^2 DS to fan."""
-    from drake_pbds.scenario.sphere_scene import geometry, sphere_tree
+    from drake_pbds.scenario.scene import scene_geometry, sphere_tree
 
     try:
-        geo = geometry(config, str(path))
+        geo = scene_geometry(config, str(path))
         tree = sphere_tree(config, str(path))
     except ValueError as err:
         msg = str(err)

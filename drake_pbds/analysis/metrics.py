@@ -44,7 +44,6 @@ from drake_pbds.scenario.declared_tree import (
     ORIENTATION_GOAL,
     REGULARIZER,
 )
-from drake_pbds.scenario.sphere_scene import whole_body_task
 from drake_pbds.analysis.ds_rollout import DsIntegrationError, ReferenceTrajectory, integrate_node_ds
 
 GOAL_TOLERANCE_M = 5e-3
@@ -166,7 +165,7 @@ def whole_body_figures(sim: Simulation, logs: dict) -> dict | None:
     """The clearances of the robot's bodies to the ``!WholeBodyObstacles``
     balls (:func:`drake_pbds.analysis.body_clearance.summary`, from the logs'
     ``body_clearance``), or None without such a task."""
-    task = whole_body_task(sim.config)
+    task = sim.scene.whole_body
     if task is None or "body_ball_centers" not in logs:
         return None
     from drake_pbds.analysis.body_clearance import add_body_clearance, summary
