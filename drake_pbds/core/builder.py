@@ -98,7 +98,7 @@ class PbdsQpController:
     def warm_up(self, q) -> None:
         """Run one control step at joints ``q`` at rest, in a scratch
         Context: what is compiled or loaded on first use (the kernels of
-        :mod:`drake_pbds.core.kernels`, ~0.2 s from numba's disk cache) is
+        :mod:`drake_pbds.core.compiled`, ~0.2 s from numba's disk cache) is
         then, before a loop starts, so that no step of the loop pays for it
         (and a real-time setup that freezes the heap afterwards freezes it
         too)."""

@@ -22,7 +22,43 @@ from __future__ import annotations
 
 import numpy as np
 
-from drake_pbds.core.kernels import compiled
+from drake_pbds.core.compiled import compiled, kernel
+from drake_pbds.core.linalg import all_are
+
+
+@kernel
+def observer_estimate(memory, v, gain):
+    """:meth:`~drake_pbds.core.observer.DisturbanceObserver.estimate` from
+    its memory [e, v0, M0 / dt (row-major), h0 - tau0, valid]:
+    e + gain (M0 (v - v0) / dt + h0 - tau0 - e) when valid, else e."""
+    n = v.shape[0]
+    e = memory[:n].copy()
+    if memory[-1]:
+        for i in range(n):
+            r = 0.0
+            for j in range(n):
+                r += memory[2 * n + i * n + j] * (v[j] - memory[n + j])
+            r += memory[2 * n + n * n + i]
+            e[i] += gain * (r - e[i])
+    return e
+
+
+@kernel
+def observer_remember(memory, estimate, v, M, h, tau, inv_dt):
+    """:meth:`~drake_pbds.core.observer.DisturbanceObserver.remember`, in
+    place: memory = [estimate, v, M / dt (row-major), h - tau, 1]."""
+    n = v.shape[0]
+    # numba does not check indices: sizes that do not match would write past the memory
+    if not (memory.size == n * n + 3 * n + 1
+            and all_are((M.shape[0], M.shape[1], estimate.size, h.size, tau.size), n)):
+        raise ValueError("observer_remember: the arrays' sizes do not match the memory's")
+    for i in range(n):
+        memory[i] = estimate[i]
+        memory[n + i] = v[i]
+        for j in range(n):
+            memory[2 * n + i * n + j] = M[i, j] * inv_dt
+        memory[2 * n + n * n + i] = h[i] - tau[i]
+    memory[-1] = 1.0
 
 
 class DisturbanceObserver:
@@ -38,11 +74,8 @@ class DisturbanceObserver:
         self.dt = float(dt)
         self.gain = self.dt / (time_constant + self.dt)
         self.size = n * n + 3 * n + 1
-        self._v = slice(n, 2 * n)
-        self._M = slice(2 * n, 2 * n + n * n)
-        self._bias = slice(2 * n + n * n, 3 * n + n * n)
-        self._estimate_kernel = compiled("observer_estimate")
-        self._remember_kernel = compiled("observer_remember")
+        self._estimate_kernel = compiled(observer_estimate)
+        self._remember_kernel = compiled(observer_remember)
 
     def initial(self) -> np.ndarray:
         """The memory before the first step: no estimate, no previous step."""
@@ -51,31 +84,14 @@ class DisturbanceObserver:
     def estimate(self, memory: np.ndarray, v: np.ndarray, M: np.ndarray,
                  h: np.ndarray) -> np.ndarray:
         """The estimate after measuring velocity ``v`` (M, h at the new state)."""
-        if self._estimate_kernel is not None:  # the same, compiled (core/kernels.py)
-            return self._estimate_kernel(memory, v, self.gain)
-        n = self.n
-        estimate = memory[:n]
-        if not memory[-1]:
-            return estimate.copy()
-        M0_dt = memory[self._M].reshape(n, n)
-        residual = M0_dt @ (v - memory[self._v]) + memory[self._bias]  # M0 (v - v0)/dt + h0 - tau0
-        return estimate + self.gain * (residual - estimate)
+        return self._estimate_kernel(memory, v, self.gain)
 
     def remember(self, memory: np.ndarray, estimate: np.ndarray, v: np.ndarray, M: np.ndarray,
                  h: np.ndarray, tau: np.ndarray) -> None:
         """Write into ``memory`` what the next step needs, after sending
         ``tau`` for the step that starts at this state (``h`` the model's,
         without the estimate)."""
-        if self._remember_kernel is not None:  # the same, compiled (core/kernels.py)
-            self._remember_kernel(memory, estimate, v, M, h, tau, 1.0 / self.dt)
-            return
-        n = self.n
-        memory[:n] = estimate
-        memory[self._v] = v
-        # M is symmetric: its transpose is a C-ordered view of Drake's Fortran array
-        np.multiply(M.T.reshape(-1), 1.0 / self.dt, out=memory[self._M])
-        np.subtract(h, tau, out=memory[self._bias])
-        memory[-1] = 1.0
+        self._remember_kernel(memory, estimate, v, M, h, tau, 1.0 / self.dt)
 
     def forget(self, memory: np.ndarray) -> None:
         """After a step whose state was not valid: the estimate is kept in

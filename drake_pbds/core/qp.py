@@ -85,7 +85,8 @@ from pydrake.solvers import (
     SolverOptions,
 )
 
-from drake_pbds.core.kernels import compiled
+from drake_pbds.core.compiled import compiled
+from drake_pbds.core.qp_kernels import acceleration_box, active_limits, qp_recovery, qp_terms
 
 DEFAULT_OSQP_OPTIONS = {
     # 1e-5: 25 iterations instead of 50; closed-loop metrics move by < 1e-8.
@@ -148,7 +149,7 @@ class ClearanceConstraints:
     """The QP's hard clearance rows (see the module docstring): gains
     ``k1`` (1/s) and ``k2`` (1/s^2), margin ``d_min`` (m), at most
     ``max_pairs`` rows, for the pairs of the tree's task named ``task``
-    (a :class:`~drake_pbds.core.collision.WholeBodyObstacles`; the PBDS
+    (a :class:`~drake_pbds.core.whole_body.WholeBodyObstacles`; the PBDS
     block reads it). k1 = 2 sqrt(k2) is critically damped."""
 
     task: str
@@ -255,11 +256,10 @@ class InverseDynamicsQp:
         for key, value in {**DEFAULT_OSQP_OPTIONS, **(osqp_options or {})}.items():
             self._options.SetOption(OsqpSolver.id(), key, value)
         self._result = MathematicalProgramResult()
-        self._torque_weighted = bool(R.any())
-        self._box_kernel = compiled("acceleration_box")
-        self._active_kernel = compiled("active_limits")
-        self._terms_kernel = compiled("qp_terms")
-        self._recovery_kernel = compiled("qp_recovery")
+        self._box_kernel = compiled(acceleration_box)
+        self._active_kernel = compiled(active_limits)
+        self._terms_kernel = compiled(qp_terms)
+        self._recovery_kernel = compiled(qp_recovery)
         # the kernels' outputs within one solve (the object keeps no run state):
         # the terms [H (Fortran-ordered), g, lb, ub, b] and the box [lo, hi, kinds]
         self._scratch = (np.zeros((n, n), order="F"), np.zeros(n), np.zeros(n), np.zeros(n),
@@ -299,25 +299,8 @@ class InverseDynamicsQp:
         (lo, hi, kinds) to write into and return (None: new ones)."""
         c = self.bounds if bounds is None else bounds
         lo, hi, kinds = out or (np.empty(self.n), np.empty(self.n), np.empty((3, 2, self.n)))
-        if self._box_kernel is not None:  # the same, compiled (core/kernels.py)
-            self._box_kernel(q, v, c.sides_dt, c.v_max_dt, c.a_max, c.limit, c.sides,
-                             c.two_a_dt2, c.a_brake2, c.a_brake, c.neg_a_max, lo, hi, kinds)
-            return lo, hi, kinds
-        towards = c.sides_dt * v  # velocity towards each side's limit, / dt
-        kinds[0] = c.a_max
-        np.subtract(c.v_max_dt, towards, out=kinds[1])
-        # (sqrt(a^2 dt^2 + 2 a room) - a dt - side v) / dt
-        #   = sqrt(a^2 + 2 a room / dt^2) - a - side v / dt, in place
-        room = c.limit - c.sides * q
-        np.maximum(room, 0.0, out=room)
-        room *= c.two_a_dt2
-        room += c.a_brake2
-        np.sqrt(room, out=room)
-        np.subtract(room, c.a_brake, out=kinds[2])
-        kinds[2] -= towards
-        bound = np.minimum.reduce(kinds)  # kinds.min(axis=0) without its Python wrapper
-        np.maximum(bound[0], c.neg_a_max, out=hi)  # outside the viable set: brake at most amax
-        np.minimum(-bound[1], hi, out=lo)
+        self._box_kernel(q, v, c.sides_dt, c.v_max_dt, c.a_max, c.limit, c.sides, c.two_a_dt2,
+                         c.a_brake2, c.a_brake, c.neg_a_max, lo, hi, kinds)
         return lo, hi, kinds
 
     def solve(self, M, h, J, Jdot_qd, qdd_d, xdd_d, q, v, task_metric=None, guess=None,
@@ -331,7 +314,7 @@ class InverseDynamicsQp:
         the directions the tree weights least (along the sphere, not off it).
         ``guess`` warm-starts OSQP (the previous solution's ``z``; None:
         zeros); ``bounds`` as for :meth:`acceleration_bounds`; ``pairs``
-        (an :class:`~drake_pbds.core.collision.ObstaclePairs`, or None: no
+        (an :class:`~drake_pbds.core.whole_body.ObstaclePairs`, or None: no
         pair) fills the clearance rows, when the QP has them.
         """
         t0 = time.perf_counter()
@@ -368,36 +351,18 @@ class InverseDynamicsQp:
     def terms(self, M, h, J, xdd_d, Jdot_qd, qdd_d, task_metric, bounds):
         """The step's terms (H, g, lb, ub, b) of the program (module
         docstring): b = xdd_d - Jdot_qd, the cost's H and g, the torque
-        rows' bounds lb <= M qdd <= ub. With the kernel they are this
-        object's scratch arrays, overwritten by the next call."""
-        if self._terms_kernel is not None:  # the same, compiled (core/kernels.py)
-            self._terms_kernel(M, h, J, xdd_d, Jdot_qd, qdd_d, task_metric, self._Q, self._R,
-                               self._slack_weight, bounds.tau_max, *self._scratch)
-            return self._scratch
-        b = xdd_d - Jdot_qd
-        wSJ = task_metric @ J
-        wSJ *= self._slack_weight
-        # H is symmetric: its transpose is the Fortran-ordered matrix Drake
-        # takes without a copy (it converts a C-ordered one, ~3x slower)
-        H = (J.T @ wSJ + self._Qm).T
-        g = -(self._Q * qdd_d + b @ wSJ)
-        if self._torque_weighted:
-            MR = M * self._R  # M R (R diagonal)
-            H += MR @ M
-            g += MR @ h
-        return H, g, bounds.neg_tau_max - h, bounds.tau_max - h, b
+        rows' bounds lb <= M qdd <= ub (:func:`~drake_pbds.core.qp_kernels.qp_terms`):
+        this object's scratch arrays, overwritten by the next call."""
+        self._terms_kernel(M, h, J, xdd_d, Jdot_qd, qdd_d, task_metric, self._Q, self._R,
+                           self._slack_weight, bounds.tau_max, *self._scratch)
+        return self._scratch
 
     def recover(self, qdd, M, h, J, b, bounds):
         """(finite, xi, tau, |xi|) of OSQP's ``qdd``: whether it is finite,
         the task residual xi = b - J qdd and the torque tau = M qdd + h,
         clipped to the limits (OSQP meets the torque rows to its tolerance
         only)."""
-        if self._recovery_kernel is not None:  # the same, compiled (core/kernels.py)
-            return self._recovery_kernel(qdd, M, h, J, b, bounds.tau_max)
-        xi = b - J @ qdd
-        tau = np.maximum(np.minimum(M @ qdd + h, bounds.tau_max), bounds.neg_tau_max)
-        # qdd.sum() without its Python wrapper
-        return math.isfinite(np.add.reduce(qdd)), xi, tau, math.sqrt(xi @ xi)
+        return self._recovery_kernel(qdd, M, h, J, b, bounds.tau_max)
 
     def _update_clearance(self, pairs, lo, hi) -> int:
         """Set the clearance rows to those of ``pairs`` that can bind within
@@ -429,17 +394,7 @@ class InverseDynamicsQp:
                           np.zeros((4, n), bool))
 
     def _active(self, qdd, tau, lo, hi, kinds, c) -> np.ndarray:
-        if self._active_kernel is not None:  # the same, compiled (core/kernels.py)
-            return self._active_kernel(qdd, tau, lo, hi, kinds, c.tau_active, c.box_tol)
-        act = np.zeros((4, self.n), bool)
-        np.greater_equal(np.abs(tau), c.tau_active, out=act[0])
-        # per side, as in kinds: the merged bound side * qdd <= bound, whether
-        # the solution sits on it and, if it does (rarely), which kinds set it
-        bound = np.array((hi, -lo))
-        on_bound = c.sides * qdd + c.box_tol >= bound
-        if on_bound.any():
-            np.logical_or.reduce((kinds <= bound) & on_bound, axis=1, out=act[1:])
-        return act
+        return self._active_kernel(qdd, tau, lo, hi, kinds, c.tau_active, c.box_tol)
 
 
 class LimitBounds:

@@ -29,10 +29,10 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import BodyIndex, FrameIndex, JacobianWrtVariable
 
-from drake_pbds.core.kernels import compiled
-from drake_pbds.core.linalg import as_rotation, cross_matrix
-from drake_pbds.core.manifolds import Euclidean, Sphere
-from drake_pbds.core.task_maps import stereographic_chart
+from drake_pbds.core.compiled import compiled, kernel
+from drake_pbds.core.linalg import as_rotation, cross, cross_matrix, dot3, mv3, norm3
+from drake_pbds.core.manifolds import Euclidean
+from drake_pbds.core.sphere import ANY_CHART, Sphere, chart_coordinates
 
 
 class BodyFrame:
@@ -269,9 +269,9 @@ class BodyAxis:
     ``Sphere(0, 1)`` in the stereographic charts of :class:`Sphere`.
 
     adot = omega x a and, with vdot = 0, addot = aw x a + omega x (omega x a);
-    the chart coordinates are those of :func:`stereographic_chart` (the
-    chart of :class:`~drake_pbds.core.task_maps.SphereRetraction` when
-    ``chart`` is None).
+    the chart coordinates are those of
+    :func:`~drake_pbds.core.sphere.chart_coordinates` (the chart valid at a
+    when ``chart`` is None).
     """
 
     def __init__(self, model: RobotModel, body_frame: BodyFrame, axis=(0.0, 0.0, 1.0)):
@@ -285,10 +285,11 @@ class BodyAxis:
         self._V = self.axis[:, None]
         self.domain = Euclidean(model.nq)
         self.codomain = Sphere(np.zeros(3), 1.0)
+        self._chart = compiled(chart_coordinates)
 
     def evaluate(self, state, chart=None):
         a, Ja, add, ad = _world_vectors(state.robot.kinematics(self.frame), self._V, state.xd)
-        x, Jc, jdv, chart = stereographic_chart(a.tolist(), ad.tolist(), add.tolist(), chart)
+        x, Jc, jdv, chart = self._chart(a, ad, add, ANY_CHART if chart is None else chart)
         return x, Jc @ Ja, jdv, chart
 
 
@@ -310,6 +311,33 @@ class FrameRotation:
         return y, J, jdv, None
 
 
+@kernel
+def tool_axis_alignment(R, p, center, J6, a6, xd):
+    """``(y, J, Jdot_v)`` of :class:`ToolAxisAlignment`, e = z + u with
+    z = R[:, 2], u = (p - c) / |p - c|, from the frame's spatial Jacobian
+    J6 = [Jw; Jv] and bias a6 = [aw; av]: J = -[z]x Jw + P Jv
+    (P = (I - u u^T) / n, n = |p - c|), Jdot_v = aw x z + omega x (omega x z)
+    + P av - (2 udot (u . pd) + u (udot . pd)) / n, udot = P pd."""
+    nv = J6.shape[1]
+    z = R[:, 2]
+    w = p - center
+    n = norm3(w)
+    u = w / n
+    V = np.zeros(6)  # [omega, pd] = J6 xd
+    for i in range(6):
+        for j in range(nv):
+            V[i] += J6[i, j] * xd[j]
+    omega, pd = V[:3], V[3:]
+    P = (np.eye(3) - np.outer(u, u)) / n
+    J = np.empty((3, nv))
+    for j in range(nv):
+        J[:, j] = cross(J6[:3, j], z) + mv3(P, J6[3:, j])  # -[z]x jw = jw x z
+    ud = mv3(P, pd)
+    jdv = (cross(a6[:3], z) + cross(omega, cross(omega, z)) + mv3(P, a6[3:])
+           - (2.0 * dot3(u, pd) * ud + dot3(ud, pd) * u) / n)
+    return z + u, J, jdv
+
+
 class ToolAxisAlignment:
     """Q -> R^3: e = z_tool + (p - c) / |p - c|, zero when the tool z-axis
     points at the point c (the sphere's centre in the paper's scene).
@@ -325,22 +353,9 @@ class ToolAxisAlignment:
         self.center = np.asarray(center, float).reshape(3)
         self.domain = Euclidean(model.nq)
         self.codomain = Euclidean(3)
-        self._kernel = compiled("tool_axis_alignment")
+        self._kernel = compiled(tool_axis_alignment)
 
     def evaluate(self, state, chart=None):
         k = _tool_at(state)
-        if self._kernel is not None:  # the same, compiled (core/kernels.py)
-            y, J, jdv = self._kernel(k.R, k.p, self.center, k.J6, k.a6, state.xd)
-            return y, J, jdv, None
-        z = k.R[:, 2]
-        w = k.p - self.center
-        n = np.linalg.norm(w)
-        u = w / n
-        P = (np.eye(3) - np.outer(u, u)) / n
-        omega, pd = k.Jw @ state.xd, k.Jv @ state.xd
-        ud = P @ pd
-        J = -cross_matrix(z) @ k.Jw + P @ k.Jv
-        W = cross_matrix(omega)
-        zdd = cross_matrix(k.aw) @ z + W @ (W @ z)  # aw x z + omega x (omega x z)
-        udd = P @ k.av - (2.0 * (u @ pd) * ud + (ud @ pd) * u) / n
-        return z + u, J, zdd + udd, None
+        y, J, jdv = self._kernel(k.R, k.p, self.center, k.J6, k.a6, state.xd)
+        return y, J, jdv, None

@@ -15,6 +15,10 @@ Because the PBDS outputs are direct feedthrough of the state, the PBDS block
 runs exactly when the QP samples it: once per control period. The QP keeps
 the PBDS references it used on its ``reference`` port, for logging.
 
+:class:`TaskParameterMux` (vector signals) and
+:class:`ObstacleTrajectorySource` (balls moving along a Drake Trajectory)
+drive the PBDS block's ``task_parameters`` input.
+
 Run state lives in the Context, as Drake expects (a diagram can be simulated
 twice, its Context copied or reset): the QP block's torque, warm start,
 counters, hold torque and disturbance-observer memory are discrete state,
@@ -38,12 +42,13 @@ from pydrake.systems.framework import (
     ValueProducer,
 )
 
-from drake_pbds.core.collision import ObstaclePairs
-from drake_pbds.core.kernels import compiled
+from drake_pbds.core.compiled import compiled, kernel
+from drake_pbds.core.linalg import total
 from drake_pbds.core.observer import DisturbanceObserver
 from drake_pbds.core.qp import LIMIT_KINDS, InverseDynamicsQp, QpLimits
 from drake_pbds.core.robot import RobotModel
 from drake_pbds.core.tree import NodeResult, PbdsTree, TaskParameters
+from drake_pbds.core.whole_body import ObstaclePairs
 
 DIAGNOSTICS = (
     "success",            # 1 if OSQP solved this step
@@ -69,10 +74,12 @@ _sum = np.add.reduce  # ndarray.sum without its Python wrapper (~1 us per call i
 assert list(DIAGNOSTICS[6:10]) == [f"{k}_active" for k in LIMIT_KINDS]
 
 
-def _sum_is_finite(x, qdd_d, xdd_d, J, jdv, S) -> bool:
-    """Whether the QP block's inputs have a finite sum: a sum is finite iff
-    every term is (one check for all the inputs)."""
-    return math.isfinite(_sum(np.concatenate((x, qdd_d, xdd_d, J, jdv, S), axis=None)))
+@kernel
+def sum_is_finite(x, qdd_d, xdd_d, J, jdv, S):
+    """Whether the sum of the QP block's inputs is finite (a sum is finite
+    iff every term is, short of an overflow): one check for all of them."""
+    return math.isfinite(total(x) + total(qdd_d) + total(xdd_d) + total(J) + total(jdv)
+                         + total(S))
 
 
 class TaskReference(NamedTuple):
@@ -118,9 +125,9 @@ class PbdsController(LeafSystem):
     tracked node, for logging; ``task_reference`` carries the first five as
     one :class:`TaskReference` (what the builder connects to the QP block).
     With ``clearance_task`` (the name of a tree task with ``pairs``, e.g. a
-    :class:`~drake_pbds.core.collision.WholeBodyObstacles`), the abstract
+    :class:`~drake_pbds.core.whole_body.WholeBodyObstacles`), the abstract
     output ``clearance_pairs`` carries that task's
-    :class:`~drake_pbds.core.collision.ObstaclePairs` at the state (the
+    :class:`~drake_pbds.core.whole_body.ObstaclePairs` at the state (the
     same computation as the tree's), for the QP's clearance rows.
     A non-finite state gives NaN outputs (and no pair): the QP block then
     holds the arm.
@@ -309,7 +316,7 @@ class QpInverseDynamicsController(LeafSystem):
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
         self._bits = 2.0 ** np.arange(n)
         self._identity = np.eye(m)  # the metric when task_metric is unconnected
-        self._inputs_finite = compiled("sum_is_finite") or _sum_is_finite
+        self._inputs_finite = compiled(sum_is_finite)
 
     def limits(self, context) -> QpLimits:
         """The limits in this system's ``context``."""
@@ -416,4 +423,41 @@ class TaskParameterMux(LeafSystem):
                 continue
             v = port.Eval(context)
             values.setdefault(task, {})[parameter] = v[0] if size == 1 else v
+        output.set_value(values)
+
+
+class ObstacleTrajectorySource(LeafSystem):
+    """Ball obstacles moving along a Drake ``Trajectory`` (3N rows: the
+    centres stacked, e.g. a PiecewisePolynomial), as the
+    :class:`~drake_pbds.core.tree.TaskParameters` of the task ``task``:
+    centres, velocities and accelerations (the trajectory's first two
+    derivatives) at the Context's time, and the fixed ``radii``. Its output
+    ``task_parameters`` drives the PBDS block's input; ``extra`` (task
+    parameters, e.g. of other tasks or this one's gains) is merged in.
+    """
+
+    def __init__(self, task: str, radii, trajectory, extra: TaskParameters | None = None):
+        super().__init__()
+        self.radii = np.asarray(radii, float).reshape(-1)
+        if trajectory.rows() != 3 * self.radii.size or trajectory.cols() != 1:
+            raise ValueError(f"ObstacleTrajectorySource: the trajectory needs 3 x "
+                             f"{self.radii.size} rows and one column, has "
+                             f"{trajectory.rows()} x {trajectory.cols()}")
+        self.task, self.trajectory = task, trajectory
+        self._extra = TaskParameters(extra or {})
+        self._velocity = trajectory.MakeDerivative(1)
+        self._acceleration = self._velocity.MakeDerivative(1)
+        self.DeclareAbstractOutputPort("task_parameters",
+                                       lambda: AbstractValue.Make(TaskParameters()), self._calc)
+
+    def motion(self, t: float):
+        """Centres, velocities and accelerations (N x 3 each) at time t."""
+        return tuple(f.value(t).reshape(-1, 3)
+                     for f in (self.trajectory, self._velocity, self._acceleration))
+
+    def _calc(self, context, output):
+        c, v, a = self.motion(context.get_time())
+        values = TaskParameters(self._extra)
+        values[self.task] = {**self._extra.get(self.task, {}), "centers": c,
+                             "radii": self.radii, "velocities": v, "accelerations": a}
         output.set_value(values)

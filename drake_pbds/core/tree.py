@@ -6,7 +6,8 @@ coordinates, the normal equations of the weighted least-squares pullback
 
     A = sum_i J_i^T W_i J_i,   B = sum_i J_i^T W_i b_i           (Eq. 8)
 
-over its leaf tasks, then passes them to its parent through its edge map
+over its leaf tasks (each task's ``accumulate`` adds its term in place),
+then passes them to its parent through its edge map
 f (Jacobian J_f, velocity product Jdot_f xd) by the chain rule:
 
     A_parent += J_f^T A J_f,   B_parent += J_f^T (B - A Jdot_f xd_parent).
@@ -18,8 +19,8 @@ A node's own flowing DS is its subtree solved as if it were the root.
 
 Rank deficiency: a well-conditioned A is solved directly (its condition
 number is certified below 1e10 by the bound tr(A) tr(A^-1), which lies
-between cond(A) and n^2 cond(A); by Cholesky in a compiled kernel, or
-through ``pydrake.math.inv`` without numba). Otherwise ``A^+`` is the
+between cond(A) and n^2 cond(A); by Cholesky,
+:func:`~drake_pbds.core.linalg.spd_solve`). Otherwise ``A^+`` is the
 pseudo-inverse through the eigen-decomposition of A, with eigenvalues below
 1e-10 * max dropped: the minimum-norm least-squares acceleration, i.e.
 directions no task constrains get zero coordinate acceleration (for the
@@ -36,12 +37,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import functools
+
 import numpy as np
-from pydrake.math import inv as drake_inv
 
-from drake_pbds.core.kernels import compiled
-
-_RCOND = 1e-10
+from drake_pbds.core.compiled import compiled
+from drake_pbds.core.linalg import RCOND, add_terms, pullback, spd_solve
 
 
 class TaskParameters(dict):
@@ -52,23 +53,15 @@ class TaskParameters(dict):
     """
 
 
-def solve_psd(A: np.ndarray, B: np.ndarray, spd_solve=None) -> np.ndarray:
+def solve_psd(A: np.ndarray, B: np.ndarray, solve=None) -> np.ndarray:
     """Least-squares solution of A x = B for symmetric PSD A (minimum norm
     when A is singular): A^-1 B when A is certified well conditioned, by the
-    bound tr(A) tr(A^-1) < 1e10 (for SPD A it lies between cond(A) and
+    bound tr(A) tr(A^-1) < 1 / RCOND (for SPD A it lies between cond(A) and
     n^2 cond(A); a singular A gives inf, nan or a negative trace), else
-    :func:`pinv_solve`. ``spd_solve``: the compiled kernel of that name
-    (core/kernels.py, by Cholesky), as a tree looks it up when built; None:
-    Drake's inverse."""
-    if spd_solve is not None:
-        x, ok = spd_solve(A, B, _RCOND)
-        return x if ok else pinv_solve(A, B)
-    # A is symmetric: its transpose is a Fortran-ordered view, which Drake's
-    # binding takes without a copy (numpy.linalg's wrappers cost ~2x more)
-    Ainv = drake_inv(A.T)
-    if 0.0 < A.trace() * Ainv.trace() < 1.0 / _RCOND:
-        return Ainv @ B
-    return pinv_solve(A, B)
+    :func:`pinv_solve`. ``solve``: :func:`~drake_pbds.core.linalg.spd_solve`
+    as looked up (a tree does it when built; None: looked up now)."""
+    x, ok = (solve or compiled(spd_solve))(A, B, RCOND)
+    return x if ok else pinv_solve(A, B)
 
 
 def pinv_solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -77,7 +70,7 @@ def pinv_solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     top = w[-1]
     if not top > 0.0:
         return np.zeros_like(B)
-    inv = np.where(w > _RCOND * top, 1.0 / np.where(w > 0.0, w, 1.0), 0.0)
+    inv = np.where(w > RCOND * top, 1.0 / np.where(w > 0.0, w, 1.0), 0.0)
     return V @ (inv * (V.T @ B))
 
 
@@ -130,10 +123,9 @@ class PbdsTree:
         self._plans: dict = {}  # (start node, tracked names) -> its _Plan
         n = root_manifold.dim
         self._root_J, self._root_jdv = np.eye(n), np.zeros(n)  # the root w.r.t. itself
-        # the kernels, looked up once (None: the numpy code), as the tasks and maps do
-        self._normal_equations = compiled("normal_equations")
-        self._pullback = compiled("pullback")
-        self._spd_solve = compiled("spd_solve")
+        # the kernels, looked up once, as the tasks and maps do
+        self._pullback = compiled(pullback)
+        self._spd_solve = compiled(spd_solve)
 
     # -- construction -------------------------------------------------------
     def node(self, name: str) -> Node:
@@ -285,31 +277,17 @@ class PbdsTree:
         pullback = self._pullback
         for child, parent in plan.pullbacks:  # A and B are this call's own arrays: in place
             J, jdv = edges[child]
-            if pullback is not None:  # compiled (core/kernels.py)
-                pullback(A[parent], B[parent], J, A[child], B[child], jdv)
-            else:
-                Jt = J.T
-                A[parent] += Jt @ A[child] @ J
-                B[parent] += Jt @ (B[child] - A[child] @ jdv)
+            pullback(A[parent], B[parent], J, A[child], B[child], jdv)
         return A, B
 
-    def _node_equations(self, m: int, tasks, state, params):
+    @staticmethod
+    def _node_equations(m: int, tasks, state, params):
         """(A, B) of Eq. 8 over a node's own ``tasks`` (the plan's (name,
-        accumulate, terms) of each) at ``state``, ``m`` the node's dimension:
-        each task's accumulate where it has one (its kernel adds its term in
-        place, in one call), else the sums of what its terms return."""
+        accumulate) of each) at ``state``, ``m`` the node's dimension: each
+        task's accumulate adds its term in place."""
         A, B = np.zeros((m, m)), np.zeros(m)
-        for name, accumulate, terms in tasks:
-            if accumulate is not None:
-                accumulate(A, B, state, params[name])
-                continue
-            J, W, b = terms(state, params[name])
-            if W.ndim == 1 and self._normal_equations is not None:  # compiled, in place
-                self._normal_equations(A, B, J, W, b)
-            else:
-                JW = J.T * W if W.ndim == 1 else J.T @ W
-                A += JW @ J
-                B += JW @ b
+        for name, accumulate in tasks:
+            accumulate(A, B, state, params[name])
         return A, B
 
 
@@ -323,8 +301,8 @@ class _Plan:
     its subtree is, siblings in order: the sums of a depth-first pass),
     ``composed`` the nodes (``start`` excluded) whose Jacobian w.r.t. the
     root is needed: the ``tracked`` ones and their ancestors, in pre-order;
-    ``tasks`` per node its dimension and its tasks' (name, accumulate or
-    None, terms), looked up once.
+    ``tasks`` per node its dimension and its tasks' (name, accumulate),
+    looked up once (:func:`_accumulator`).
     """
 
     def __init__(self, start: Node, tracked: list):
@@ -350,7 +328,7 @@ class _Plan:
         self.tracked = tuple(index[node.name] for node in tracked)
         self._pushes = tuple(_push(node) for node in nodes[1:])
         self.tasks = tuple((node.manifold.dim, tuple(
-            (task.name, _accumulator(task), task.terms) for task in node.tasks))
+            (task.name, _accumulator(task)) for task in node.tasks))
             for node in nodes)
 
     def states(self, state) -> tuple:
@@ -365,14 +343,18 @@ class _Plan:
 
 
 def _accumulator(task):
-    """The task's ``accumulate`` if it sums the task's own ``terms`` (both
-    from one class of its MRO), else None (the tree then sums ``terms``)."""
+    """The task's ``accumulate``; for an object with ``terms`` alone (not a
+    :class:`~drake_pbds.core.tasks.Task`), its terms summed
+    (:func:`~drake_pbds.core.linalg.add_terms`), as Task's own accumulate
+    does."""
     accumulate = getattr(task, "accumulate", None)
-    if accumulate is None:
-        return None
-    mro = type(task).__mro__
-    owner = [next((k for k in mro if name in vars(k)), None) for name in ("terms", "accumulate")]
-    return accumulate if owner[0] is owner[1] else None
+    if accumulate is not None:
+        return accumulate
+    return functools.partial(_sum_terms, task.terms)
+
+
+def _sum_terms(terms, A, B, state, p):
+    add_terms(A, B, *terms(state, p))
 
 
 def _push(node: Node):

@@ -1,11 +1,8 @@
 """Whole-body avoidance of moving ball obstacles: the robot's own collision
 geometry against world balls, as one PBDS leaf on the configuration space.
+The geometry queries are SceneGraph's, at the controller's state
+(:mod:`drake_pbds.core.scene`).
 
-The controller's plant is registered with a SceneGraph in a Diagram of the
-two (:func:`make_scene_plant`), so that SceneGraph answers signed-distance
-queries at the controller's state; :class:`SceneRobotModel` is a
-:class:`~drake_pbds.core.robot.RobotModel` of that plant whose workspaces
-(one per system Context) hold a Context of that Diagram.
 
 Pairs. Obstacle j is a ball (centre c, radius r_o, velocity cd, acceleration
 cdd, all world frame). One SceneGraph query per obstacle,
@@ -34,135 +31,24 @@ other shapes). An obstacle moving towards a resting arm has dd < 0.
 
 :class:`WholeBodyObstacles` is the leaf: the paper's obstacle metric on each
 pair's distance, H = exp(a / (b (d/L)^b)), phi = 0, D = 0, i.e.
-ddd_desired = :func:`~drake_pbds.core.tasks.barrier_acceleration`, weight w
-while approaching (dd < 0), else 0. Pairs beyond the activation distance
-are not in J at all. :class:`ObstacleTrajectorySource` plays obstacle motion
-from a Drake Trajectory onto the PBDS block's ``task_parameters`` input.
+ddd_desired = :func:`~drake_pbds.core.barrier.barrier_acceleration`, weight w
+while approaching (dd < 0), else 0
+(:func:`~drake_pbds.core.barrier.approach_barrier`). Pairs beyond the
+activation distance are not in J at all.
 """
 
 from __future__ import annotations
 
 import dataclasses as dc
-from typing import Callable
 
 import numpy as np
-from pydrake.common.value import AbstractValue
-from pydrake.geometry import GeometrySet, Role, Sphere as SphereShape
-from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
-from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 
+from drake_pbds.core.barrier import approach_barrier
+from drake_pbds.core.compiled import compiled
 from drake_pbds.core.manifolds import Euclidean
-from drake_pbds.core.robot import ModelWorkspace, RobotModel
-from drake_pbds.core.tasks import Task, _non_negative, _positive, barrier_acceleration
-from drake_pbds.core.tree import TaskParameters
-
-
-def make_scene_plant(add_models: Callable[[MultibodyPlant], object],
-                     keep: Callable[[object, str], bool] | None = None):
-    """A continuous controller plant registered with a SceneGraph, in a
-    Diagram of the two: ``(diagram, plant)``.
-
-    ``add_models(plant)`` adds and welds the robot; the plant is finalized
-    here. Proximity geometry on bodies welded to the world is dropped (it
-    cannot move away from an obstacle: its rows would be zero), and so is
-    any for which ``keep(body, geometry_name)`` is false (e.g. to keep a
-    few spheres).
-    """
-    builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
-    add_models(plant)
-    plant.Finalize()
-    inspector = scene_graph.model_inspector()
-    source = plant.get_source_id()
-    for gid in inspector.GetGeometryIds(GeometrySet(inspector.GetAllGeometryIds()),
-                                        Role.kProximity):
-        body = plant.GetBodyFromFrameId(inspector.GetFrameId(gid))
-        if plant.IsAnchored(body) or (keep is not None and not keep(body, inspector.GetName(gid))):
-            scene_graph.RemoveRole(source, gid, Role.kProximity)
-    return builder.Build(), plant
-
-
-class SceneRobotModel(RobotModel):
-    """A :class:`RobotModel` of a plant registered with a SceneGraph in
-    ``diagram`` (from :func:`make_scene_plant`); the other arguments are
-    RobotModel's. Its workspaces answer geometry queries, and ``geometry``
-    describes the robot's proximity geometries (:class:`RobotGeometry`)."""
-
-    def __init__(self, diagram: Diagram, plant: MultibodyPlant, tool_frame: str, **kwargs):
-        super().__init__(plant, tool_frame, **kwargs)
-        self.diagram = diagram
-        self.geometry = RobotGeometry(plant, plant.get_geometry_query_input_port().Eval(
-            plant.GetMyContextFromRoot(diagram.CreateDefaultContext())).inspector())
-
-    def workspace(self) -> "SceneWorkspace":
-        return SceneWorkspace(self)
-
-
-class SceneWorkspace(ModelWorkspace):
-    """A :class:`ModelWorkspace` whose plant Context lives in a Context of
-    the model's Diagram, so that ``query()`` gives SceneGraph's QueryObject
-    at the workspace's state. Pair sets computed at a state are kept until
-    the state changes (``memo``): the PBDS leaf and the clearance port share
-    one computation."""
-
-    def __init__(self, model: SceneRobotModel):
-        super().__init__(model)
-        self._root = model.diagram.CreateDefaultContext()
-        context = model.plant.GetMyMutableContextFromRoot(self._root)
-        context.SetStateAndParametersFrom(self.context)  # the mass scale's parameters
-        self.context = context
-        self._port = model.plant.get_geometry_query_input_port()
-        self._state = None
-        self.memo: dict = {}
-
-    def __deepcopy__(self, memo) -> "SceneWorkspace":
-        return SceneWorkspace(self.model)
-
-    def set_state_vector(self, x: np.ndarray) -> None:
-        key = x.tobytes()
-        if key != self._state:
-            self._state = key
-            self.memo.clear()
-        super().set_state_vector(x)
-
-    def query(self):
-        return self._port.Eval(self.context)
-
-
-class RobotGeometry:
-    """The robot's proximity geometries, in SceneGraph's order: ``body``
-    (body index per geometry), ``sphere`` (whether it is a sphere),
-    ``radius`` (its radius, 0 for other shapes), ``p_BS`` (the sphere's
-    centre in the body frame), ``X_BG`` (the geometry's pose in the body),
-    ``names``; ``body_spheres`` per body index (positions of its spheres
-    here, its frame, their centres 3 x k); ``index`` maps a GeometryId to its position."""
-
-    def __init__(self, plant: MultibodyPlant, inspector):
-        ids = sorted(inspector.GetGeometryIds(GeometrySet(inspector.GetAllGeometryIds()),
-                                              Role.kProximity),
-                     key=lambda g: (int(plant.GetBodyFromFrameId(inspector.GetFrameId(g))
-                                        .index()), g.get_value()))
-        self.ids = ids
-        self.index = {g: i for i, g in enumerate(ids)}
-        bodies = [plant.GetBodyFromFrameId(inspector.GetFrameId(g)) for g in ids]
-        self.body = np.array([int(b.index()) for b in bodies], int)
-        self.frames = {int(b.index()): b.body_frame() for b in bodies}
-        shapes = [inspector.GetShape(g) for g in ids]
-        self.sphere = np.array([isinstance(s, SphereShape) for s in shapes], bool)
-        self.radius = np.array([s.radius() if isinstance(s, SphereShape) else 0.0
-                                for s in shapes])
-        self.X_BG = [inspector.GetPoseInFrame(g) for g in ids]
-        self.p_BS = np.array([X.translation() for X in self.X_BG]).reshape(-1, 3)
-        self.names = [f"{b.name()}:{inspector.GetName(g)}" for b, g in zip(bodies, ids)]
-        # per body: its spheres' positions in this list, frame, centres (3 x k)
-        self.body_spheres = {}
-        for b in set(self.body.tolist()):
-            rows = np.flatnonzero((self.body == b) & self.sphere)
-            self.body_spheres[b] = (rows, self.frames[b], np.asfortranarray(self.p_BS[rows].T))
-
-    def __len__(self) -> int:
-        return len(self.ids)
+from drake_pbds.core.scene import SceneRobotModel, SceneWorkspace
+from drake_pbds.core.tasks import Task, non_negative, positive
 
 
 @dc.dataclass(frozen=True)
@@ -329,9 +215,10 @@ class WholeBodyObstacles(Task):
         self.name = name
         self.map = ObstacleDistances(model)
         self.length_scale = float(length_scale)
-        _positive(name, length_scale=self.length_scale)
+        positive(name, length_scale=self.length_scale)
         self.defaults = self._make(centers, radii, velocities, accelerations, activation, a, b,
                                    weight)
+        self._barrier = compiled(approach_barrier)
 
     def _make(self, centers, radii, velocities, accelerations, activation, a, b,
               weight) -> BallParameters:
@@ -341,8 +228,8 @@ class WholeBodyObstacles(Task):
         if r.shape != (len(c),) or not np.all(np.isfinite(c)):
             raise ValueError(f"{name}: need finite centres and one radius per centre, got "
                              f"{len(c)} centres and {r.size} radii")
-        _non_negative(name, radii=r)
-        _positive(name, activation=activation, a=a, b=b, weight=weight)
+        non_negative(name, radii=r)
+        positive(name, activation=activation, a=a, b=b, weight=weight)
 
         def motion(value, what):
             if value is None:
@@ -372,42 +259,4 @@ class WholeBodyObstacles(Task):
     def terms(self, state, p: BallParameters | None = None):
         pairs = self.pairs(state, p)
         p = self.defaults if p is None else p
-        w = (pairs.dd < 0.0) * p.weight
-        return pairs.J, w, barrier_acceleration(pairs.d, pairs.dd, p.a_m, p.b) - pairs.bias
-
-
-class ObstacleTrajectorySource(LeafSystem):
-    """Ball obstacles moving along a Drake ``Trajectory`` (3N rows: the
-    centres stacked, e.g. a PiecewisePolynomial), as the
-    :class:`~drake_pbds.core.tree.TaskParameters` of the task ``task``:
-    centres, velocities and accelerations (the trajectory's first two
-    derivatives) at the Context's time, and the fixed ``radii``. Its output
-    ``task_parameters`` drives the PBDS block's input; ``extra`` (task
-    parameters, e.g. of other tasks or this one's gains) is merged in.
-    """
-
-    def __init__(self, task: str, radii, trajectory, extra: TaskParameters | None = None):
-        super().__init__()
-        self.radii = np.asarray(radii, float).reshape(-1)
-        if trajectory.rows() != 3 * self.radii.size or trajectory.cols() != 1:
-            raise ValueError(f"ObstacleTrajectorySource: the trajectory needs 3 x "
-                             f"{self.radii.size} rows and one column, has "
-                             f"{trajectory.rows()} x {trajectory.cols()}")
-        self.task, self.trajectory = task, trajectory
-        self._extra = TaskParameters(extra or {})
-        self._velocity = trajectory.MakeDerivative(1)
-        self._acceleration = self._velocity.MakeDerivative(1)
-        self.DeclareAbstractOutputPort("task_parameters",
-                                       lambda: AbstractValue.Make(TaskParameters()), self._calc)
-
-    def motion(self, t: float):
-        """Centres, velocities and accelerations (N x 3 each) at time t."""
-        return tuple(f.value(t).reshape(-1, 3)
-                     for f in (self.trajectory, self._velocity, self._acceleration))
-
-    def _calc(self, context, output):
-        c, v, a = self.motion(context.get_time())
-        values = TaskParameters(self._extra)
-        values[self.task] = {**self._extra.get(self.task, {}), "centers": c,
-                             "radii": self.radii, "velocities": v, "accelerations": a}
-        output.set_value(values)
+        return (pairs.J, *self._barrier(pairs.d, pairs.dd, pairs.bias, p.weight, p.a_m, p.b))
