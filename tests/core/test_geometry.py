@@ -12,32 +12,28 @@ import numpy as np
 import pytest
 
 from drake_pbds.analysis.ds_rollout import rollout_sphere_ds, tangent_to_chart
-from drake_pbds.core.manifolds import (
+from drake_pbds.core import (
     NORTH,
     SOUTH,
     Euclidean,
-    EuclideanState,
-    Sphere,
-    angle_between,
-)
-from drake_pbds.core.task_maps import (
     FunctionMap,
     GeodesicDistances,
     HalfSquaredGeodesicDistance,
     Identity,
-    JointLimitDistances,
-    SphereRetraction,
-    SphereSurfaceDistance,
-    stereographic_chart,
-)
-from drake_pbds.core.tasks import (
     JointLimitBarrier,
-    SphereObstacles,
+    JointLimitDistances,
+    Sphere,
     SphereAttractor,
     SphereDamping,
+    SphereObstacles,
+    SphereRetraction,
+    SphereSurfaceDistance,
     SpringDamper,
-    barrier_acceleration,
+    angle_between,
 )
+from drake_pbds.core.barrier import barrier_acceleration as _barrier_acceleration
+from drake_pbds.core.manifolds import EuclideanState
+from drake_pbds.core.sphere import ANY_CHART, chart_coordinates
 from drake_pbds.core.tree import PbdsTree, solve_psd
 
 FD_RTOL = 1e-6      # derivatives against finite differences
@@ -45,6 +41,7 @@ CHART_RTOL = 1e-9   # the same geometric quantity computed in both charts
 TREE_RTOL = 1e-10   # recursive tree against flat Eq. 5
 
 CHARTS = (NORTH, SOUTH)
+barrier_acceleration = np.vectorize(_barrier_acceleration)  # the scalar formula on arrays
 
 
 # -- helpers ------------------------------------------------------------------
@@ -1072,7 +1069,7 @@ def test_solve_psd_is_the_minimum_norm_least_squares_solution():
 
 
 def test_scalar_maps_are_their_plain_formulas(rng, paper_sphere):
-    """The scalar code kept for speed (stereographic_chart,
+    """The scalar code kept for speed (chart_coordinates,
     SphereSurfaceDistance, HalfSquaredGeodesicDistance.at) against the
     formulas of their docstrings in plain numpy, on random inputs."""
     sp = paper_sphere
@@ -1081,7 +1078,7 @@ def test_scalar_maps_are_their_plain_formulas(rng, paper_sphere):
         u = unit(rng.normal(size=3))
         ud, udd = rng.normal(size=3), rng.normal(size=3)
         for chart in (None, NORTH, SOUTH):
-            x, Jc, xdd, c = stereographic_chart(u, ud, udd, chart)
+            x, Jc, xdd, c = chart_coordinates(u, ud, udd, ANY_CHART if chart is None else chart)
             assert c == (Sphere.choose_chart(u) if chart is None else chart)
             s = 1.0 if c == NORTH else -1.0
             a, ad, add = 1.0 - s * u[2], -s * ud[2], -s * udd[2]

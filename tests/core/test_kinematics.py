@@ -10,7 +10,7 @@ from drake_pbds.scenario.config import ScenarioConfig
 from drake_pbds.scenario.diagram import make_plant
 from drake_pbds.core.robot import RobotModel, ToolAxisAlignment, ToolPosition
 from drake_pbds.core.models import ModelError
-from drake_pbds.core.manifolds import Euclidean, Sphere
+from drake_pbds.core import Euclidean, Sphere
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolverOptions
 
-from drake_pbds.core.collision import ObstaclePairs
+from drake_pbds.core.whole_body import ObstaclePairs
 from drake_pbds.core.qp import ClearanceConstraints, InverseDynamicsQp, QpLimits
 
 N, TASK = 7, 3

@@ -17,29 +17,28 @@ from pydrake.math import RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
 
 from drake_pbds.scenario.config import ScenarioConfig
-from drake_pbds.core.manifolds import NORTH, SOUTH, Euclidean, Sphere
-from drake_pbds.core.robot import (
+from drake_pbds.core import (
+    NORTH,
+    SOUTH,
+    BallDistances,
+    BallObstacles,
     BodyAxis,
     BodyFrame,
     BodyPoint,
-    FrameRotation,
-    RobotModel,
-    ToolPosition,
-)
-from drake_pbds.core.task_maps import (
-    BallDistances,
-    Identity,
-    PlaneDistance,
-    SphereSurfaceDistance,
-)
-from drake_pbds.core.tasks import (
-    BallObstacles,
     DistanceBarrier,
+    Euclidean,
     EuclideanAttractor,
+    FrameRotation,
+    Identity,
     OrientationAttractor,
+    PlaneDistance,
+    RobotModel,
+    Sphere,
     SphereAttractor,
     SphereDamping,
+    SphereSurfaceDistance,
     SpringDamper,
+    ToolPosition,
     rotation_error_angle,
 )
 from drake_pbds.core.tree import PbdsTree

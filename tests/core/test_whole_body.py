@@ -1,4 +1,4 @@
-"""Whole-body avoidance of ball obstacles (drake_pbds.core.collision) and the
+"""Whole-body avoidance of ball obstacles (drake_pbds.core.whole_body) and the
 QP's hard clearance rows: the pairs' distances against the URDF's spheres,
 their J and Jdot*v against finite differences, the QP with clearance rows,
 and closed loops with a moving obstacle."""
@@ -17,20 +17,23 @@ from pydrake.systems.primitives import LogVectorOutput
 from pydrake.trajectories import PiecewisePolynomial
 
 from drake_pbds.core.builder import add_pbds_qp_controller, plant_limits
-from drake_pbds.core.collision import (
-    ObstaclePairs,
+from drake_pbds.core import (
+    DIAGNOSTICS,
+    MODELS_ENV,
+    ClearanceConstraints,
+    Euclidean,
+    Identity,
+    InverseDynamicsQp,
     ObstacleTrajectorySource,
+    PbdsTree,
+    QpLimits,
     SceneRobotModel,
+    SpringDamper,
     WholeBodyObstacles,
+    add_robot,
     make_scene_plant,
 )
-from drake_pbds.core.manifolds import Euclidean
-from drake_pbds.core.qp import ClearanceConstraints, InverseDynamicsQp, QpLimits
-from drake_pbds.core.systems import DIAGNOSTICS
-from drake_pbds.core.task_maps import Identity
-from drake_pbds.core.tasks import SpringDamper
-from drake_pbds.core.tree import PbdsTree
-from drake_pbds.core.models import MODELS_ENV, add_robot
+from drake_pbds.core.whole_body import ObstaclePairs
 
 URL = "package://drake_models/iiwa_description/urdf/iiwa14_spheres_collision.urdf"
 Q0 = np.array([0.0, 0.6, 0.0, -1.2, 0.0, 0.8, 0.0])
