@@ -108,8 +108,10 @@ def geodesic_distances(vectors, points_T, offsets, rates_T, moving, scale, r):
         D = direction_products(vectors, points_T[:, i])
         c, cd, cdd = D[0], D[1], D[2]
         # sin(theta) = |g - (g.u) u| = |E^T g| / scale (E's columns are
-        # orthogonal, of norm scale): exact to the last digit near g and -g
-        sn = math.hypot(D[3], D[4]) / scale
+        # orthogonal, of norm scale): exact to the last digit near g and -g.
+        # np.hypot is the C library's, compiled and in Python (CPython's
+        # math.hypot is its own and differs in the last bit)
+        sn = np.hypot(D[3], D[4]) / scale
         theta = math.atan2(sn, c)
         dydc = -r / sn if sn > TINY else 0.0
         if moving:

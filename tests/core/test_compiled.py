@@ -197,7 +197,7 @@ def _cases(rng):
                                              1e-6),
         "tool_axis_alignment": lambda: (R, rng.normal(size=3), rng.normal(size=3), J6,
                                         rng.normal(size=6), rng.normal(size=n)),
-        "nan_min3": lambda: tuple(rng.normal(size=3)),
+        "nan_min3": lambda: tuple(float(v) for v in rng.normal(size=3)),
         "acceleration_box": lambda: _box_args(rng),
         "active_limits": lambda: _active_args(rng),
         "qp_terms": lambda: _qp_terms_args(rng),
@@ -232,9 +232,7 @@ def _with_a_nan(rng, args):
     i = floats[int(rng.integers(len(floats)))]
     if isinstance(args[i], np.ndarray):
         args[i] = args[i].copy(order="K")
-        args[i].reshape(-1, order="K")[int(rng.integers(args[i].size))] = np.nan
-        if not np.isnan(args[i]).any():  # a non-contiguous array: reshape copied
-            args[i].flat[int(rng.integers(args[i].size))] = np.nan
+        args[i].flat[int(rng.integers(args[i].size))] = np.nan
     else:
         args[i] = math.nan
     return tuple(args)
@@ -527,7 +525,7 @@ def _task_cases(rng):
         yield SphereAttractor(sp, points(1)[0], 5.0, 1.5, 2.0, potential=potential), on_sphere
     yield SphereDamping(sp, 4.0, 0.5), on_sphere
     yield DistanceBarrier(PlaneDistance([0, 0, 1], sp.center), 0.5, 3.0, 2.0), in_r3
-    yield (BallObstacles(points(3), [0.05, 0.1, 0.0], 0.5, 3.0, 2.0,
+    yield (BallObstacles(points(3), [0.05, 0.1, 0.02], 0.5, 3.0, 2.0,
                          velocities=rng.normal(size=(3, 3))), in_r3)
     yield BallObstacles(points(2), [0.05, 0.1], 0.5, 3.0), in_r3
     yield EuclideanAttractor(Identity(Euclidean(3)), sp.center, 3.0, 1.0), in_r3
