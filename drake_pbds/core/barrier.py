@@ -23,7 +23,7 @@ import numpy as np
 from drake_pbds.core.compiled import compiled, kernel
 from drake_pbds.core.linalg import matvec, normal_equations
 from drake_pbds.core.task_maps import BallDistances, balls
-from drake_pbds.core.tasks import Task, positive, velocities
+from drake_pbds.core.tasks import Task, center_velocities, positive
 
 DISTANCE_FLOOR = 1e-6
 """Distances (in their own units) are floored here in the barrier's
@@ -171,10 +171,10 @@ class BallObstacles(Task):
         self.map = BallDistances(d.centers, d.radii)
         self._terms, self._into = compiled(barrier_terms), compiled(barrier_into)
 
-    def _make(self, centers, radii, values, a, b, weight) -> BallObstacleParameters:
+    def _make(self, centers, radii, velocities, a, b, weight) -> BallObstacleParameters:
         centers, radii = balls(centers, radii, self.name)
         positive(self.name, radii=radii, a=a, b=b, weight=weight)
-        vel = velocities(self.name, values, len(radii))
+        vel = center_velocities(self.name, velocities, len(radii))
         return BallObstacleParameters(centers, radii, vel, float(a), float(b), float(weight),
                                       float(a) * self.length_scale ** float(b),
                                       vel if np.any(vel) else None)

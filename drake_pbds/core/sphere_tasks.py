@@ -23,7 +23,7 @@ from drake_pbds.core.sphere_maps import (
     half_squared_geodesic,
 )
 from drake_pbds.core.task_maps import Identity
-from drake_pbds.core.tasks import Task, non_negative, positive, velocities
+from drake_pbds.core.tasks import Task, center_velocities, non_negative, positive
 
 
 @kernel
@@ -262,7 +262,7 @@ class SphereObstacles(Task):
         self.map = GeodesicDistances(sphere, d.centers, offsets=d.radii)
         self._terms, self._into = compiled(sphere_obstacles), compiled(sphere_obstacles_into)
 
-    def _make(self, centers, radii, values, a, b, weight) -> ObstacleParameters:
+    def _make(self, centers, radii, velocities, a, b, weight) -> ObstacleParameters:
         sphere, name = self.sphere, self.name
         radii = np.atleast_1d(np.asarray(radii, float))
         centers = np.asarray(centers, float)
@@ -276,7 +276,7 @@ class SphereObstacles(Task):
         if np.any(radii >= np.pi * sphere.radius):
             raise ValueError(f"{name}: radii {radii.tolist()} must be below pi * r = "
                              f"{np.pi * sphere.radius:g} (an obstacle may not cover the sphere)")
-        vel = velocities(name, values, len(dirs))
+        vel = center_velocities(name, velocities, len(dirs))
         # only the tangent part moves a centre along the sphere
         rates = vel / sphere.radius
         rates = rates - np.einsum("ij,ij->i", rates, dirs)[:, None] * dirs

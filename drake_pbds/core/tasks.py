@@ -57,14 +57,14 @@ def non_negative(who: str, **params) -> None:
             raise ValueError(f"{who}: {key} must be non-negative, got {value!r}")
 
 
-def velocities(who: str, values, k: int) -> np.ndarray:
+def center_velocities(who: str, velocities, k: int) -> np.ndarray:
     """(k, 3) velocities of k centres (None: at rest)."""
-    if values is None:
+    if velocities is None:
         return np.zeros((k, 3))
-    vel = np.asarray(values, float)
+    vel = np.asarray(velocities, float)
     if vel.size != 3 * k or not np.all(np.isfinite(vel)):
         raise ValueError(f"{who}: velocities must be one finite 3-vector per centre, "
-                         f"got {values!r}")
+                         f"got {velocities!r}")
     return vel.reshape(k, 3)
 
 

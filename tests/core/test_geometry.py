@@ -18,6 +18,7 @@ from drake_pbds.core import (
     Euclidean,
     FunctionMap,
     GeodesicDistances,
+    HalfSquaredChordalDistance,
     HalfSquaredGeodesicDistance,
     Identity,
     JointLimitBarrier,
@@ -408,6 +409,23 @@ def test_half_squared_geodesic_distance_derivatives(paper_sphere, rng, chart):
         assert rel_err(y, [0.5 * (sp.radius * theta) ** 2]) < 1e-12
 
 
+@pytest.mark.parametrize("chart", CHARTS)
+def test_half_squared_chordal_distance_derivatives(paper_sphere, rng, chart):
+    """Random points, the goal itself and its antipode (where the chordal
+    distance is smooth, unlike the geodesic one)."""
+    sp = paper_sphere
+    goal_u = unit([0.3, -0.8, -0.4 if chart == NORTH else 0.4])
+    m = HalfSquaredChordalDistance(sp, sp.center + sp.radius * goal_u)
+    xs = _chart_points(rng, chart) + [Sphere.coordinates(goal_u, chart),
+                                      Sphere.coordinates(-goal_u, chart)]
+    for x in xs:
+        xd = rng.normal(size=2)
+        u = Sphere.direction(x, chart)
+        y, J, jdv, eJ, ejdv = check_map_derivatives(m, x, xd, chart_in=chart, h=1e-4)
+        assert eJ < FD_RTOL and ejdv < FD_RTOL, (x, eJ, ejdv)
+        np.testing.assert_allclose(y, [sp.radius ** 2 * (1.0 - goal_u @ u)], rtol=1e-12, atol=1e-15)
+
+
 def test_joint_limit_distances_and_identity_derivatives(paper_sphere, rng):
     lo = -rng.uniform(0.5, 2.0, size=7)
     hi = rng.uniform(0.5, 2.0, size=7)
@@ -481,7 +499,8 @@ def test_task_terms_encode_their_ds(paper_sphere, rng):
     """b = ydd_desired - Jdot yd with the documented ydd_desired and W."""
     sp = paper_sphere
     goal = sp.center + sp.radius * unit([-1, -1, 1])
-    att = SphereAttractor(sp, goal, stiffness=7.0, damping=0.5, weight=2.0)
+    atts = [SphereAttractor(sp, goal, stiffness=7.0, damping=0.5, weight=2.0,
+                            potential=potential) for potential in ("geodesic", "chordal")]
     damp = SphereDamping(sp, damping=4.0, weight=3.0)
     cen = sp.center + sp.radius * np.array([unit([-1, 0, 1.1]), unit([1, 1, 0])])
     obs = SphereObstacles(sp, cen, [0.05, 0.02], a=1.0, b=3.0, weight=1.5,
@@ -493,7 +512,7 @@ def test_task_terms_encode_their_ds(paper_sphere, rng):
             xd = rng.normal(size=2)
             st = sp.state(x, xd, chart)
             for task, acc in (
-                (att, lambda y, yd: -7.0 - 0.5 * yd),
+                *((att, lambda y, yd: -7.0 - 0.5 * yd) for att in atts),
                 (obs, lambda y, yd: 0.5 * 1.0 * np.maximum(y, 1e-6) ** -4.0 * yd * yd),
             ):
                 y, J, jdv, _ = task.map.evaluate(st)
@@ -839,17 +858,20 @@ def _trajectory_energy(tree, sphere, tr):
     return np.array(E), np.array(E_other)
 
 
-def test_energy_never_increases_without_obstacles(paper_sphere, s2_scenario):
+@pytest.mark.parametrize("potential, decay", [("geodesic", 0.05), ("chordal", 0.1)])
+def test_energy_never_increases_without_obstacles(paper_sphere, s2_scenario, potential, decay):
     """On the paper's sphere (r = 0.3), without obstacles: the tree's energy is
     chart independent, never increases from one sample to the next, and
     decreases at exactly the rate of the damping task's dissipation,
-    dE/dt = -w d |pd|^2 (the other tasks are conservative)."""
+    dE/dt = -w d |pd|^2 (the other tasks are conservative). The chordal
+    potential pulls less from afar (its gradient r^2 sin theta, the geodesic
+    one's r^2 theta): in 4 s it has lost less of its energy."""
     sc = s2_scenario
     sp = paper_sphere
     d, w, k = 5.0, 1.5, 2.0
     goal = sp.center + sp.radius * sc.goal
     tree = PbdsTree(sp, "S")
-    tree.add_task("S", SphereAttractor(sp, goal, k, weight=1.0))
+    tree.add_task("S", SphereAttractor(sp, goal, k, weight=1.0, potential=potential))
     tree.add_task("S", SphereDamping(sp, d, weight=w))
     p0 = sp.center + sp.radius * sc.start
     dt = sc.dt
@@ -862,7 +884,7 @@ def test_energy_never_increases_without_obstacles(paper_sphere, s2_scenario):
         assert rel_err(E, E_other) < 1e-12
         dE = np.diff(E)
         assert np.all(dE <= 1e-8 * E[:-1]), (j, np.max(dE / E[:-1]))
-        assert E[-1] < 0.05 * E[0]
+        assert E[-1] < decay * E[0]
         # E(t) - E(0) = -w d int |pd|^2 dt (Simpson on pairs of steps; its
         # O(dt^4) quadrature error is ~5e-7 here, 16x less at dt / 2)
         power = w * d * np.sum(tr.pd**2, axis=1)
