@@ -184,19 +184,6 @@ def tangent_basis(d: np.ndarray):
     return e1, cross(d, e1)
 
 
-# _CROSS[c, (a, b)] = eps_acb (Levi-Civita): [r]x_ab = sum_c r_c eps_acb
-_CROSS = np.zeros((3, 3, 3))
-_CROSS[0, 2, 1] = _CROSS[1, 0, 2] = _CROSS[2, 1, 0] = 1.0
-_CROSS[0, 1, 2] = _CROSS[1, 2, 0] = _CROSS[2, 0, 1] = -1.0
-_CROSS = _CROSS.reshape(3, 9)
-
-
-def cross_matrix(a: np.ndarray) -> np.ndarray:
-    """[a]x, the matrix of b -> a x b, for a 3-vector; for a 3 x m matrix
-    the m matrices of its columns stacked (3m x 3), in one product."""
-    return (np.reshape(a, (3, -1)).T @ _CROSS).reshape(-1, 3)
-
-
 def as_rotation(R, who: str, what: str = "rotation") -> np.ndarray:
     """A 3x3 rotation matrix from a 3x3 array or a pydrake RotationMatrix
     (anything with ``matrix()``); ValueError naming ``who`` and ``what`` when

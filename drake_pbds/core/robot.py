@@ -30,7 +30,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import BodyIndex, FrameIndex, JacobianWrtVariable
 
 from drake_pbds.core.compiled import compiled, kernel
-from drake_pbds.core.linalg import as_rotation, cross, cross_matrix, dot3, mv3, norm3
+from drake_pbds.core.linalg import as_rotation, cross, dot3, matvec, mv3, norm3
 from drake_pbds.core.manifolds import Euclidean
 from drake_pbds.core.sphere import ANY_CHART, Sphere, chart_coordinates
 
@@ -228,17 +228,24 @@ def _frame_of(model: RobotModel, body_frame: BodyFrame, who: str) -> BodyFrame:
     return body_frame
 
 
-def _world_vectors(k: FrameKinematics, V: np.ndarray, v: np.ndarray):
-    """Vectors fixed in the frame (the columns r_i of V, in the frame) seen
-    in the world: y = [R V_1; R V_2; ...] stacked, with J = dy/dq from
-    rdot_i = omega x r_i and Jdot*v from aw x r_i + omega x (omega x r_i)."""
-    Y = k.R @ V
-    omega = k.Jw @ v
-    W = cross_matrix(omega)  # (np.cross costs ~20 us a call)
-    Yd = W @ Y
-    Ydd = cross_matrix(k.aw) @ Y + W @ Yd
-    J = -(cross_matrix(Y) @ k.Jw)  # block i: -[r_i]x Jw
-    return Y.T.reshape(-1), J, Ydd.T.reshape(-1), Yd.T.reshape(-1)
+@kernel
+def frame_vectors(R, V, J6, a6, xd):
+    """``(y, J, Jdot_v, ydot)`` of vectors fixed in a frame (the columns
+    r_i of V, in the frame) seen in the world, stacked: y_i = R r_i, with
+    omega = Jw xd: block i of J is -[y_i]x Jw (column j: jw_j x y_i),
+    ydot_i = omega x y_i and Jdot_v_i = aw x y_i + omega x (omega x y_i)."""
+    k, nv = V.shape[1], J6.shape[1]
+    omega = matvec(J6[:3], xd)
+    y, yd, jdv = np.empty(3 * k), np.empty(3 * k), np.empty(3 * k)
+    J = np.empty((3 * k, nv))
+    for i in range(k):
+        r = mv3(R, V[:, i])
+        y[3 * i:3 * i + 3] = r
+        yd[3 * i:3 * i + 3] = cross(omega, r)
+        jdv[3 * i:3 * i + 3] = cross(a6[:3], r) + cross(omega, cross(omega, r))
+        for j in range(nv):
+            J[3 * i:3 * i + 3, j] = cross(J6[:3, j], r)
+    return y, J, jdv, yd
 
 
 class BodyPoint:
@@ -286,9 +293,11 @@ class BodyAxis:
         self.domain = Euclidean(model.nq)
         self.codomain = Sphere(np.zeros(3), 1.0)
         self._chart = compiled(chart_coordinates)
+        self._vectors = compiled(frame_vectors)
 
     def evaluate(self, state, chart=None):
-        a, Ja, add, ad = _world_vectors(state.robot.kinematics(self.frame), self._V, state.xd)
+        k = state.robot.kinematics(self.frame)
+        a, Ja, add, ad = self._vectors(k.R, self._V, k.J6, k.a6, state.xd)
         x, Jc, jdv, chart = self._chart(a, ad, add, ANY_CHART if chart is None else chart)
         return x, Jc @ Ja, jdv, chart
 
@@ -305,37 +314,37 @@ class FrameRotation:
         self.domain = Euclidean(model.nq)
         self.codomain = Euclidean(9)
         self._V = np.eye(3)
+        self._vectors = compiled(frame_vectors)
 
     def evaluate(self, state, chart=None):
-        y, J, jdv, _ = _world_vectors(state.robot.kinematics(self.frame), self._V, state.xd)
+        k = state.robot.kinematics(self.frame)
+        y, J, jdv, _ = self._vectors(k.R, self._V, k.J6, k.a6, state.xd)
         return y, J, jdv, None
 
 
 @kernel
 def tool_axis_alignment(R, p, center, J6, a6, xd):
-    """``(y, J, Jdot_v)`` of :class:`ToolAxisAlignment`, e = z + u with
-    z = R[:, 2], u = (p - c) / |p - c|, from the frame's spatial Jacobian
-    J6 = [Jw; Jv] and bias a6 = [aw; av]: J = -[z]x Jw + P Jv
-    (P = (I - u u^T) / n, n = |p - c|), Jdot_v = aw x z + omega x (omega x z)
-    + P av - (2 udot (u . pd) + u (udot . pd)) / n, udot = P pd."""
-    nv = J6.shape[1]
-    z = R[:, 2]
+    """``(y, J, Jdot_v)`` of :class:`ToolAxisAlignment`, e = z + u with z
+    the frame's z-axis (:func:`frame_vectors`) and u = (p - c) / |p - c|,
+    from the frame's spatial Jacobian J6 = [Jw; Jv] and bias a6 = [aw; av]:
+    J = -[z]x Jw + P Jv (P = (I - u u^T) / n, n = |p - c|),
+    Jdot_v = aw x z + omega x (omega x z) + P av
+    - (2 udot (u . pd) + u (udot . pd)) / n, udot = P pd."""
+    z, Jz, zdd, _ = frame_vectors(R, _Z_AXIS, J6, a6, xd)
     w = p - center
     n = norm3(w)
     u = w / n
-    V = np.zeros(6)  # [omega, pd] = J6 xd
-    for i in range(6):
-        for j in range(nv):
-            V[i] += J6[i, j] * xd[j]
-    omega, pd = V[:3], V[3:]
+    pd = matvec(J6[3:], xd)
     P = (np.eye(3) - np.outer(u, u)) / n
-    J = np.empty((3, nv))
-    for j in range(nv):
-        J[:, j] = cross(J6[:3, j], z) + mv3(P, J6[3:, j])  # -[z]x jw = jw x z
+    J = np.empty((3, J6.shape[1]))
+    for j in range(J6.shape[1]):
+        J[:, j] = Jz[:, j] + mv3(P, J6[3:, j])
     ud = mv3(P, pd)
-    jdv = (cross(a6[:3], z) + cross(omega, cross(omega, z)) + mv3(P, a6[3:])
-           - (2.0 * dot3(u, pd) * ud + dot3(ud, pd) * u) / n)
+    jdv = zdd + mv3(P, a6[3:]) - (2.0 * dot3(u, pd) * ud + dot3(ud, pd) * u) / n
     return z + u, J, jdv
+
+
+_Z_AXIS = np.array([[0.0], [0.0], [1.0]])
 
 
 class ToolAxisAlignment:

@@ -195,6 +195,8 @@ def _cases(rng):
                                              rng.uniform(lower - 0.01, upper + 0.01),
                                              rng.normal(size=n), lower, upper, 0.01, 2.0, 1.5,
                                              1e-6),
+        "frame_vectors": lambda: (R, rng.normal(size=(3, int(rng.integers(1, 4)))), J6,
+                                  rng.normal(size=6), rng.normal(size=n)),
         "tool_axis_alignment": lambda: (R, rng.normal(size=3), rng.normal(size=3), J6,
                                         rng.normal(size=6), rng.normal(size=n)),
         "nan_min3": lambda: tuple(float(v) for v in rng.normal(size=3)),
