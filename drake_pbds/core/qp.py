@@ -21,7 +21,7 @@ solved is
          J_d qdd >= lb_d                          (clearance rows, optional)
 
 and tau = M qdd + h, xi = b - J qdd are recovered from its solution. It has
-the paper's minimizer (tests/test_qp_speed_structure.py) with n unknowns and
+the paper's minimizer (tests/core/test_qp_speed_structure.py) with n unknowns and
 2n rows (7 and 14 for the iiwa) instead of 2n + m and 3n + m (17 and 24):
 OSQP's setup, which Drake redoes at every Solve, is smaller, and there are
 no equality rows for ADMM to meet iteratively. OSQP's relative tolerance

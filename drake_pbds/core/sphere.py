@@ -25,6 +25,14 @@ SOUTH = 1
 """Stereographic chart projecting from the south pole (singular there)."""
 CHART_NAMES = {NORTH: "north", SOUTH: "south"}
 ANY_CHART = -1  # a kernel's ``chart`` argument for "the one valid at the value"
+ON_SPHERE = 1e-6
+"""Relative distance from the surface within which a point is on the sphere."""
+
+
+@kernel
+def chart_sign(chart):
+    """+1 for the north chart, -1 for the south one."""
+    return 1.0 if chart == NORTH else -1.0
 
 
 @kernel
@@ -40,7 +48,7 @@ def chart_coordinates(u, ud, udd, chart):
     Jdot*v = xdd (with udd at zdd = 0)."""
     if chart < 0:
         chart = NORTH if u[2] <= 0.0 else SOUTH
-    s = 1.0 if chart == NORTH else -1.0
+    s = chart_sign(chart)
     ia = 1.0 / (1.0 - s * u[2])
     ad, add = -s * ud[2], -s * udd[2]
     k1 = -2.0 * ad * ia * ia
@@ -96,11 +104,6 @@ def christoffel(x, xd):
     vs = k * (xd[0] * x[0] + xd[1] * x[1])
     vv = k * (xd[0] * xd[0] + xd[1] * xd[1])
     return np.array([2.0 * xd[0] * vs - vv * x[0], 2.0 * xd[1] * vs - vv * x[1]])
-
-
-def chart_sign(chart: int) -> float:
-    """+1 for the north chart, -1 for the south one."""
-    return 1.0 if chart == NORTH else -1.0
 
 
 class SphereState:
@@ -232,7 +235,7 @@ class Sphere:
             and abs(other.radius - self.radius) <= 1e-12
         )
 
-    def on_sphere(self, p, tol: float = 1e-6) -> bool:
+    def on_sphere(self, p, tol: float = ON_SPHERE) -> bool:
         return abs(np.linalg.norm(np.asarray(p, float) - self.center) - self.radius) <= tol * max(
             1.0, self.radius
         )
@@ -269,7 +272,7 @@ def unit_directions(sphere: Sphere, points, who: str, what: str = "points") -> n
         raise ValueError(f"{who}: {what} must be finite 3-vectors, got {points!r}")
     w = pts - sphere.center
     n = np.linalg.norm(w, axis=1)
-    bad = np.abs(n - sphere.radius) > 1e-6 * max(1.0, sphere.radius)
+    bad = np.abs(n - sphere.radius) > ON_SPHERE * max(1.0, sphere.radius)
     if np.any(bad):
         raise ValueError(
             f"{who}: {what} {pts[np.argmax(bad)].tolist()} is not on {sphere} "

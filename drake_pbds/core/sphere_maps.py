@@ -23,6 +23,7 @@ from drake_pbds.core.sphere import (
     Sphere,
     SphereState,
     chart_coordinates,
+    chart_sign,
     sphere_embedding,
     unit_directions,
 )
@@ -53,7 +54,7 @@ def sphere_retraction(p, pd, center, chart):
         for j in range(3):
             J[i, j] = (Jc[i, j] - g * u[j]) / n
             xd[i] += J[i, j] * pd[j]
-    F, scale = sphere_embedding(x, xd, 1.0 if chart == 0 else -1.0)
+    F, scale = sphere_embedding(x, xd, chart_sign(chart))
     return x, xd, J, jdv, chart, F, scale
 
 

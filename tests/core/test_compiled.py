@@ -139,6 +139,7 @@ def _cases(rng):
         "cholesky_inverse": lambda: (A(n) if rng.random() < 0.8 else -A(n),),
         "spd_solve": lambda: (A(n) if rng.random() < 0.8 else np.zeros((n, n)),
                               rng.normal(size=n), 1e-10),
+        "chart_sign": lambda: (int(rng.integers(2)),),
         "chart_coordinates": lambda: (unit(), rng.normal(size=3), rng.normal(size=3),
                                       int(rng.integers(-1, 2))),
         "sphere_embedding": lambda: (rng.uniform(-1.5, 1.5, 2), rng.normal(size=2),
