@@ -71,6 +71,13 @@ def approach_barrier(y, yd, jdv, weight, a, b):
 
 
 @kernel
+def approach_barrier_into(A, B, J, y, yd, jdv, weight, a, b):
+    """A += J^T W J and B += J^T W b of :func:`approach_barrier`, in place (Eq. 8)."""
+    W, rhs = approach_barrier(y, yd, jdv, weight, a, b)
+    normal_equations(A, B, J, W, rhs)
+
+
+@kernel
 def barrier_terms(y, J, jdv, drift, xd, weight, a, b):
     """``(W, b)`` of :func:`approach_barrier` with the rates
     yd = J xd + drift (``drift``: the rate at zero node velocity)."""
@@ -80,8 +87,7 @@ def barrier_terms(y, J, jdv, drift, xd, weight, a, b):
 @kernel
 def barrier_into(A, B, y, J, jdv, drift, xd, weight, a, b):
     """A += J^T W J and B += J^T W b of :func:`barrier_terms`, in place (Eq. 8)."""
-    W, rhs = barrier_terms(y, J, jdv, drift, xd, weight, a, b)
-    normal_equations(A, B, J, W, rhs)
+    approach_barrier_into(A, B, J, y, matvec(J, xd) + drift, jdv, weight, a, b)
 
 
 @dc.dataclass(frozen=True)

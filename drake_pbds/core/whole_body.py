@@ -44,7 +44,7 @@ import dataclasses as dc
 import numpy as np
 from pydrake.multibody.tree import JacobianWrtVariable
 
-from drake_pbds.core.barrier import approach_barrier
+from drake_pbds.core.barrier import approach_barrier, approach_barrier_into
 from drake_pbds.core.compiled import compiled
 from drake_pbds.core.manifolds import Euclidean
 from drake_pbds.core.scene import SceneRobotModel, SceneWorkspace
@@ -219,6 +219,7 @@ class WholeBodyObstacles(Task):
         self.defaults = self._make(centers, radii, velocities, accelerations, activation, a, b,
                                    weight)
         self._barrier = compiled(approach_barrier)
+        self._into = compiled(approach_barrier_into)
 
     def _make(self, centers, radii, velocities, accelerations, activation, a, b,
               weight) -> BallParameters:
@@ -260,3 +261,9 @@ class WholeBodyObstacles(Task):
         pairs = self.pairs(state, p)
         p = self.defaults if p is None else p
         return (pairs.J, *self._barrier(pairs.d, pairs.dd, pairs.bias, p.weight, p.a_m, p.b))
+
+    def accumulate(self, A, B, state, p: BallParameters | None = None):
+        """A += J^T W J, B += J^T W b of :meth:`terms`, in one compiled call."""
+        pairs = self.pairs(state, p)
+        p = self.defaults if p is None else p
+        self._into(A, B, pairs.J, pairs.d, pairs.dd, pairs.bias, p.weight, p.a_m, p.b)

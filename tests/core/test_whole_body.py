@@ -179,6 +179,30 @@ def test_an_obstacle_approaching_the_resting_arm_turns_the_leaf_on(model):
     assert W[k] > 0 and b[k] > 0  # approaching: weighted, pushed apart
 
 
+def test_accumulate_adds_the_pairs_terms(model):
+    """The leaf's accumulate is its terms summed into Eq. 8 (and nothing
+    without a pair)."""
+    rng = np.random.default_rng(4)
+    task = WholeBodyObstacles(model, activation=0.3, name=TASK)
+    params = task.resolve(_random_obstacles(rng, model, Q0, 4))
+    for trial in range(4):
+        q, v = Q0 + rng.normal(0.0, 0.1, 7), rng.normal(size=7)
+        ws = model.workspace()
+        ws.set_state(q, v)
+        state = Euclidean(7).state(q, v)
+        state.robot = ws
+        J, W, b = task.terms(state, params)
+        A0, B0 = rng.normal(size=(7, 7)), rng.normal(size=7)
+        A, B = A0.copy(), B0.copy()
+        task.accumulate(A, B, state, params)
+        np.testing.assert_allclose(A, A0 + J.T @ (W[:, None] * J), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(B, B0 + J.T @ (W * b), rtol=1e-12, atol=1e-12)
+    far = task.resolve(dict(centers=[[5.0, 0, 0]], radii=[0.1]))
+    A = np.zeros((7, 7))
+    task.accumulate(A, np.zeros(7), state, far)
+    assert not A.any()
+
+
 def test_far_obstacles_add_no_pair(model):
     task = WholeBodyObstacles(model, activation=0.2, name=TASK)
     far = task.resolve(dict(centers=[[5.0, 0, 0], [0, 5.0, 1.0]], radii=[0.1, 0.3]))
