@@ -209,35 +209,19 @@ def half_squared_geodesic(vectors, goal, r2):
     return y, J, jdv
 
 
-@kernel
-def half_squared_chordal(vectors, goal, r2):
-    """``(y, J, Jdot_v)`` of :class:`HalfSquaredChordalDistance`:
-    y = r^2 (1 - c), J = -r^2 dc^T, Jdot_v = -r^2 cdd."""
-    D = direction_products(vectors, goal)
-    return (np.array([r2 * (1.0 - D[0])]), np.array([[-r2 * D[3], -r2 * D[4]]]),
-            np.array([-r2 * D[2]]))
-
-
 class _GoalDistance:
     """S^2 -> R maps of a distance to a goal: the default goal is set here,
     ``at(state, goal)`` (a unit direction from the centre) evaluates for
-    any; ``formula`` is the kernel (vectors, goal, r^2) -> (y, J, Jdot_v)."""
-
-    formula = None
+    any."""
 
     def __init__(self, sphere: Sphere, goal):
         self.sphere = sphere
         self.domain = sphere
         self.codomain = Euclidean(1)
         self.goal = unit_directions(sphere, goal, type(self).__name__, "goal")[0]
-        self._kernel = compiled(type(self).formula)
 
     def evaluate(self, state, chart=None):
         return self.at(state, self.goal)
-
-    def at(self, state, goal: np.ndarray):
-        """The map for the goal in unit direction ``goal`` (from the centre)."""
-        return (*self._kernel(state.vectors, goal, self.sphere.radius ** 2), None)
 
 
 class HalfSquaredGeodesicDistance(_GoalDistance):
@@ -251,9 +235,16 @@ class HalfSquaredGeodesicDistance(_GoalDistance):
     y_dd = r^2 (-(theta / sin theta) cdd + kappa(theta) cdot^2),
     kappa = (1 - theta cot theta) / sin^2 theta (-> 1/3 at the goal).
     At the goal's antipode (the potential's maximum) J = 0 and Jdot_v = 0.
+    One compiled call (:func:`half_squared_geodesic`).
     """
 
-    formula = staticmethod(half_squared_geodesic)
+    def __init__(self, sphere: Sphere, goal):
+        super().__init__(sphere, goal)
+        self._kernel = compiled(half_squared_geodesic)
+
+    def at(self, state, goal: np.ndarray):
+        """The map for the goal in unit direction ``goal`` (from the centre)."""
+        return (*self._kernel(state.vectors, goal, self.sphere.radius ** 2), None)
 
 
 class HalfSquaredChordalDistance(_GoalDistance):
@@ -264,6 +255,15 @@ class HalfSquaredChordalDistance(_GoalDistance):
     no cone at the antipode, where it is maximal and smooth (its gradient
     vanishes there smoothly instead of jumping). With c = g.u:
     dy/du = -r^2 g, so J = -r^2 g^T E and y_dd = -r^2 cdd.
+
+    In numpy (one product for the five dot products with g): the scenario
+    layer's default potential, whose closed loops this keeps to the bit
+    (a compiled loop sums the products in another order than BLAS).
     """
 
-    formula = staticmethod(half_squared_chordal)
+    def at(self, state, goal: np.ndarray):
+        """The map for the goal in unit direction ``goal`` (from the centre)."""
+        r2 = self.sphere.radius ** 2
+        c, _, cdd, dc0, dc1 = (state.vectors @ goal).tolist()
+        return (np.array([r2 * (1.0 - c)]), np.array([[-r2 * dc0, -r2 * dc1]]),
+                np.array([-r2 * cdd]), None)

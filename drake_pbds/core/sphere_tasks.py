@@ -12,14 +12,13 @@ import numpy as np
 
 from drake_pbds.core.barrier import approach_barrier
 from drake_pbds.core.compiled import compiled, kernel
-from drake_pbds.core.linalg import add_diagonal, matvec, normal_equations
+from drake_pbds.core.linalg import add_diagonal, add_terms, matvec, normal_equations
 from drake_pbds.core.sphere import Sphere, christoffel, metric_scale, unit_directions
 from drake_pbds.core.sphere_maps import (
     GeodesicDistances,
     HalfSquaredChordalDistance,
     HalfSquaredGeodesicDistance,
     geodesic_distances,
-    half_squared_chordal,
     half_squared_geodesic,
 )
 from drake_pbds.core.task_maps import Identity
@@ -29,8 +28,15 @@ from drake_pbds.core.tasks import Task, center_velocities, non_negative, positiv
 @kernel
 def attractor_rhs(J, jdv, xd, stiffness, damping):
     """b of the attractor's leaf DS ydd = -k - d yd (metric 1, phi = k y,
-    Eq. 1-2) pulled back (Eq. 3): b = -k - d J xd - Jdot_v."""
-    yd = matvec(J, xd)
+    Eq. 1-2) pulled back (Eq. 3): b = -k - d J xd - Jdot_v, J xd summed in
+    index order (:func:`~drake_pbds.core.linalg.matvec`)."""
+    return attractor_b(jdv, matvec(J, xd), stiffness, damping)
+
+
+@kernel
+def attractor_b(jdv, yd, stiffness, damping):
+    """b = -k - d yd - Jdot_v of :func:`attractor_rhs` for given rates yd
+    (the chordal attractor's, J xd by numpy's BLAS)."""
     return -stiffness - damping * yd - jdv
 
 
@@ -39,14 +45,6 @@ def geodesic_attractor_into(A, B, vectors, goal, r2, stiffness, damping, xd, wei
     """A += J^T W J, B += J^T W b of the attractor on
     :func:`~drake_pbds.core.sphere_maps.half_squared_geodesic`, in place."""
     _, J, jdv = half_squared_geodesic(vectors, goal, r2)
-    normal_equations(A, B, J, weights, attractor_rhs(J, jdv, xd, stiffness, damping))
-
-
-@kernel
-def chordal_attractor_into(A, B, vectors, goal, r2, stiffness, damping, xd, weights):
-    """A += J^T W J, B += J^T W b of the attractor on
-    :func:`~drake_pbds.core.sphere_maps.half_squared_chordal`, in place."""
-    _, J, jdv = half_squared_chordal(vectors, goal, r2)
     normal_equations(A, B, J, weights, attractor_rhs(J, jdv, xd, stiffness, damping))
 
 
@@ -60,9 +58,9 @@ class AttractorParameters:
     weights: np.ndarray  # [weight], the 1x1 diagonal W
 
 
-# potential -> (its map, its accumulate kernel)
+# potential -> (its map, its accumulate kernel; None: its terms summed)
 POTENTIALS = {"geodesic": (HalfSquaredGeodesicDistance, geodesic_attractor_into),
-              "chordal": (HalfSquaredChordalDistance, chordal_attractor_into)}
+              "chordal": (HalfSquaredChordalDistance, None)}
 
 
 class SphereAttractor(Task):
@@ -97,7 +95,8 @@ class SphereAttractor(Task):
         distance, into = POTENTIALS[potential]
         self.map = distance(sphere, goal)
         self.defaults = self._make(goal, stiffness, damping, weight)
-        self._rhs, self._into = compiled(attractor_rhs), compiled(into)
+        self._rhs = compiled(attractor_rhs)
+        self._into = None if into is None else compiled(into)
 
     def _make(self, goal, stiffness, damping, weight) -> AttractorParameters:
         positive(self.name, stiffness=stiffness, weight=weight)
@@ -116,11 +115,18 @@ class SphereAttractor(Task):
     def terms(self, state, p: AttractorParameters | None = None):
         p = self.defaults if p is None else p
         _, J, jdv, _ = self.map.at(state, p.direction)
+        if self._into is None:  # the chordal map is numpy: its rates by numpy's BLAS too
+            return J, p.weights, attractor_b(jdv, J @ state.xd, p.stiffness,
+                                                    p.damping)
         return J, p.weights, self._rhs(J, jdv, state.xd, p.stiffness, p.damping)
 
     def accumulate(self, A, B, state, p: AttractorParameters | None = None):
-        """A += J^T W J, B += J^T W b of :meth:`terms`, in one compiled call."""
+        """A += J^T W J, B += J^T W b of :meth:`terms`: in one compiled call
+        for the geodesic potential, the terms summed for the chordal one."""
         p = self.defaults if p is None else p
+        if self._into is None:
+            add_terms(A, B, *self.terms(state, p))
+            return
         self._into(A, B, state.vectors, p.direction, self.map.sphere.radius ** 2, p.stiffness,
                    p.damping, state.xd, p.weights)
 
