@@ -9,6 +9,7 @@ references; every task's accumulate is its terms summed; the machinery
 from __future__ import annotations
 
 import math
+import zlib
 
 import numpy as np
 import pytest
@@ -126,7 +127,7 @@ def _cases(rng):
         "mv3": lambda: (rng.normal(size=(3, 3)), rng.normal(size=3)),
         "dot3": lambda: (rng.normal(size=3), rng.normal(size=3)),
         "norm3": lambda: (rng.normal(size=3),),
-        "all_are": lambda: ((3, 3, int(rng.integers(2, 4))), 3),
+        "all_are": lambda: ((3, 3, int(rng.integers(2, 4))), 3),  # no float: no NaN
         "total": lambda: (rng.normal(size=(3, 4)),),
         "matvec": lambda: (rng.normal(size=(3, 5)), rng.normal(size=5)),
         "normal_equations": lambda: (A(n), rng.normal(size=n), rng.normal(size=(3, n)),
@@ -233,6 +234,8 @@ def _with_a_nan(rng, args):
     floats = [i for i, a in enumerate(args)
               if (isinstance(a, np.ndarray) and a.dtype.kind == "f" and a.size)
               or type(a) is float]
+    if not floats:  # integer arguments only
+        return args
     args = list(args)
     i = floats[int(rng.integers(len(floats)))]
     if isinstance(args[i], np.ndarray):
@@ -272,14 +275,14 @@ def test_each_compiled_kernel_is_its_python_run(name):
     """numba's run of a kernel equals Python's run of the same function,
     to the last bit, in what it returns and what it writes, on random
     inputs and with a NaN anywhere (NaN stays NaN, nothing made finite)."""
-    rng = np.random.default_rng(abs(hash(name)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(name.encode()))
     function = _kernels()[name]
     fast = compiled(function)
     assert fast is not function and fast.py_func is function
     draw = _cases(rng)[name]
     for trial in range(40):
         args = draw()
-        if trial % 2 and name != "all_are":
+        if trial % 2:
             args = _with_a_nan(rng, args)
         a, b = _copies(args), _copies(args)
         try:
