@@ -1,4 +1,4 @@
-"""Whole-body avoidance of ball obstacles (drake_pbds.core.collision) and the
+"""Whole-body avoidance of ball obstacles (drake_pbds.core.whole_body) and the
 QP's hard clearance rows: the pairs' distances against the URDF's spheres,
 their J and Jdot*v against finite differences, the QP with clearance rows,
 and closed loops with a moving obstacle."""
@@ -17,20 +17,23 @@ from pydrake.systems.primitives import LogVectorOutput
 from pydrake.trajectories import PiecewisePolynomial
 
 from drake_pbds.core.builder import add_pbds_qp_controller, plant_limits
-from drake_pbds.core.collision import (
-    ObstaclePairs,
+from drake_pbds.core import (
+    DIAGNOSTICS,
+    MODELS_ENV,
+    ClearanceConstraints,
+    Euclidean,
+    Identity,
+    InverseDynamicsQp,
     ObstacleTrajectorySource,
+    PbdsTree,
+    QpLimits,
     SceneRobotModel,
+    SpringDamper,
     WholeBodyObstacles,
+    add_robot,
     make_scene_plant,
 )
-from drake_pbds.core.manifolds import Euclidean
-from drake_pbds.core.qp import ClearanceConstraints, InverseDynamicsQp, QpLimits
-from drake_pbds.core.systems import DIAGNOSTICS
-from drake_pbds.core.task_maps import Identity
-from drake_pbds.core.tasks import SpringDamper
-from drake_pbds.core.tree import PbdsTree
-from drake_pbds.core.models import MODELS_ENV, add_robot
+from drake_pbds.core.whole_body import ObstaclePairs
 
 URL = "package://drake_models/iiwa_description/urdf/iiwa14_spheres_collision.urdf"
 Q0 = np.array([0.0, 0.6, 0.0, -1.2, 0.0, 0.8, 0.0])
@@ -174,6 +177,30 @@ def test_an_obstacle_approaching_the_resting_arm_turns_the_leaf_on(model):
     moving = task.resolve(obs | {"velocities": [0.3 * (s - c) / np.linalg.norm(s - c)]})
     _, W, b = task.terms(state, moving)
     assert W[k] > 0 and b[k] > 0  # approaching: weighted, pushed apart
+
+
+def test_accumulate_adds_the_pairs_terms(model):
+    """The leaf's accumulate is its terms summed into Eq. 8 (and nothing
+    without a pair)."""
+    rng = np.random.default_rng(4)
+    task = WholeBodyObstacles(model, activation=0.3, name=TASK)
+    params = task.resolve(_random_obstacles(rng, model, Q0, 4))
+    for trial in range(4):
+        q, v = Q0 + rng.normal(0.0, 0.1, 7), rng.normal(size=7)
+        ws = model.workspace()
+        ws.set_state(q, v)
+        state = Euclidean(7).state(q, v)
+        state.robot = ws
+        J, W, b = task.terms(state, params)
+        A0, B0 = rng.normal(size=(7, 7)), rng.normal(size=7)
+        A, B = A0.copy(), B0.copy()
+        task.accumulate(A, B, state, params)
+        np.testing.assert_allclose(A, A0 + J.T @ (W[:, None] * J), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(B, B0 + J.T @ (W * b), rtol=1e-12, atol=1e-12)
+    far = task.resolve(dict(centers=[[5.0, 0, 0]], radii=[0.1]))
+    A = np.zeros((7, 7))
+    task.accumulate(A, np.zeros(7), state, far)
+    assert not A.any()
 
 
 def test_far_obstacles_add_no_pair(model):
