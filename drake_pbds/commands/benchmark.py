@@ -13,7 +13,7 @@ All figures come from one process:
   baseline loop's (both whole diagrams at 1 kHz);
 - scaling: the controller step with 1, 5, 20 and 50 obstacles, and the
   least-squares growth per obstacle;
-- with ``--whole-body``: whole-body avoidance (:mod:`drake_pbds.core.collision`)
+- with ``--whole-body``: whole-body avoidance (:mod:`drake_pbds.core.whole_body`)
   on a resting iiwa with K collision spheres (1, 3, 12 of
   ``iiwa14_spheres_collision.urdf``, from the tool inwards) against N static
   balls (1, 5, 20, 50) scattered within reach of them, the QP's clearance

@@ -631,6 +631,7 @@ def test_the_python_run_is_chosen_by_the_environment(monkeypatch):
     assert compiled(sphere_tasks.sphere_obstacles).py_func is sphere_tasks.sphere_obstacles
 
 
+@pytest.mark.slow  # compiles in a fresh process
 def test_a_cache_that_cannot_be_written_compiles_in_memory():
     """numba refuses cache=True where no cache directory is writable
     (RuntimeError "cannot cache ... no locator"): the kernel is then

@@ -761,6 +761,7 @@ def _geodesic(p, q_unit):
     return np.arctan2(np.linalg.norm(np.cross(p, q_unit), axis=-1), p @ q_unit)
 
 
+@pytest.mark.slow  # integrates a closed loop or a DS fan
 def test_fan_converges_and_avoids_the_obstacle(s2_scenario, s2_fan):
     sc = s2_scenario
     assert len(s2_fan) == 50
@@ -814,6 +815,7 @@ def _fixed_vs_switching(tree, sc, v0, duration, dt):
             for attr in ("p", "pd")}
 
 
+@pytest.mark.slow  # integrates a closed loop or a DS fan
 @pytest.mark.parametrize("obstacles", [True, False], ids=["obstacle", "no_obstacle"])
 def test_chart_switching_matches_a_fixed_chart(s2_scenario, s2_fan, obstacles):
     """The trajectory integrated with chart switching is the one integrated in

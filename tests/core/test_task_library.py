@@ -323,6 +323,7 @@ def unit3(rng):
     return v / np.linalg.norm(v)
 
 
+@pytest.mark.slow  # integrates a closed loop or a DS fan
 @pytest.mark.parametrize("potential", ["soft_norm", "quadratic"])
 def test_euclidean_attractor_energy_decreases_and_speed_is_bounded(potential):
     k, d, l = 10.0, 4.0, 0.1

@@ -196,6 +196,7 @@ def test_a_tree_file_builds_the_tree_it_declares():
          "posture": "regularizer"})
 
 
+@pytest.mark.slow  # integrates a closed loop or a DS fan
 def test_the_ds_fan_uses_the_declared_tree(tmp_path, capsys):
     """`drake-pbds ds` integrates the tool point's sphere subtree of the
     file's own tree: the spelled-out file and the shorthand give the same

@@ -181,6 +181,7 @@ def test_the_barrier_reads_distances_in_units_of_the_radius():
             assert not np.allclose(b2m, b1m / 0.05, rtol=1e-3)
 
 
+@pytest.mark.slow  # closed loops of the pure S^2 DS
 @pytest.mark.parametrize("radius", [0.05, 0.3, 1.0])
 def test_the_defaults_reach_the_goal_around_the_obstacle_on_any_sphere(radius):
     sp = Sphere(np.zeros(3), radius)
@@ -205,6 +206,7 @@ def _energies(tree, sphere, tr):
     return np.array(out)
 
 
+@pytest.mark.slow  # closed loops of the pure S^2 DS
 @pytest.mark.parametrize("offset, speed", [(0.0, 0.3), (0.02, 0.3), (1e-6, 0.0)])
 def test_from_the_antipode_the_chordal_energy_never_increases(offset, speed):
     """Started at or next to the goal's antipode (the potential's maximum),

@@ -113,6 +113,7 @@ def test_readme_documents_every_tree_map_and_task():
     assert not missing, f"README.md's task-tree tables lack: {missing}"
 
 
+@pytest.mark.slow  # runs make, which probes the Pythons on PATH
 def test_readme_quickstart_and_makefile_demo():
     readme = (ROOT / "README.md").read_text()
     assert "make demo" in readme and "make test" in readme
