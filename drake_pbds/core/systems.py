@@ -168,17 +168,26 @@ class PbdsController(LeafSystem):
         self._track = (tracked_node,)
         self._clearance = None
         if clearance_task is not None:
-            task = tree.tasks.get(clearance_task)
-            if not hasattr(task, "pairs"):
-                raise ValueError(f"PbdsController: clearance_task {clearance_task!r} is not a "
-                                 f"task of the tree with pairs (have {sorted(tree.tasks)})")
-            self._clearance = task
-            self._no_pairs = ObstaclePairs.empty(n)
-            self.DeclareAbstractOutputPort(
-                "clearance_pairs", lambda: AbstractValue.Make(self._no_pairs),
-                lambda context, out: out.set_value(self._cache.Eval(context)[2]),
-                {self._cache.ticket()})
-            self._invalid = (*self._invalid, self._no_pairs)
+            self._declare_clearance(clearance_task)
+        self._declare_outputs(n, m)
+
+    def _declare_clearance(self, clearance_task: str) -> None:
+        """The ``clearance_pairs`` output: the pairs of the task named
+        ``clearance_task`` at the state."""
+        task = self.tree.tasks.get(clearance_task)
+        if not hasattr(task, "pairs"):
+            raise ValueError(f"PbdsController: clearance_task {clearance_task!r} is not a "
+                             f"task of the tree with pairs (have {sorted(self.tree.tasks)})")
+        self._clearance = task
+        self._no_pairs = ObstaclePairs.empty(self.n)
+        self.DeclareAbstractOutputPort(
+            "clearance_pairs", lambda: AbstractValue.Make(self._no_pairs),
+            lambda context, out: out.set_value(self._cache.Eval(context)[2]),
+            {self._cache.ticket()})
+        self._invalid = (*self._invalid, self._no_pairs)
+
+    def _declare_outputs(self, n: int, m: int) -> None:
+        """The reference outputs, all computed from the one cached tree result."""
 
         def port(name, size, getter):
             def calc(context, output: BasicVector):
@@ -288,10 +297,23 @@ class QpInverseDynamicsController(LeafSystem):
             {self.abstract_parameter_ticket(AbstractParameterIndex(self._limits))},
         )
         self._workspace = declare_workspace(self, model)
+        self._declare_state(n, m, initial_q)
+        self.DeclareStateOutputPort("actuation", self._tau)
+        self.DeclareStateOutputPort("qp_acceleration", self._qdd)
+        self.DeclareStateOutputPort("reference", self._ref)
+        self.DeclareStateOutputPort("diagnostics", self._diag)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+        self.DeclareInitializationDiscreteUpdateEvent(self._update)
+        self._bits = 2.0 ** np.arange(n)
+        self._identity = np.eye(m)  # the metric when task_metric is unconnected
+        self._inputs_finite = compiled(sum_is_finite)
+
+    def _declare_state(self, n: int, m: int, initial_q) -> None:
+        """The discrete state: the outputs, and the memory of the next step."""
         # the safe torque until the first valid state: hold the arm where it starts
         gravity_force = np.zeros(n)  # tau_g; the hold torque is -tau_g
         if initial_q is not None:
-            ws = model.workspace()
+            ws = self.model.workspace()
             ws.set_state(np.asarray(initial_q, float), np.zeros(n))
             ws.dynamics()
             gravity_force = ws.tau_g
@@ -305,18 +327,10 @@ class QpInverseDynamicsController(LeafSystem):
         self._z = slice(2, 2 + n)
         self._g = slice(2 + n, 2 + 2 * n)
         self._obs = slice(2 + 2 * n, None)
+        observer = self.observer
         memory = np.concatenate(([0.0, 0.0], np.zeros(n), gravity_force,
                                  observer.initial() if observer is not None else []))
         self._memory = self.DeclareDiscreteState(memory)
-        self.DeclareStateOutputPort("actuation", self._tau)
-        self.DeclareStateOutputPort("qp_acceleration", self._qdd)
-        self.DeclareStateOutputPort("reference", self._ref)
-        self.DeclareStateOutputPort("diagnostics", self._diag)
-        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
-        self.DeclareInitializationDiscreteUpdateEvent(self._update)
-        self._bits = 2.0 ** np.arange(n)
-        self._identity = np.eye(m)  # the metric when task_metric is unconnected
-        self._inputs_finite = compiled(sum_is_finite)
 
     def limits(self, context) -> QpLimits:
         """The limits in this system's ``context``."""
@@ -327,34 +341,44 @@ class QpInverseDynamicsController(LeafSystem):
         self.qp.prepare(limits)  # checks the joint count
         context.get_mutable_abstract_parameter(self._limits).set_value(limits)
 
-    def _update(self, context, discrete_state):
-        t0 = time.perf_counter()
-        n, m, ports = self.n, self.qp.m, self._in
-        # read-only views of the port values (Port.Eval would copy each through
-        # numpy.copy's Python wrapper), valid during this update only: the
-        # QP, the model and the observer copy what they read later
-        x = ports["estimated_state"].EvalBasicVector(context).get_value()
+    def _references(self, context):
+        """(qdd_d, xdd_d, J, Jdot_qd, S): from ``task_reference`` when it is
+        connected, else from the vector inputs; read-only views of the port
+        values (Port.Eval would copy each through numpy.copy's Python
+        wrapper), valid during this update only: the QP, the model and the
+        observer copy what they read later."""
         if self._reference.HasValue(context):
             r = self._reference.Eval(context)
-            qdd_d, xdd_d, J, jdv, S = r.qdd_d, r.xdd_d, r.J, r.Jdot_qd, r.A
-        else:
-            qdd_d = ports["desired_acceleration"].EvalBasicVector(context).get_value()
-            xdd_d = ports["task_acceleration"].EvalBasicVector(context).get_value()
-            J = ports["task_jacobian"].EvalBasicVector(context).get_value().reshape(m, n)
-            jdv = ports["task_bias"].EvalBasicVector(context).get_value()
-            metric_port = ports["task_metric"]
-            S = (metric_port.EvalBasicVector(context).get_value().reshape(m, m)
-                 if metric_port.HasValue(context) else self._identity)
+            return r.qdd_d, r.xdd_d, r.J, r.Jdot_qd, r.A
+        n, m, ports = self.n, self.qp.m, self._in
+        metric_port = ports["task_metric"]
+        return (ports["desired_acceleration"].EvalBasicVector(context).get_value(),
+                ports["task_acceleration"].EvalBasicVector(context).get_value(),
+                ports["task_jacobian"].EvalBasicVector(context).get_value().reshape(m, n),
+                ports["task_bias"].EvalBasicVector(context).get_value(),
+                (metric_port.EvalBasicVector(context).get_value().reshape(m, m)
+                 if metric_port.HasValue(context) else self._identity))
+
+    def _hold(self, memory, bounds):
+        """The step for inputs that are not finite: count it, let the
+        observer forget, and hold the last valid gravity compensation."""
+        memory[1] += 1
+        if self.observer is not None:
+            self.observer.forget(memory[self._obs])
+        return np.clip(-memory[self._g], bounds.neg_tau_max, bounds.tau_max)
+
+    def _update(self, context, discrete_state):
+        t0 = time.perf_counter()
+        n = self.n
+        x = self._in["estimated_state"].EvalBasicVector(context).get_value()
+        qdd_d, xdd_d, J, jdv, S = self._references(context)
         pbds_us = (time.perf_counter() - t0) * 1e6
         # updated in place: Drake starts discrete_state as a copy of the current one
         memory = discrete_state.get_mutable_value(self._memory)
         bounds = self._bounds.Eval(context)
         observer = self.observer
         if not self._inputs_finite(x, qdd_d, xdd_d, J, jdv, S):
-            memory[1] += 1
-            if observer is not None:
-                observer.forget(memory[self._obs])
-            tau = np.clip(-memory[self._g], bounds.neg_tau_max, bounds.tau_max)
+            tau = self._hold(memory, bounds)
             qdd = np.zeros(n)
             ref = None  # the reference port keeps the last valid one
             solved, invalid = _NOT_SOLVED, 1.0
