@@ -153,7 +153,7 @@ def lcm_metrics(run: Lockstep) -> dict:
     s = run.controller.scenario
     view = SimpleNamespace(config=run.config, geometry=run.controller.geometry, q0=s.q0,
                            nominal_limits=s.nominal_limits, pbds=s.controller.pbds,
-                           model=s.model, roles=s.roles)
+                           model=s.model, roles=s.roles, scene=s.scene)
     return compute_metrics(view, logs)
 
 
