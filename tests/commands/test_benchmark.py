@@ -49,8 +49,9 @@ def test_benchmark_writes_all_figures(tmp_path):
 def test_compare_interleaves_versions_and_counts_the_same_calls_for_the_same_code(tmp_path):
     out = tmp_path / "compare.json"
     res = subprocess.run([sys.executable, "-m", "drake_pbds.commands.cli", "benchmark", "--compare",
-                          "HEAD", "HEAD", "--rounds", "2", "--steps", "20", "--call-steps", "20",
-                          "--json", str(out)],  # 4 fresh trees, each compiling its kernels
+                          "HEAD", str(ROOT), "--rounds", "2", "--steps", "20", "--call-steps", "20",
+                          "--json", str(out)],  # one exported tree (it compiles its kernels)
+                                                # and this checkout (its cache is warm)
                          cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stderr
     versions = json.loads(out.read_text())["versions"]
