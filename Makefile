@@ -1,9 +1,9 @@
-# Finds a Python >= 3.12 (drake 1.58 needs it): $(PYTHON) if given, else the
+# Finds a Python >= 3.12 (drake 1.58 needs it), only when .venv is made: $(PYTHON) if given, else the
 # first of python3.13, python3.12, python3 on PATH, else a pyenv install.
 VENV ?= .venv
 PY_OK = import sys; sys.exit(0 if sys.version_info >= (3, 12) else 1)
 ifeq ($(origin PYTHON),undefined)
-PYTHON := $(shell for p in python3.13 python3.12 python3 \
+PYTHON = $(shell for p in python3.13 python3.12 python3 \
 	$$(pyenv root 2>/dev/null)/versions/3.1[2-9]*/bin/python3; do \
 	  command -v $$p >/dev/null 2>&1 && PYENV_VERSION= $$p -c '$(PY_OK)' 2>/dev/null && { echo $$p; break; }; \
 	done)
