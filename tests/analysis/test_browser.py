@@ -196,7 +196,13 @@ ROBOT_LINK = "/drake/visualizer/iiwa14/iiwa_link_7"
 TOOL_MARKER = f"{vis.PREFIX}/markers/end_effector"
 
 
-def settle(page, timeout_s: float = 15.0) -> None:
+# Loading a recording (megabytes of inline meshes) and replaying it takes
+# seconds on a loaded CI machine: generous bounds, since a good page settles
+# as soon as it can and only a broken one waits them out.
+PAGE_LOAD_MS = 120_000
+
+
+def settle(page, timeout_s: float = 60.0) -> None:
     """Wait until the page's commands are replayed: the number of meshes and
     of animation tracks stays the same for 0.6 s."""
     last, same = None, 0
@@ -287,7 +293,7 @@ def inspect(context, html: Path, expected: Expected, shots: Path) -> dict[str, s
             problems[name] = problem
 
     try:
-        page.goto(html.as_uri())
+        page.goto(html.as_uri(), timeout=PAGE_LOAD_MS)
         settle(page)
         check("webgl", lambda: None if page.evaluate(JS_WEBGL) else "no WebGL context")
 
@@ -373,7 +379,7 @@ def test_the_whole_body_balls_move_in_the_recording(browser, tmp_path):
     paths = [f"{vis.BODY_BALLS}/{i}" for i in range(len(balls))]
     page = browser.new_page()
     try:
-        page.goto((out / "meshcat.html").as_uri())
+        page.goto((out / "meshcat.html").as_uri(), timeout=PAGE_LOAD_MS)
         settle(page)
         click_control(page, "pause")
         seen = {}
@@ -415,9 +421,9 @@ def test_live_viewer_gets_the_camera(browser):
     eye, target = vis.camera_pose(sim.geometry)
     page = browser.new_page()
     try:
-        page.goto(meshcat.web_url())
+        page.goto(meshcat.web_url(), timeout=PAGE_LOAD_MS)
         page.wait_for_function("() => typeof viewer !== 'undefined' && "
-                               "viewer.scene.getObjectByName('drake_pbds')", timeout=15_000)
+                               "viewer.scene.getObjectByName('drake_pbds')", timeout=PAGE_LOAD_MS)
         settle(page)
         seen = page.evaluate(JS_CAMERA)
     finally:

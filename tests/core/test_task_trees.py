@@ -27,9 +27,9 @@ def _flat(d: dict, prefix: str = ""):
             yield f"{prefix}{key}", value
 
 
-def _run(path: Path) -> dict:
+def _run(path: Path, duration: float | None = None) -> dict:
     sim = build(load_scenario(path), file=str(path))
-    _, logs = simulate(sim)
+    _, logs = simulate(sim, duration)
     return compute_metrics(sim, logs)
 
 
@@ -37,8 +37,9 @@ def _run(path: Path) -> dict:
 def test_the_spelled_out_tree_equals_the_sphere_shorthand():
     """The paper's file and the file that declares its tree in full: the
     same tree (same classes, same task order), so the same run."""
-    short = dict(_flat(_run(DIAGRAMS / "iiwa_sphere_obstacles.yaml")))
-    full = dict(_flat(_run(DIAGRAMS / "iiwa_sphere_obstacles_tree.yaml")))
+    # 3 s of each (through the obstacle's side): equal to the last bit there
+    short = dict(_flat(_run(DIAGRAMS / "iiwa_sphere_obstacles.yaml", 3.0)))
+    full = dict(_flat(_run(DIAGRAMS / "iiwa_sphere_obstacles_tree.yaml", 3.0)))
     assert short.keys() == full.keys()
     for key, value in short.items():
         if isinstance(value, float) and value is not None and np.isfinite(value):

@@ -30,6 +30,8 @@ from drake_pbds.analysis.metrics import (
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = ROOT / "diagrams" / "iiwa_sphere_obstacles.yaml"
+# these runs assert the health flags, not the tracking: the pure DS reference is skipped
+NO_REFERENCE = "not computed by the health tests"
 
 
 def unit(v):
@@ -123,7 +125,7 @@ def test_an_unfinished_run_is_reported_not_converged_and_a_bang_bang_one_chatter
     config = load_scenario(PAPER)
     sim = build(config)
     _, logs = simulate(sim, 0.5)
-    m = compute_metrics(sim, logs)
+    m = compute_metrics(sim, logs, reference_failure=NO_REFERENCE)
     assert not m["converged"] and m["time_to_goal_s"] is None and not m["stalled"]
     assert not m["chattering"]
     tight = copy.deepcopy(config)
@@ -131,7 +133,7 @@ def test_an_unfinished_run_is_reported_not_converged_and_a_bang_bang_one_chatter
     tight.tasks.attractor.stiffness = 1000.0
     sim = build(tight)
     _, logs = simulate(sim, 1.5)
-    m = compute_metrics(sim, logs)
+    m = compute_metrics(sim, logs, reference_failure=NO_REFERENCE)
     assert not m["converged"]
     assert m["chattering"], m["acceleration_sign_changes_per_s_max"]
     assert m["qp"]["limit_active_fraction"]["acceleration"] > 0.5

@@ -66,10 +66,11 @@ def run(config, duration, schedule=(), **hooks):
         simulator.AdvanceTo(duration)
         sim.diagram.ForcedPublish(simulator.get_context())
         logs = sim.logs(simulator)
-    m = compute_metrics(sim, logs)
+    # no test here asserts the tracking of the pure DS: its reference (an
+    # error-controlled integration, slow next to a stiff barrier) is skipped
+    m = compute_metrics(sim, logs, reference_failure="not computed by the reliability tests")
     print(f"\n{config.duration if duration is None else duration:g} s: "
           f"goal {m['goal_distance_final_m'] * 1e3:.2f} mm, "
-          f"rmse {[round(v * 1e3, 2) for v in m['tracking_rmse_m'].values()]} mm, "
           f"tau {m['torque_ratio_max']:.4f}, v {m['velocity_ratio_max']:.7f}, "
           f"margin {m['joint_limit_margin_min_rad']:.4f} rad, "
           f"clearance {m['obstacle_clearance_min_m'] * 1e3:.1f} mm, "
