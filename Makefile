@@ -32,8 +32,10 @@ $(STAMP): pyproject.toml
 	$(VPY) -m pip install -q -e '.[test,cluster]'
 	@touch $@
 
+# Both cores, one test file per worker at a time (a file's module fixtures are built once)
+JOBS ?= 2
 test: $(STAMP)
-	$(VPY) -m pytest -q
+	$(VPY) -m pytest -q -n $(JOBS) --dist loadfile
 
 # Everything but the closed-loop runs and end-to-end commands (under 30 s)
 test-fast: $(STAMP)

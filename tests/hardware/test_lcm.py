@@ -163,17 +163,22 @@ def gravity(model, x) -> np.ndarray:
     return ws.gravity_torque()
 
 
+# the paper's tool point is within 5 mm of its goal from t = 2.5 s: 5 s of
+# the scene show the bars met and held at rest (its file runs 10 s)
+PAPER_LCM_S = 5.0
+
+
 @pytest.fixture(scope="module")
 def paper_lcm():
-    """The paper's scenario over the LCM loop, its file's full duration."""
-    config, _ = load(PAPER)
-    run = lockstep(config.duration)
+    """The paper's scenario over the LCM loop, for PAPER_LCM_S."""
+    run = lockstep(PAPER_LCM_S)
     return run, lcm_metrics(run)
 
 
 @pytest.fixture(scope="module")
 def paper_direct():
     config, _ = load(PAPER)
+    config.duration = PAPER_LCM_S
     sim = build(config)
     _, logs = simulate(sim)
     return compute_metrics(sim, logs)
@@ -386,7 +391,7 @@ def test_the_paper_scenario_over_lcm_meets_its_bars_next_to_the_direct_loop(pape
     # the QP held only at its initialization, before the first status
     assert m["invalid_states"] == 1
 
-    ticks = round(run.config.duration / run.config.control_period)
+    ticks = round(PAPER_LCM_S / run.config.control_period)
     context = run.controller_sim.get_context()
     statuses = run.controller.watchdog.counts(context)
     commands = run.network.commands
@@ -398,10 +403,10 @@ def test_the_paper_scenario_over_lcm_meets_its_bars_next_to_the_direct_loop(pape
     assert all(c.num_joints == 0 and c.num_torques == N and np.all(np.isfinite(c.joint_torque))
                for _, c in commands)  # torque-only: no positions
     step = run.logs["controller.diagnostics"][1:, DIAGNOSTICS.index("step_time_us")]
-    print(f"messages: {statuses['accepted'] / run.config.duration:.0f} statuses/s and "
-          f"{len(commands) / run.config.duration:.0f} commands/s (simulated time); controller "
+    print(f"messages: {statuses['accepted'] / PAPER_LCM_S:.0f} statuses/s and "
+          f"{len(commands) / PAPER_LCM_S:.0f} commands/s (simulated time); controller "
           f"step median {np.median(step):.0f} us, p99 {np.percentile(step, 99):.0f} us; "
-          f"lockstep wall {run.wall:.1f} s for {run.config.duration:g} s")
+          f"lockstep wall {run.wall:.1f} s for {PAPER_LCM_S:g} s")
 
 
 def status_time(message) -> float:
