@@ -1,6 +1,10 @@
-"""Clearance of every robot body to the ball obstacles of a
-``!WholeBodyObstacles`` task over a run, recomputed from the logged states
-with SceneGraph's queries (not the controller's own pair arithmetic).
+"""Clearance of every robot body to what a ``!WholeBodyObstacles`` task
+avoids, per kind of pair (``ball``, ``world``, ``self``), over a run,
+recomputed from the logged states with SceneGraph's queries (not the
+controller's own pair arithmetic) on a model of its own: the robot, the
+file's world models (moved ones placed where the log says) and every
+non-adjacent pair of the robot's links (but the file's allowed pairs),
+whether the run avoided them or not (an "off" run shows its self-contacts).
 
 For sample i (joints q_i, ball j at c_ij with radius r_j), body B's
 clearance to ball j is
@@ -10,6 +14,9 @@ clearance to ball j is
 with phi_G(c) SceneGraph's signed distance from the point c to G
 (``QueryObject.ComputeSignedDistanceToPoint``): the signed distance between
 the ball and the body's collision geometry, negative when they overlap.
+Body B's clearance to the world is the smallest signed distance between
+one of its geometries and a world geometry, its self clearance the
+smallest to another robot link's, capped at :data:`FAR` (m).
 """
 
 from __future__ import annotations
@@ -21,7 +28,8 @@ from drake_pbds.core import SceneRobotModel
 
 # metrics.json keys of the summary
 FIGURES = ("min_m", "bodies_min_m", "balls_min_m", "hard_constraint", "d_min_m",
-           "steps_below_d_min", "clearance_active_steps", "qp_failures")
+           "steps_below_d_min", "clearance_active_steps", "qp_failures", "kinds")
+FAR = 1.0  # m: clearances to the world and to the robot's own links are capped here
 
 
 def body_clearances(model: SceneRobotModel, q: np.ndarray, centers: np.ndarray,
@@ -44,38 +52,120 @@ def body_clearances(model: SceneRobotModel, q: np.ndarray, centers: np.ndarray,
         query = port.Eval(context)
         for j, c in enumerate(centers[i]):
             for r in query.ComputeSignedDistanceToPoint(c, np.inf):
-                k = by_geometry[r.id_G]
-                out[i, k, j] = min(out[i, k, j], r.distance - radii[j])
+                k = by_geometry.get(r.id_G)
+                if k is not None:  # the robot's, not the world's
+                    out[i, k, j] = min(out[i, k, j], r.distance - radii[j])
     return names, out
 
 
+def scene_clearances(model: SceneRobotModel, q: np.ndarray, movers=(),
+                     mover_positions=None) -> dict:
+    """{"world": (T, B), "self": (T, B)}: each robot body's (the bodies of
+    :func:`body_clearances`, in its order) smallest signed distance to a
+    world geometry and to another of the robot's links at each sample
+    (``q`` (T, nq)), m, capped at FAR; ``movers``: the model's moved frames
+    (frame, R) with their origins ``mover_positions`` (T, M, 3)."""
+    from pydrake.math import RigidTransform
+
+    plant, table = model.plant, model.scene_geometry
+    root = model.diagram.CreateDefaultContext()
+    context = plant.GetMyMutableContextFromRoot(root)
+    port = plant.get_geometry_query_input_port()
+    bodies = sorted(set(model.geometry.body.tolist()))
+    column = {b: k for k, b in enumerate(bodies)}
+    where = {gid: (column.get(int(b), -1), bool(r))
+             for gid, b, r in zip(table.ids, table.body, table.robot)}
+    out = {kind: np.full((len(q), len(bodies)), FAR) for kind in ("world", "self")}
+    for i, qi in enumerate(q):
+        plant.SetPositions(context, qi)
+        for m, (frame, R) in enumerate(movers):
+            frame.SetPoseInParentFrame(context, RigidTransform(R, mover_positions[i, m]))
+        for r in port.Eval(context).ComputeSignedDistancePairwiseClosestPoints(FAR):
+            (ka, ra), (kb, rb) = where[r.id_A], where[r.id_B]
+            kind = out["self" if ra and rb else "world"]
+            for k in (ka, kb):
+                if k >= 0:
+                    kind[i, k] = min(kind[i, k], r.distance)
+    return out
+
+
+def measuring_model(sim) -> SceneRobotModel:
+    """The model the clearances are measured on: the scenario's robot and
+    world, every non-adjacent link pair but the file's allowed ones."""
+    import dataclasses as dc
+
+    from drake_pbds.scenario.robot import controller_model
+    from drake_pbds.scenario.tree_schema import SelfCollision
+
+    task = sim.scene.whole_body
+    every = dc.replace(task, world=True, self_collision=SelfCollision(
+        True, task.self_collision.allowed))
+    return controller_model(sim.config, True, sim.scene.file, every)[1]
+
+
 def add_body_clearance(sim, logs: dict) -> dict:
-    """``logs`` with ``body_names`` and ``body_clearance`` (see
-    :func:`body_clearances`) added when it logged whole-body balls
-    (``body_ball_centers``); unchanged otherwise."""
-    if "body_ball_centers" in logs and "body_clearance" not in logs:
-        n = sim.q0.size
-        logs["body_names"], logs["body_clearance"] = body_clearances(
-            sim.model, logs["state"][:, :n], logs["body_ball_centers"], logs["body_ball_radii"])
+    """``logs`` with ``body_names``, ``body_clearance`` (the balls: see
+    :func:`body_clearances`) and ``scene_clearance_world``,
+    ``scene_clearance_self`` (:func:`scene_clearances`) added for a run
+    with a ``!WholeBodyObstacles`` task; unchanged otherwise."""
+    if sim.scene is None or sim.scene.whole_body is None or "body_clearance" in logs:
+        return logs
+    n = sim.q0.size
+    q = logs["state"][:, :n]
+    centers = logs.get("body_ball_centers", np.zeros((len(q), 0, 3)))
+    radii = logs.get("body_ball_radii", np.zeros(0))
+    logs["body_names"], logs["body_clearance"] = body_clearances(sim.model, q, centers, radii)
+    model = measuring_model(sim)
+    movers = []
+    if "mover_positions" in logs:
+        context = model.plant.CreateDefaultContext()
+        for m in sim.scene.whole_body.moving:
+            frame = model.plant.GetFrameByName(m.frame)
+            movers.append((frame, frame.GetPoseInParentFrame(context).rotation()))
+    for kind, d in scene_clearances(model, q, movers, logs.get("mover_positions")).items():
+        logs[f"scene_clearance_{kind}"] = d
     return logs
 
 
+def kind_clearances(logs: dict) -> dict:
+    """{kind: (T, B)}: each body's clearance per kind of pair: ``ball``
+    (to the nearest ball, when there are balls), ``world`` (when the scene
+    has world geometry), ``self``."""
+    out = {}
+    if logs["body_clearance"].shape[2]:
+        out["ball"] = logs["body_clearance"].min(axis=2)
+    for kind in ("world", "self"):
+        d = logs.get(f"scene_clearance_{kind}")
+        if d is not None and (kind == "self" or np.any(d < FAR)):
+            out[kind] = d
+    return out
+
+
 def summary(names: list[str], d: np.ndarray, hard: bool, d_min: float,
-            diagnostics: np.ndarray, columns: dict) -> dict:
-    """The run's figures (:data:`FIGURES`): the smallest clearance overall,
-    per body and per ball (m); whether the hard clearance rows were on
-    (``hard``), their margin ``d_min`` (m, the file's even when off) and
-    the samples below it; the control steps with a
-    clearance row in use and the QP fallbacks (``diagnostics``: the logged
-    DIAGNOSTICS rows, the first the initialization's)."""
+            diagnostics: np.ndarray, columns: dict, kinds: dict | None = None,
+            avoided=("ball",)) -> dict:
+    """The run's figures (:data:`FIGURES`): the smallest clearance overall
+    (over the ``avoided`` kinds), per body and per ball (m); whether the
+    hard clearance rows were on (``hard``), their margin ``d_min`` (m, the
+    file's even when off) and the samples below it (avoided kinds); the
+    control steps with a clearance row in use and the QP fallbacks
+    (``diagnostics``: the logged DIAGNOSTICS rows, the first the
+    initialization's); ``kinds``: per kind of :func:`kind_clearances`, its
+    minimum, each body's and whether the run avoided it."""
     steps = diagnostics[1:]
+    kinds = {"ball": d.min(axis=2)} if kinds is None else kinds
+    guarded = [kinds[k] for k in avoided if k in kinds] or [np.full((len(d), len(names)), FAR)]
+    nearest = np.minimum.reduce(guarded)
     return {
-        "min_m": float(d.min()),
-        "bodies_min_m": {n: float(d[:, k].min()) for k, n in enumerate(names)},
-        "balls_min_m": [float(x) for x in d.min(axis=(0, 1))],
+        "min_m": float(nearest.min()),
+        "bodies_min_m": {n: float(nearest[:, k].min()) for k, n in enumerate(names)},
+        "balls_min_m": [float(x) for x in d.min(axis=(0, 1))] if d.size else [],
         "hard_constraint": bool(hard),
         "d_min_m": float(d_min),
-        "steps_below_d_min": int(np.count_nonzero(d.min(axis=(1, 2)) < d_min)),
+        "steps_below_d_min": int(np.count_nonzero(nearest.min(axis=1) < d_min)),
         "clearance_active_steps": int(np.count_nonzero(steps[:, columns["clearance_rows"]] > 0)),
         "qp_failures": int(diagnostics[-1, columns["failures"]]),
+        "kinds": {kind: {"min_m": float(x.min()), "avoided": kind in avoided,
+                         "bodies_min_m": {n: float(x[:, k].min()) for k, n in enumerate(names)}}
+                  for kind, x in kinds.items()},
     }

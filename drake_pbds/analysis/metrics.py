@@ -166,13 +166,16 @@ def whole_body_figures(sim: Simulation, logs: dict) -> dict | None:
     balls (:func:`drake_pbds.analysis.body_clearance.summary`, from the logs'
     ``body_clearance``), or None without such a task."""
     task = sim.scene.whole_body
-    if task is None or "body_ball_centers" not in logs:
+    if task is None:
         return None
-    from drake_pbds.analysis.body_clearance import add_body_clearance, summary
+    from drake_pbds.analysis.body_clearance import add_body_clearance, kind_clearances, summary
     add_body_clearance(sim, logs)
+    avoided = ["ball"] + ["world"] * bool(task.world or task.moving) + \
+        ["self"] * task.self_collision.enabled
     return summary(logs["body_names"], logs["body_clearance"], task.clearance.enabled,
                    task.clearance.d_min, logs["diagnostics"],
-                   {name: i for i, name in enumerate(DIAGNOSTICS)})
+                   {name: i for i, name in enumerate(DIAGNOSTICS)}, kind_clearances(logs),
+                   avoided)
 
 
 def sign_changes_per_second(a: np.ndarray, t: np.ndarray, threshold: float) -> np.ndarray:

@@ -12,7 +12,7 @@ directly (no pyplot, no GUI backend), so they work headless whatever
            torques          joint torques against their limits
            joints           joint positions against their limits
            step_time        histogram of the controller's step time
-           body_clearance   each body's clearance to the nearest whole-body ball
+           body_clearance   each body's clearance per kind of pair (ball, world, self)
 """
 
 from __future__ import annotations
@@ -173,25 +173,34 @@ def step_time(step_us, path, title: str = "") -> Path:
     return _save(fig, path)
 
 
-def body_clearance(t, d, names, d_min, path, title: str = "", hard: bool = True) -> Path:
-    """Per body (``names``, B), its clearance to the nearest ball over time
-    (``d`` (T, B, N) m, shown in mm), the margin ``d_min`` dashed (the hard
-    rows' when ``hard``, else for comparison) and contact (0) solid."""
-    nearest = np.asarray(d, float).min(axis=2) * 1e3
-    fig = Figure(figsize=(11, 5.6), layout="constrained")
-    ax = fig.subplots()
+KIND_TITLES = {"ball": "to the nearest ball", "world": "to the world's models",
+               "self": "to the robot's other links", "camera": "to the camera's points"}
+
+
+def body_clearance(t, kinds: dict, names, d_min, path, title: str = "",
+                   hard: bool = True, avoided=("ball",)) -> Path:
+    """One panel per kind of pair (``kinds``: kind -> (T, B) m, shown in
+    mm): each body's (``names``) clearance over time, the margin ``d_min``
+    dashed (the hard rows' where ``hard`` and the kind is ``avoided``, else
+    for comparison) and contact (0) solid."""
+    fig = Figure(figsize=(11, 3.2 + 2.6 * len(kinds)), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(len(kinds), 1, sharex=True, squeeze=False)[:, 0])
     colors = colormaps["tab10"]
-    for k, name in enumerate(names):
-        ax.plot(t, nearest[:, k], color=colors(k % 10), lw=1.5,
-                label=f"{name} (min {nearest[:, k].min():.1f} mm)")
-    ax.axhline(d_min * 1e3, color="k", ls="--", lw=1.2,
-               label=f"d_min {d_min * 1e3:g} mm ({'hard rows on' if hard else 'hard rows off'})")
-    ax.axhline(0.0, color="0.3", lw=2.0, label="contact")
-    ax.set_ylim(min(-5.0, nearest.min() - 5.0), min(max(nearest.max(), 50.0), 300.0))
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("clearance to the nearest ball [mm]")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8, ncol=2)
+    for ax, (kind, d) in zip(axes, kinds.items()):
+        nearest = np.asarray(d, float) * 1e3
+        for k, name in enumerate(names):
+            ax.plot(t, nearest[:, k], color=colors(k % 10), lw=1.5,
+                    label=f"{name} (min {nearest[:, k].min():.1f} mm)")
+        on = hard and kind in avoided
+        ax.axhline(d_min * 1e3, color="k", ls="--", lw=1.2,
+                   label=f"d_min {d_min * 1e3:g} mm ({'hard rows on' if on else 'not avoided' if kind not in avoided else 'hard rows off'})")
+        ax.axhline(0.0, color="0.3", lw=2.0, label="contact")
+        ax.set_ylim(min(-5.0, nearest.min() - 5.0), min(max(nearest.max(), 50.0), 300.0))
+        ax.set_ylabel("clearance [mm]")
+        ax.set_title(f"{kind}: each body's clearance {KIND_TITLES.get(kind, '')}", fontsize=10)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=7, ncol=3)
+    axes[-1].set_xlabel("t [s]")
     fig.suptitle(title or "Clearance of each body to the obstacles")
     return _save(fig, path)
 

@@ -34,7 +34,8 @@ SIMULATE_FILES = {
     "html": "meshcat.html",
 }
 WHOLE_BODY_FILES = {"body_clearance": "body_clearance.png"}  # with a !WholeBodyObstacles task
-LOGGED_EXTRAS = ("body_ball_centers", "body_ball_radii", "body_names", "body_clearance")
+LOGGED_EXTRAS = ("body_ball_centers", "body_ball_radii", "body_names", "body_clearance",
+                 "scene_clearance_world", "scene_clearance_self", "mover_positions")
 
 
 def step_times(logs: dict) -> np.ndarray:
@@ -161,10 +162,14 @@ def write_plots(folder: Path, sim, logs: dict, ref, metrics: dict, name: str) ->
                     f"Controller step time, PBDS + QP (wall clock): {name}")
     whole = metrics.get("whole_body")
     if whole is not None:
-        plots.body_clearance(t, logs["body_clearance"], logs["body_names"], whole["d_min_m"],
+        from drake_pbds.analysis.body_clearance import kind_clearances
+
+        kinds = whole.get("kinds", {})
+        plots.body_clearance(t, kind_clearances(logs), logs["body_names"], whole["d_min_m"],
                              folder / WHOLE_BODY_FILES["body_clearance"],
-                             f"Clearance of each body to the nearest ball: {name}",
-                             whole["hard_constraint"])
+                             f"Clearance of each body, per kind of pair: {name}",
+                             whole["hard_constraint"],
+                             [k for k, v in kinds.items() if v["avoided"]] or ["ball"])
 
 
 def record(visualizer, meshcat, sim, logs: dict, ref) -> None:

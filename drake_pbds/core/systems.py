@@ -455,18 +455,24 @@ class ObstacleTrajectorySource(LeafSystem):
     centres stacked, e.g. a PiecewisePolynomial), as the
     :class:`~drake_pbds.core.tree.TaskParameters` of the task ``task``:
     centres, velocities and accelerations (the trajectory's first two
-    derivatives) at the Context's time, and the fixed ``radii``. Its output
-    ``task_parameters`` drives the PBDS block's input; ``extra`` (task
-    parameters, e.g. of other tasks or this one's gains) is merged in.
+    derivatives) at the Context's time, and the fixed ``radii``. With
+    ``movers`` = M, 3M more rows are the origins of the task's moved world
+    frames (``mover_positions``, ``mover_velocities``,
+    ``mover_accelerations``). Its output ``task_parameters`` drives the
+    PBDS block's input; ``extra`` (task parameters, e.g. of other tasks or
+    this one's gains) is merged in.
     """
 
-    def __init__(self, task: str, radii, trajectory, extra: TaskParameters | None = None):
+    def __init__(self, task: str, radii, trajectory, extra: TaskParameters | None = None,
+                 movers: int = 0):
         super().__init__()
         self.radii = np.asarray(radii, float).reshape(-1)
-        if trajectory.rows() != 3 * self.radii.size or trajectory.cols() != 1:
+        self.movers = int(movers)
+        rows = 3 * (self.radii.size + self.movers)
+        if trajectory.rows() != rows or trajectory.cols() != 1 or rows == 0:
             raise ValueError(f"ObstacleTrajectorySource: the trajectory needs 3 x "
-                             f"{self.radii.size} rows and one column, has "
-                             f"{trajectory.rows()} x {trajectory.cols()}")
+                             f"({self.radii.size} + {self.movers}) > 0 rows and one column, "
+                             f"has {trajectory.rows()} x {trajectory.cols()}")
         self.task, self.trajectory = task, trajectory
         self._extra = TaskParameters(extra or {})
         self._velocity = trajectory.MakeDerivative(1)
@@ -476,12 +482,23 @@ class ObstacleTrajectorySource(LeafSystem):
 
     def motion(self, t: float):
         """Centres, velocities and accelerations (N x 3 each) at time t."""
+        return tuple(m[:self.radii.size] for m in self._rows(t))
+
+    def mover_motion(self, t: float):
+        """The moved frames' origins, velocities and accelerations (M x 3)."""
+        return tuple(m[self.radii.size:] for m in self._rows(t))
+
+    def _rows(self, t: float):
         return tuple(f.value(t).reshape(-1, 3)
                      for f in (self.trajectory, self._velocity, self._acceleration))
 
     def _calc(self, context, output):
-        c, v, a = self.motion(context.get_time())
+        x, v, a = self._rows(context.get_time())
+        N = self.radii.size
         values = TaskParameters(self._extra)
-        values[self.task] = {**self._extra.get(self.task, {}), "centers": c,
-                             "radii": self.radii, "velocities": v, "accelerations": a}
+        values[self.task] = {**self._extra.get(self.task, {}), "centers": x[:N],
+                             "radii": self.radii, "velocities": v[:N], "accelerations": a[:N]}
+        if self.movers:
+            values[self.task].update(mover_positions=x[N:], mover_velocities=v[N:],
+                                     mover_accelerations=a[N:])
         output.set_value(values)

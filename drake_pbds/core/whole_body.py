@@ -42,36 +42,13 @@ from __future__ import annotations
 import dataclasses as dc
 
 import numpy as np
-from pydrake.multibody.tree import JacobianWrtVariable
 
 from drake_pbds.core.barrier import approach_barrier, approach_barrier_into
 from drake_pbds.core.compiled import compiled
 from drake_pbds.core.manifolds import Euclidean
+from drake_pbds.core.pairs import BALL, ObstaclePairs, point_kinematics  # noqa: F401 (ObstaclePairs re-exported)
 from drake_pbds.core.scene import SceneRobotModel, SceneWorkspace
 from drake_pbds.core.tasks import Task, non_negative, positive
-
-
-@dc.dataclass(frozen=True)
-class ObstaclePairs:
-    """The (geometry, obstacle) pairs within the activation distance at one
-    state: ``geometry`` and ``obstacle`` indices, distance ``d``, its rate
-    ``dd``, the row ``J`` (P x nv) of the distance map and ``bias`` (the
-    Jdot*v-like term, obstacle motion included): ddd = J qdd + bias."""
-
-    geometry: np.ndarray
-    obstacle: np.ndarray
-    d: np.ndarray
-    dd: np.ndarray
-    J: np.ndarray
-    bias: np.ndarray
-
-    @staticmethod
-    def empty(nv: int) -> "ObstaclePairs":
-        z = np.zeros(0)
-        return ObstaclePairs(np.zeros(0, int), np.zeros(0, int), z, z, np.zeros((0, nv)), z)
-
-    def __len__(self) -> int:
-        return len(self.d)
 
 
 class ObstacleDistances:
@@ -87,6 +64,7 @@ class ObstacleDistances:
         self.model, self.geometry = model, model.geometry
         self.domain = Euclidean(model.nq)
         self._world = model.plant.world_frame()
+        self._world_geometry = len(model.scene_geometry) > len(model.geometry)
 
     def at(self, state, p) -> ObstaclePairs:
         ws: SceneWorkspace = state.robot
@@ -100,14 +78,16 @@ class ObstacleDistances:
     def _pairs(self, ws: SceneWorkspace, v: np.ndarray, p) -> ObstaclePairs:
         geo, nv = self.geometry, self.model.nv
         query = ws.query()
+        index = geo.index
         found = [query.ComputeSignedDistanceToPoint(c, t)
                  for c, t in zip(p.center_list, p.thresholds)]
+        if self._world_geometry:  # the robot's geometries only
+            found = [[r for r in f if r.id_G in index] for f in found]
         counts = [len(f) for f in found]
         P = sum(counts)
         if P == 0:
             return ObstaclePairs.empty(nv)
         flat = [r for f in found for r in f]
-        index = geo.index
         g = np.fromiter((index[r.id_G] for r in flat), int, P)
         o = np.repeat(np.arange(len(counts)), counts)
         # the points' kinematics, one Drake call per body and quantity: all
@@ -143,7 +123,7 @@ class ObstacleDistances:
         for b in bodies.tolist():
             rows, frame, pts = geo.body_spheres[b]
             if rows.size:
-                s[rows], J[rows], a[rows] = _point_kinematics(plant, context, frame, pts, W)
+                s[rows], J[rows], a[rows] = point_kinematics(plant, context, frame, pts, W)
         return s, J, a
 
     def _witness_kinematics(self, context, flat, g, other, s, J, a):
@@ -157,20 +137,11 @@ class ObstacleDistances:
         for b in np.unique(bodies).tolist():
             mine = bodies == b
             rows = k[mine]
-            s[rows], J[rows], a[rows] = _point_kinematics(
+            s[rows], J[rows], a[rows] = point_kinematics(
                 plant, context, geo.frames[b], np.asfortranarray(p_B[mine].T), W)
 
 
-def _point_kinematics(plant, context, frame, p_BP, W):
-    """Positions (k, 3), translational Jacobians (k, 3, nv) and biases
-    Jdot v (k, 3) of the points p_BP (3 x k) of ``frame``, world frame."""
-    k = p_BP.shape[1]
-    s = plant.CalcPointsPositions(context, frame, p_BP, W).T
-    J = plant.CalcJacobianTranslationalVelocity(context, JacobianWrtVariable.kV, frame, p_BP,
-                                                W, W).reshape(k, 3, -1)
-    a = plant.CalcBiasTranslationalAcceleration(context, JacobianWrtVariable.kV, frame, p_BP,
-                                                W, W).T
-    return s, J, a
+_NO_MOVERS = np.zeros((0, 3))  # shared, never written
 
 
 @dc.dataclass(frozen=True)
@@ -186,6 +157,9 @@ class BallParameters:
     a_m: float                 # a L^b: the metric with d in metres
     center_list: list          # the centres as Drake takes them
     thresholds: list           # activation + radius per obstacle
+    mover_positions: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
+    mover_velocities: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
+    mover_accelerations: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
 
 
 class WholeBodyObstacles(Task):
@@ -206,23 +180,33 @@ class WholeBodyObstacles(Task):
     """
 
     parameter_names = ("centers", "radii", "velocities", "accelerations", "activation",
-                       "a", "b", "weight")
+                       "a", "b", "weight", "mover_positions", "mover_velocities",
+                       "mover_accelerations")
 
     def __init__(self, model: SceneRobotModel, centers=(), radii=(), velocities=None,
                  accelerations=None, activation: float = 0.2, a: float = 1.0, b: float = 3.0,
                  weight: float = 1.0, length_scale: float = 1.0,
-                 name: str = "whole_body_obstacles"):
+                 name: str = "whole_body_obstacles", geometry_pairs: bool = False,
+                 movers=()):
         self.name = name
         self.map = ObstacleDistances(model)
+        # the scene's own geometry (world models, the robot's links):
+        # drake_pbds.core.geometry_pairs, one SceneGraph query per state
+        self.scene_pairs = None
+        if geometry_pairs or movers:
+            from drake_pbds.core.geometry_pairs import GeometryPairs
+            self.scene_pairs = GeometryPairs(model, movers)
         self.length_scale = float(length_scale)
         positive(name, length_scale=self.length_scale)
+        start = () if self.scene_pairs is None else self.scene_pairs.origins
         self.defaults = self._make(centers, radii, velocities, accelerations, activation, a, b,
-                                   weight)
+                                   weight, start)
         self._barrier = compiled(approach_barrier)
         self._into = compiled(approach_barrier_into)
 
     def _make(self, centers, radii, velocities, accelerations, activation, a, b,
-              weight) -> BallParameters:
+              weight, mover_positions=(), mover_velocities=None,
+              mover_accelerations=None) -> BallParameters:
         name = self.name
         c = np.asarray(centers, float).reshape(-1, 3)
         r = np.asarray(radii, float).reshape(-1)
@@ -231,31 +215,59 @@ class WholeBodyObstacles(Task):
                              f"{len(c)} centres and {r.size} radii")
         non_negative(name, radii=r)
         positive(name, activation=activation, a=a, b=b, weight=weight)
+        movers = 0 if self.scene_pairs is None else len(self.scene_pairs.movers)
+        if movers == 0 and not any(m is not None and np.size(m) for m in (
+                mover_positions, mover_velocities, mover_accelerations)):
+            # the per-step path of every scene without moved models
+            mover_positions = mover_velocities = mover_accelerations = _NO_MOVERS
+        x = np.asarray(mover_positions, float).reshape(-1, 3)
+        if x.shape != (movers, 3) or not np.all(np.isfinite(x)):
+            raise ValueError(f"{name}: mover_positions must be {movers} finite 3-vectors, "
+                             f"got {mover_positions!r}")
 
-        def motion(value, what):
+        def motion(value, what, like):
+            if value is _NO_MOVERS:
+                return value
             if value is None:
-                return np.zeros_like(c)
+                return np.zeros_like(like)
             m = np.asarray(value, float).reshape(-1, 3)
-            if m.shape != c.shape or not np.all(np.isfinite(m)):
-                raise ValueError(f"{name}: {what} must be one finite 3-vector per centre, "
-                                 f"got {value!r}")
+            if m.shape != like.shape or not np.all(np.isfinite(m)):
+                raise ValueError(f"{name}: {what} must be one finite 3-vector per "
+                                 f"{'mover' if like is x else 'centre'}, got {value!r}")
             return m
 
         activation = float(activation)
-        return BallParameters(c, r, motion(velocities, "velocities"),
-                              motion(accelerations, "accelerations"), activation, float(a),
+        return BallParameters(c, r, motion(velocities, "velocities", c),
+                              motion(accelerations, "accelerations", c), activation, float(a),
                               float(b), float(weight), float(a) * self.length_scale ** float(b),
-                              list(c), (r + activation).tolist())
+                              list(c), (r + activation).tolist(), x,
+                              motion(mover_velocities, "mover_velocities", x),
+                              motion(mover_accelerations, "mover_accelerations", x))
 
     def resolve(self, overrides=None):
-        """As :meth:`Task.resolve`; new ``centers`` without velocities or
-        accelerations are at rest (the defaults' may count other balls)."""
+        """As :meth:`Task.resolve`; new ``centers`` (``mover_positions``)
+        without velocities or accelerations are at rest (the defaults' may
+        count other balls)."""
         if overrides and "centers" in overrides:
             overrides = {"velocities": None, "accelerations": None, **overrides}
+        if overrides and "mover_positions" in overrides:
+            overrides = {"mover_velocities": None, "mover_accelerations": None, **overrides}
         return super().resolve(overrides)
 
     def pairs(self, state, p: BallParameters | None = None) -> ObstaclePairs:
-        return self.map.at(state, self.defaults if p is None else p)
+        """The balls' pairs and, with ``geometry_pairs``, the scene's (world
+        and self): one :class:`ObstaclePairs`, memoized in the workspace."""
+        p = self.defaults if p is None else p
+        balls = self.map.at(state, p)
+        if self.scene_pairs is None:
+            return balls
+        ws: SceneWorkspace = state.robot
+        memo = ws.memo.get(id(self))
+        if memo is not None and memo[0] is p:
+            return memo[1]
+        pairs = ObstaclePairs.concatenate([balls, self.scene_pairs.at(ws, state.xd, p)])
+        ws.memo[id(self)] = (p, pairs)
+        return pairs
 
     def terms(self, state, p: BallParameters | None = None):
         pairs = self.pairs(state, p)

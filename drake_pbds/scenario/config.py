@@ -8,9 +8,10 @@ into the scene a run is built from.
 The sphere scene's keys (``sphere``, ``start``, ``goal``, ``obstacles``,
 ``tasks``) default to None, "not in the file": a file with its own ``tree``
 must not give them, and :mod:`drake_pbds.scenario.sphere_scene` expands
-them (None: the defaults below) into the tree they stand for. (A
-``directives:`` key for Drake's ``ModelDirectives`` would sit beside
-``robot``.)
+them (None: the defaults below) into the tree they stand for. The
+``directives:`` list (Drake's ``ModelDirective``: ``add_model``,
+``add_weld``, ``add_frame``, ...) places the world's models
+(:mod:`drake_pbds.scenario.world`).
 
 No ``from __future__ import annotations`` here: Drake's YAML loader reads
 the dataclass field types at run time.
@@ -26,6 +27,7 @@ import math
 import numpy as np
 from pydrake.common.schema import Transform
 from pydrake.manipulation import IiwaDriver
+from pydrake.multibody.parsing import ModelDirective
 
 from drake_pbds.scenario.errors import ConfigError
 from drake_pbds.scenario.tree_schema import ObstacleConfig, SpherePoint, TreeConfig
@@ -179,6 +181,10 @@ DEFAULT_ACCELERATION_LIMIT = 10.0  # rad/s^2, where neither the file nor the mod
 @dc.dataclass
 class ScenarioConfig:
     robot: RobotConfig = dc.field(default_factory=RobotConfig)
+    directives: list[ModelDirective] = dc.field(default_factory=list)
+    """The world's models (Drake's model directives, processed by
+    ``ProcessModelDirectives``), in the simulated plant and in the
+    controller's scene; the robot is ``robot``'s, not a directive's."""
     time_step: float = 1e-3
     """Discrete plant period, s."""
     control_period: float = 1e-3

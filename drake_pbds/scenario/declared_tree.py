@@ -310,7 +310,10 @@ class _Builder:
         return WholeBodyObstacles(self.model, [b.center for b in spec.balls],
                                   [b.radius for b in spec.balls], activation=spec.activation,
                                   a=spec.a, b=spec.b, weight=spec.weight,
-                                  length_scale=spec.length_scale, name=spec.name), BODY_CLEARANCE
+                                  length_scale=spec.length_scale, name=spec.name,
+                                  geometry_pairs=spec.self_collision.enabled or (
+                                      spec.world and not self.model.scene_geometry.robot.all()),
+                                  movers=[m.frame for m in spec.moving]), BODY_CLEARANCE
 
     def _sphere_attractor(self, spec, node, where):
         sphere = node.manifold

@@ -118,6 +118,8 @@ class Simulation:
             source = self.obstacle_source
             out["body_ball_centers"] = np.array([source.motion(t)[0] for t in out["t"]])
             out["body_ball_radii"] = source.radii.copy()
+            if source.movers:  # moved world frames: where their origins were
+                out["mover_positions"] = np.array([source.mover_motion(t)[0] for t in out["t"]])
         return out
 
 
@@ -196,8 +198,9 @@ def build(config: ScenarioConfig, visualize=None, file: str = "<config>",
     controller = made.controller
     state = plant.get_state_output_port(robot)
     _connect_plant(builder, plant, robot, controller, state_filter, applied_force)
-    if task_parameters is not None and scene.whole_body is not None:
-        raise ValueError("build: task_parameters and a !WholeBodyObstacles task both "
+    moving = _moving_balls(scene)
+    if task_parameters is not None and moving:
+        raise ValueError("build: task_parameters and a !WholeBodyObstacles task's paths both "
                          "drive the controller's task_parameters input")
     if task_parameters is not None:
         builder.Connect(task_parameters(builder), controller.task_parameters_input)
@@ -230,19 +233,37 @@ def _connect_plant(builder, plant, robot, controller, state_filter, applied_forc
     builder.Connect(controller.actuation_output, plant.get_actuation_input_port(robot))
 
 
-def _obstacle_paths(builder, scene: Scene, controller) -> ObstacleTrajectorySource | None:
-    """The whole-body balls' scripted paths, driving their task (None without)."""
+def _moving_balls(scene: Scene) -> list:
+    """The whole-body task's balls and moved world frames (as balls)."""
     task = scene.whole_body
-    if task is None:
+    return [] if task is None else [*task.balls, *(scene.movers or [])]
+
+
+def _obstacle_paths(builder, scene: Scene, controller) -> ObstacleTrajectorySource | None:
+    """The whole-body balls' and moved world models' scripted paths, driving
+    their task (None without either)."""
+    moving = _moving_balls(scene)
+    if not moving:
         return None
     from drake_pbds.scenario.obstacle_paths import balls_trajectory
 
+    task = scene.whole_body
     source = builder.AddSystem(ObstacleTrajectorySource(
         task.name, [b.radius for b in task.balls],
-        balls_trajectory(task.balls, scene.config.duration)))
+        balls_trajectory(moving, scene.config.duration), movers=len(scene.movers or [])))
     source.set_name("obstacle_paths")
     builder.Connect(source.get_output_port(), controller.task_parameters_input)
     return source
+
+
+def moved_frames(sim: "Simulation"):
+    """The simulated plant's frames of the moved world models, with their
+    rotations: (frame, R) each."""
+    if sim.obstacle_source is None or not sim.obstacle_source.movers:
+        return []
+    context = sim.plant.CreateDefaultContext()
+    frames = [sim.plant.GetFrameByName(m.frame) for m in sim.scene.whole_body.moving]
+    return [(f, f.GetPoseInParentFrame(context).rotation()) for f in frames]
 
 
 # -- what the layers above call (they may move to drake_pbds.scenario.scene) ----------------------
@@ -284,16 +305,32 @@ def simulate(sim: Simulation, duration: float | None = None, on_progress=None):
     # loop, so that the first logged step times the controller, not the load
     sim.controller.warm_up(sim.q0)
     simulator = sim.simulator()
-    t, chunk = 0.0, 0.1
+    movers = moved_frames(sim)
+    # a moved world model is placed before each control step (kinematically:
+    # the simulated plant sees it as fixed within a step)
+    t, chunk = 0.0, sim.config.control_period if movers else 0.1
+    progress = 0.0
     with frozen_heap():
         while t < duration - 1e-12:
+            if movers:
+                _place(sim, movers, simulator.get_mutable_context(), t)
             t = min(t + chunk, duration)
             simulator.AdvanceTo(t)
-            if on_progress is not None:
+            if on_progress is not None and t >= progress + 0.1 - 1e-9:
+                progress = t
                 on_progress(t)
     # the periodic loggers' sample at t = duration is due after the last step
     sim.diagram.ForcedPublish(simulator.get_context())
     return simulator, sim.logs(simulator)
+
+
+def _place(sim, movers, root, t: float) -> None:
+    """The moved world frames of the simulated plant at their paths' time t."""
+    from pydrake.math import RigidTransform
+
+    context = sim.plant.GetMyMutableContextFromRoot(root)
+    for (frame, R), x in zip(movers, sim.obstacle_source.mover_motion(t)[0]):
+        frame.SetPoseInParentFrame(context, RigidTransform(R, x))
 
 
 def pace_to_real_time(t: float, wall0: float, clock=time.perf_counter, sleep=time.sleep):

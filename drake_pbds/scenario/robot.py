@@ -35,9 +35,12 @@ PAYLOAD_RADIUS = 0.03  # m, the unmodelled payload's extent at the tool point
 
 
 def make_plant(config: ScenarioConfig, plant: MultibodyPlant, payload: bool,
-               file: str = "<config>", finalize: bool = True):
-    """Add and weld the robot (and the payload, if asked) and finalize
-    (unless ``finalize`` is false: :func:`make_scene_plant` does)."""
+               file: str = "<config>", finalize: bool = True, world: bool = True,
+               need_collision: bool = False):
+    """Add and weld the robot (and the payload, if asked) and, with
+    ``world``, the file's ``directives`` (:func:`~drake_pbds.scenario.world.add_world`;
+    ``need_collision``: each model must have collision geometry), and
+    finalize (unless ``finalize`` is false: :func:`make_scene_plant` does)."""
     robot_config = config.robot
     try:
         robot = add_robot(plant, robot_config.model_url, robot_config.base_frame)
@@ -53,27 +56,55 @@ def make_plant(config: ScenarioConfig, plant: MultibodyPlant, payload: bool,
         plant.WeldFrames(plant.GetFrameByName(robot_config.tool_frame, robot),
                          body.body_frame(),
                          RigidTransform(np.asarray(robot_config.tool_offset, float)))
+    if world and config.directives:
+        from drake_pbds.scenario.world import add_world
+
+        add_world(config.directives, plant, file, need_collision)
     if finalize:
         plant.Finalize()
     return robot
 
 
-def controller_model(config: ScenarioConfig, collision: bool, file: str = "<config>"):
+def controller_model(config: ScenarioConfig, collision: bool, file: str = "<config>",
+                     whole_body=None, where: str = "tree.tasks"):
     """(plant, model): the controller's own plant of the robot (no payload,
     masses scaled by ``robot.controller_mass_scale``); with ``collision``,
-    registered with a SceneGraph so that its collision geometry meets the
-    whole-body balls."""
+    registered with a SceneGraph with the file's world (its directives) so
+    that its collision geometry meets the whole-body balls and the world;
+    ``whole_body`` (the file's ``!WholeBodyObstacles``) says whether the
+    robot's own links pair (``self_collision``) and which may touch
+    (``where``: its key, for the messages)."""
     offset, R_FT = tool_transform(config.robot)
     r = config.robot
     if not collision:
         plant = MultibodyPlant(0.0)
-        make_plant(config, plant, payload=False, file=file)
+        make_plant(config, plant, payload=False, file=file, world=False)
         return plant, RobotModel(plant, r.tool_frame, offset, r.controller_mass_scale,
                                  tool_rotation=R_FT)
-    scene, plant = make_scene_plant(
-        lambda p: make_plant(config, p, payload=False, file=file, finalize=False))
+    world = whole_body is None or whole_body.world or bool(whole_body.moving)
+    own = whole_body.self_collision if whole_body is not None else None
+    try:
+        scene, plant = make_scene_plant(
+            lambda p: make_plant(config, p, payload=False, file=file, finalize=False,
+                                 world=world, need_collision=world and whole_body is not None
+                                 and whole_body.world),
+            self_collision=own is not None and own.enabled,
+            allowed_pairs=[] if own is None else own.allowed)
+    except ConfigError:
+        raise
+    except ValueError as err:
+        raise ConfigError(f"{file}: {where}.{_allowed_key(whole_body, err)}: {err}") from None
     return plant, SceneRobotModel(scene, plant, r.tool_frame, tool_offset=offset,
                                   mass_scale=r.controller_mass_scale, tool_rotation=R_FT)
+
+
+def _allowed_key(whole_body, err) -> str:
+    """The key of the allowed self pair that ``err`` names."""
+    pairs = whole_body.self_collision.allowed
+    for i, (a, b) in enumerate(p if len(p) == 2 else ("", "") for p in pairs):
+        if f"({a}, {b})" in str(err):
+            return f"self_collision.allowed[{i}]"
+    return "self_collision.allowed"
 
 
 # -- limits ---------------------------------------------------------------------------------

@@ -32,6 +32,7 @@ from drake_pbds.scenario.robot import (
 )
 from drake_pbds.scenario.sphere_scene import expand
 from drake_pbds.scenario.validation import check_start, check_tracked_node, validate
+from drake_pbds.scenario.world import moving_models
 
 
 @dataclass
@@ -45,7 +46,8 @@ class Scene:
     ``!WholeBodyObstacles`` task, if any; ``plant``, ``model``: the
     controller's own plant and model of the robot; ``limits`` (scaled by
     ``qp``), ``nominal_limits`` (the model's); ``tree``: the built PBDS tree
-    and what each task is for; ``warnings``: marginal but runnable.
+    and what each task is for; ``warnings``: marginal but runnable;
+    ``movers``: the world models the whole-body task moves (their paths).
     """
 
     file: str
@@ -61,6 +63,7 @@ class Scene:
     nominal_limits: QpLimits
     tree: DeclaredTree | None = None
     warnings: list | None = None
+    movers: list | None = None  # the moving world models' origins and paths (MovingBall)
 
     @property
     def roles(self) -> dict:
@@ -80,7 +83,10 @@ def resolve(config: ScenarioConfig, file: str = "<config>") -> Scene:
     spec, start = expand(config, file)
     geo = tree_geometry(spec, start.point, file)
     whole_body = whole_body_task(spec)
-    plant, model = controller_model(config, collision=whole_body is not None, file=file)
+    where = "tree.tasks" if whole_body is None else f"tree.tasks[{spec.tasks.index(whole_body)}]"
+    plant, model = controller_model(config, collision=whole_body is not None, file=file,
+                                    whole_body=whole_body, where=where)
+    movers = moving_models(plant, whole_body, file, where)
     q0 = start_joints(plant, config.robot, start)
     if geo.start is None:  # a tree started from initial.q: the tool point is where it is
         ws = model.workspace()
@@ -88,7 +94,7 @@ def resolve(config: ScenarioConfig, file: str = "<config>") -> Scene:
         geo.start = ws.tool().p.copy()
     scene = Scene(file, config, spec, start, geo, whole_body, plant, model, q0,
                   scenario_limits(plant, config, scaled=True, file=file),
-                  scenario_limits(plant, config, scaled=False, file=file))
+                  scenario_limits(plant, config, scaled=False, file=file), movers=movers)
     notes = acceleration_notes(plant, config, file)
     scene.warnings = check_start(scene, file) + notes
     scene.tree = build_declared_tree(spec, model, scene.limits.q_min, scene.limits.q_max, q0,

@@ -359,16 +359,41 @@ class ClearanceConfig:
 
 
 @dc.dataclass
+class SelfCollision:
+    """Pairs of the robot's own links (not adjacent: Drake filters those),
+    but for the ``allowed`` pairs of body names."""
+
+    enabled: bool = False
+    allowed: list[list[str]] = dc.field(default_factory=list)
+
+
+@dc.dataclass
+class MovingModel:
+    """A world model moved kinematically: the directives' frame ``frame``
+    (an ``add_frame`` on the world; the models welded to it move with it)
+    has its origin follow ``path`` from where the directive puts it."""
+
+    frame: str = dc.field(default="", metadata=REQUIRED)
+    path: PathConfig = dc.field(default_factory=Static)
+
+
+@dc.dataclass
 class WholeBodyObstacles:
-    """Balls avoided by every collision geometry of the robot (root node
-    only; the model needs collision geometry): each (geometry, ball) pair
-    within ``activation`` (m) is a leaf with the barrier
-    exp(a / (b (d/L)^b)) on its distance d, approach-only, L = length_scale
-    (m); ``clearance`` adds the QP's hard clearance rows."""
+    """What every collision geometry of the robot avoids (root node only;
+    the model needs collision geometry): ``balls``, with ``world`` the
+    collision geometry of the models the file's ``directives`` place, with
+    ``self_collision.enabled`` its own non-adjacent links; ``moving``:
+    world models that follow a path. Each pair within ``activation`` (m)
+    is a leaf with the barrier exp(a / (b (d/L)^b)) on its distance d,
+    approach-only, L = length_scale (m); ``clearance`` adds the QP's hard
+    clearance rows."""
 
     name: str = dc.field(default="", metadata=REQUIRED)
     node: str = dc.field(default="", metadata=REQUIRED)
-    balls: list[MovingBall] = dc.field(default_factory=list, metadata=REQUIRED)
+    balls: list[MovingBall] = dc.field(default_factory=list)
+    world: bool = True
+    self_collision: SelfCollision = dc.field(default_factory=SelfCollision)
+    moving: list[MovingModel] = dc.field(default_factory=list)
     activation: float = 0.2
     a: float = 1.0
     b: float = 3.0
