@@ -9,7 +9,10 @@
 - :func:`obstacle_scaling`: the controller step with 1, 5, 20 and 50
   obstacles and the least-squares growth per obstacle;
 - :func:`whole_body`: whole-body avoidance on a resting iiwa, K collision
-  spheres x N balls (:func:`whole_body_loop`).
+  spheres x N balls (:func:`whole_body_loop`);
+- :func:`cell`: the shelf scene (world pairs from directives), the same
+  with self-collision pairs, and the paper's scene, rounds interleaved in
+  one process; the cost per active pair (:func:`pair_cost`).
 
 Every per-step series is summed up by :func:`latency`. This file is also a
 ``--compare`` round's worker (:func:`_worker`): run as a script with
@@ -35,7 +38,7 @@ from pydrake.systems.framework import DiagramBuilder, EventStatus
 from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
-from drake_pbds.core import DIAGNOSTICS
+from drake_pbds.core import DIAGNOSTICS, Euclidean
 from drake_pbds.scenario.config import ObstacleConfig, ScenarioConfig, SpherePoint, load_scenario
 from drake_pbds.scenario.diagram import build, make_plant
 
@@ -285,6 +288,62 @@ def _scatter(rng, centres, sphere_radii, kept, n):
             balls.append(c)
             radii.append(r)
     return np.array(balls), np.array(radii)
+
+
+# -- the cell ----------------------------------------------------------------------------
+CELL_DIAGRAM = ROOT / "diagrams" / "iiwa_shelf.yaml"
+
+
+def cell(steps: int, rounds: int = 2) -> dict:
+    """Median controller steps of the paper's scene, the shelf scene and the
+    shelf scene with self-collision pairs, ``rounds`` rounds of ``steps``
+    steps each, interleaved (ABBA over the rounds); the shelf's step over
+    the paper's, the self pairs' extra over the shelf's, and
+    :func:`pair_cost` from the last shelf round."""
+    from drake_pbds.analysis.cell_runs import switched_on
+
+    shelf = load_scenario(CELL_DIAGRAM)
+    scenes = {"paper": load_scenario(DEFAULT_DIAGRAM), "shelf": shelf,
+              "shelf_self": switched_on(shelf, "self")}
+    medians = {name: [] for name in scenes}
+    for r in range(rounds):
+        order = list(scenes) if r % 2 == 0 else list(reversed(scenes))
+        for name in order:
+            logs, _, _ = _closed_loop(scenes[name], steps)
+            medians[name].append(_step_stats(logs["diagnostics"])["controller_step_us"]["median"])
+            if name == "shelf":
+                shelf_logs = logs
+    step = {name: float(np.median(m)) for name, m in medians.items()}
+    return {"steps": steps, "rounds": rounds, "step_us": step, "rounds_us": medians,
+            "shelf_over_paper": step["shelf"] / step["paper"],
+            "self_extra_fraction": step["shelf_self"] / step["shelf"] - 1.0,
+            **pair_cost(shelf, shelf_logs)}
+
+
+def pair_cost(config: ScenarioConfig, logs: dict, samples: int = 400) -> dict:
+    """The whole-body task's pair set (one SceneGraph query, the pairs'
+    kinematics and rows) timed at ``samples`` logged states of a run:
+    least-squares cost per active pair and at none (the query and the
+    fixed part), us."""
+    sim = build(config)
+    task = sim.pbds.tree.tasks[sim.scene.whole_body.name]
+    model, n = sim.model, sim.q0.size
+    ws = model.workspace()
+    rows = np.linspace(0, len(logs["t"]) - 1, samples).astype(int)
+    counts, times = [], []
+    for i in rows:
+        q, v = logs["state"][i, :n], logs["state"][i, n:]
+        ws.set_state(q, v)
+        state = Euclidean(n).state(q, v)
+        state.robot = ws
+        t0 = time.perf_counter()
+        pairs = task.pairs(state)
+        times.append((time.perf_counter() - t0) * 1e6)
+        counts.append(len(pairs))
+    slope, intercept = np.polyfit(counts, times, 1) if len(set(counts)) > 1 else (0.0, 0.0)
+    return {"per_pair_us": float(slope), "pairs_fixed_us": float(intercept),
+            "pairs_mean": float(np.mean(counts)), "pairs_max": int(np.max(counts)),
+            "pairs_median_us": float(np.median(times))}
 
 
 # -- a --compare round ------------------------------------------------------------------------

@@ -61,6 +61,8 @@ def reference_node(sim: Simulation) -> str | None:
     sphere is the same DS), else the tracked node if it is the tool point's
     R^3; None when the tool point tracks no node DS of its own."""
     tree, tracked = sim.pbds.tree, sim.config.qp.tracked_node
+    if any(getattr(t, "waypoints", None) for t in sim.scene.tree_spec.tasks):
+        return None  # its goal moves: no one DS to compare with
     node = tree.node(tracked)
     for child in node.children:
         if isinstance(child.map, SphereRetraction):
@@ -104,12 +106,12 @@ def node_states(tree, workspace, q: np.ndarray, v: np.ndarray):
         yield states
 
 
-def task_value(task, kind: str, state) -> float:
+def task_value(task, kind: str, state, p=None) -> float:
     """The figure of one task (of role ``kind``) at one state: the distance
     to its goal (m, or the angle in rad for an orientation or a direction),
     |y - target| of a held distance, or the smallest of its distances
-    (clearance)."""
-    p = task.defaults
+    (clearance); ``p`` its parameters (default: as declared)."""
+    p = task.defaults if p is None else p
     if isinstance(task, SphereAttractor):  # on S^2: the point's distance, or the angle
         if kind == ORIENTATION_GOAL:
             return angle_between(state.u, p.direction)
@@ -132,7 +134,8 @@ def task_figures(sim: Simulation, logs: dict) -> dict:
     its values over the run, summarised: goals converged / time to goal /
     final distance; constraints their largest deviation; barriers their
     smallest distance. Task parameters as declared (not what a source may
-    have sent to the controller's ``task_parameters`` input)."""
+    have sent to the controller's ``task_parameters`` input), but for a
+    goal with waypoints: its last."""
     n = sim.q0.size
     tree = sim.pbds.tree
     tasks = tree.tasks
@@ -142,9 +145,12 @@ def task_figures(sim: Simulation, logs: dict) -> dict:
     t = logs["t"]
     values = {name: np.empty(len(t)) for name in roles}
     states = node_states(tree, sim.model.workspace(), logs["state"][:, :n], logs["state"][:, n:])
+    # a goal with waypoints is judged against its last one
+    last = {t.name: tasks[t.name].resolve({"goal": t.waypoints[-1].goal})
+            for t in sim.scene.tree_spec.tasks if getattr(t, "waypoints", None)}
     for i, st in enumerate(states):
         for name, role in roles.items():
-            values[name][i] = task_value(tasks[name], role.kind, st[role.node])
+            values[name][i] = task_value(tasks[name], role.kind, st[role.node], last.get(name))
     out = {}
     for name, role in roles.items():
         x = values[name]

@@ -69,6 +69,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", help="write the figures to this JSON file")
     parser.add_argument("--whole-body", action="store_true",
                         help="also time whole-body obstacle avoidance, K spheres x N balls")
+    parser.add_argument("--cell", action="store_true",
+                        help="also time the shelf scene (world pairs) and it with self-collision "
+                             "pairs, interleaved with the paper's scene; the cost per pair")
     parser.add_argument("--call-steps", type=int, default=1000, metavar="N",
                         help="control steps cProfile counts the Python calls over (default "
                              "1000)")
@@ -102,6 +105,8 @@ def run(args) -> int:
     result.update(bench.obstacle_scaling(config, args.scaling_steps))
     if args.whole_body:
         result["whole_body"] = bench.whole_body(args.scaling_steps)
+    if args.cell:
+        result["cell"] = bench.cell(args.scaling_steps)
     if realtime is not None:
         result["realtime"] = {"setup": realtime.lines, "cyclic_garbage_objects": gc.collect()}
     _print_table(result)
@@ -141,6 +146,7 @@ def _print_table(r: dict) -> None:
     for k, v in rows:
         print(f"{k:<{width}}  {v}")
     _print_whole_body(r.get("whole_body"))
+    _print_cell(r.get("cell"))
     rt = r.get("realtime")
     if rt:
         print(f"realtime: cyclic garbage found at the end: {rt['cyclic_garbage_objects']} "
@@ -155,6 +161,17 @@ def _print_whole_body(wb: dict | None) -> None:
                   f"{cell['median_us']:6.0f} / {cell['p99_us']:6.0f} us  "
                   f"{cell['rows']:6.1f} rows")
         print(f"  per pair (row) {wb['per_row_us']:.2f} us")
+
+
+def _print_cell(c: dict | None) -> None:
+    if c:
+        s = c["step_us"]
+        print(f"cell ({c['rounds']} interleaved rounds of {c['steps']} steps): controller step "
+              f"median paper {s['paper']:.0f} us, shelf {s['shelf']:.0f} us "
+              f"({c['shelf_over_paper']:.2f}x), shelf + self pairs {s['shelf_self']:.0f} us "
+              f"({100 * c['self_extra_fraction']:+.0f} %)")
+        print(f"  pair set: {c['pairs_fixed_us']:.0f} us + {c['per_pair_us']:.1f} us per active "
+              f"pair (mean {c['pairs_mean']:.1f}, max {c['pairs_max']} pairs)")
 
 
 # -- --compare ---------------------------------------------------------------------

@@ -38,7 +38,7 @@ _EXPORTS = {
     "observer": ("DisturbanceObserver",),
     "systems": ("PbdsController", "QpInverseDynamicsController", "TaskParameterMux",
                 "TaskReference", "DIAGNOSTICS", "declare_workspace",
-                "ObstacleTrajectorySource"),
+                "ObstacleTrajectorySource", "TaskParameterSchedule"),
     "builder": ("add_pbds_qp_controller", "PbdsQpController", "plant_limits"),
 }
 _WHERE = {name: module for module, names in _EXPORTS.items() for name in names}

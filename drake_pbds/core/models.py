@@ -21,9 +21,16 @@ class ModelError(RuntimeError):
     """The robot model cannot be found or loaded."""
 
 
+# the project's own small world models (package://drake_pbds/...)
+OWN_MODELS = Path(__file__).resolve().parents[1] / "models"
+
+
 def make_parser(plant: MultibodyPlant) -> Parser:
-    """A Parser whose ``drake_models`` package honours DRAKE_PBDS_MODELS_DIR."""
+    """A Parser whose ``drake_models`` package honours DRAKE_PBDS_MODELS_DIR,
+    with the project's own models as the package ``drake_pbds``."""
     parser = Parser(plant)
+    if not parser.package_map().Contains("drake_pbds"):
+        parser.package_map().Add("drake_pbds", str(OWN_MODELS))
     local = os.environ.get(MODELS_ENV)
     if local:
         path = Path(local).expanduser()

@@ -502,3 +502,33 @@ class ObstacleTrajectorySource(LeafSystem):
             values[self.task].update(mover_positions=x[N:], mover_velocities=v[N:],
                                      mover_accelerations=a[N:])
         output.set_value(values)
+
+
+class TaskParameterSchedule(LeafSystem):
+    """Task parameters that change at given times: ``schedule`` is a list
+    of (time, TaskParameters) in increasing time; at the Context's time t
+    the entries with time <= t are merged in order (later ones win) over
+    the optional abstract input ``upstream`` (another source's
+    TaskParameters, e.g. an :class:`ObstacleTrajectorySource`'s). Its output
+    ``task_parameters`` drives the PBDS block's input."""
+
+    def __init__(self, schedule):
+        super().__init__()
+        self.schedule = [(float(t), TaskParameters(p)) for t, p in schedule]
+        if any(b[0] < a[0] for a, b in zip(self.schedule, self.schedule[1:])):
+            raise ValueError("TaskParameterSchedule: the times must increase")
+        self._upstream = self.DeclareAbstractInputPort(
+            "upstream", AbstractValue.Make(TaskParameters()))
+        self.DeclareAbstractOutputPort("task_parameters",
+                                       lambda: AbstractValue.Make(TaskParameters()), self._calc)
+
+    def _calc(self, context, output):
+        t = context.get_time()
+        values = TaskParameters(self._upstream.Eval(context) if self._upstream.HasValue(context)
+                                else {})
+        for time, params in self.schedule:
+            if time > t:
+                break
+            for task, entries in params.items():
+                values[task] = {**values.get(task, {}), **entries}
+        output.set_value(values)

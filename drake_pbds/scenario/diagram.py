@@ -30,8 +30,10 @@ from drake_pbds.core import (
     QpInverseDynamicsController,
     QpLimits,
     RobotModel,
+    TaskParameterSchedule,
     add_pbds_qp_controller,
 )
+from drake_pbds.scenario import tree_schema as ts
 from drake_pbds.scenario.config import ScenarioConfig
 from drake_pbds.scenario.errors import ConfigError
 from drake_pbds.scenario.geometry import Geometry
@@ -198,13 +200,13 @@ def build(config: ScenarioConfig, visualize=None, file: str = "<config>",
     controller = made.controller
     state = plant.get_state_output_port(robot)
     _connect_plant(builder, plant, robot, controller, state_filter, applied_force)
-    moving = _moving_balls(scene)
-    if task_parameters is not None and moving:
-        raise ValueError("build: task_parameters and a !WholeBodyObstacles task's paths both "
+    if task_parameters is not None and (_moving_balls(scene) or _waypoints(scene)):
+        raise ValueError("build: task_parameters and the file's paths or waypoints both "
                          "drive the controller's task_parameters input")
     if task_parameters is not None:
         builder.Connect(task_parameters(builder), controller.task_parameters_input)
-    source = _obstacle_paths(builder, scene, controller)
+    source = _obstacle_paths(builder, scene)
+    _parameter_sources(builder, scene, source, controller)
     loggers = {}
     for name, port in LOGGED.items():
         out = state if port is None else controller.outputs[port]
@@ -239,8 +241,31 @@ def _moving_balls(scene: Scene) -> list:
     return [] if task is None else [*task.balls, *(scene.movers or [])]
 
 
-def _obstacle_paths(builder, scene: Scene, controller) -> ObstacleTrajectorySource | None:
-    """The whole-body balls' and moved world models' scripted paths, driving
+def _waypoints(scene: Scene) -> list:
+    """(time, TaskParameters) of the attractors' waypoints, in time order."""
+    out = [(w.time, {t.name: {"goal": np.asarray(w.goal, float)}})
+           for t in scene.tree_spec.tasks if isinstance(t, ts.EuclideanAttractor)
+           for w in t.waypoints]
+    return sorted(out, key=lambda e: e[0])
+
+
+def _parameter_sources(builder, scene: Scene, source, controller) -> None:
+    """The paths' source and the waypoints' schedule, chained, to the
+    controller's task_parameters input."""
+    schedule = _waypoints(scene)
+    port = None if source is None else source.get_output_port()
+    if schedule:
+        timed = builder.AddSystem(TaskParameterSchedule(schedule))
+        timed.set_name("waypoints")
+        if port is not None:
+            builder.Connect(port, timed.get_input_port())
+        port = timed.get_output_port()
+    if port is not None:
+        builder.Connect(port, controller.task_parameters_input)
+
+
+def _obstacle_paths(builder, scene: Scene) -> ObstacleTrajectorySource | None:
+    """The whole-body balls' and moved world models' scripted paths, for
     their task (None without either)."""
     moving = _moving_balls(scene)
     if not moving:
@@ -252,7 +277,6 @@ def _obstacle_paths(builder, scene: Scene, controller) -> ObstacleTrajectorySour
         task.name, [b.radius for b in task.balls],
         balls_trajectory(moving, scene.config.duration), movers=len(scene.movers or [])))
     source.set_name("obstacle_paths")
-    builder.Connect(source.get_output_port(), controller.task_parameters_input)
     return source
 
 

@@ -94,7 +94,8 @@ class _Shapes:
         task_map = getattr(t, "map", None)
         if self.goal is None and isinstance(t, ts.EuclideanAttractor) \
                 and isinstance(task_map, ts.Identity) and len(t.goal) == 3:
-            self.goal = np.asarray(t.goal, float)
+            # the last goal of its waypoints: where the run must end
+            self.goal = np.asarray(t.waypoints[-1].goal if t.waypoints else t.goal, float)
         if isinstance(t, ts.BallObstacles):
             self.balls += [b.center for b in t.balls]
             self.ball_radii += [b.radius for b in t.balls]

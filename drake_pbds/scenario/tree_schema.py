@@ -238,6 +238,14 @@ class SphereObstacles:
 
 
 @dc.dataclass
+class Waypoint:
+    """A later goal of an attractor, from ``time`` (s) on."""
+
+    time: float = dc.field(default=UNSET, metadata=REQUIRED)
+    goal: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
+
+
+@dc.dataclass
 class EuclideanAttractor:
     """Attractor to ``goal`` on a Euclidean node (through ``map``): H = I,
     potential "soft_norm" k l^2 (sqrt(1 + |e|^2 / l^2) - 1) (smooth, linear
@@ -253,6 +261,10 @@ class EuclideanAttractor:
     weight: float = 1.0
     potential: str = "soft_norm"
     length_scale: float = 0.1
+    waypoints: list[Waypoint] = dc.field(default_factory=list)
+    """Later goals: from each waypoint's ``time`` (s) on, its ``goal``
+    (played through the controller's task_parameters input)."""
+
 
 
 @dc.dataclass

@@ -261,11 +261,34 @@ def _check_tree(spec: ts.TreeConfig, check: Checks) -> None:
                              f"{where}.obstacles[{j}].center")
         if isinstance(task, ts.WholeBodyObstacles):
             _check_whole_body(task, where, check)
+        if isinstance(task, ts.EuclideanAttractor):
+            _check_waypoints(task, where, check)
+
+
+def _check_waypoints(spec: ts.EuclideanAttractor, where: str, check: Checks) -> None:
+    last = 0.0
+    for i, w in enumerate(spec.waypoints):
+        at = f"{where}.waypoints[{i}]"
+        if not (np.isfinite(w.time) and w.time > last):
+            raise check.fail(f"{at}.time", f"must be after the previous goal's ({last:g} s), "
+                                           f"got {w.time!r}")
+        if len(w.goal) != len(spec.goal) or not np.all(np.isfinite(w.goal)):
+            raise check.fail(f"{at}.goal", f"must be {len(spec.goal)} finite numbers like "
+                                           f"goal, got {w.goal}")
+        last = w.time
 
 
 def _check_whole_body(spec: ts.WholeBodyObstacles, where: str, check: Checks) -> None:
     from drake_pbds.scenario.obstacle_paths import check_path
 
+    for i, pair in enumerate(spec.self_collision.allowed):
+        if len(pair) != 2:
+            raise check.fail(f"{where}.self_collision.allowed[{i}]",
+                             f"must be two body names, got {pair}")
+    for i, m in enumerate(spec.moving):
+        if not m.frame:
+            raise check.fail(f"{where}.moving[{i}].frame", "is required: the directives' "
+                                                          "add_frame that carries the model")
     for i, ball in enumerate(spec.balls):
         at = f"{where}.balls[{i}]"
         if len(ball.center) != 3 or not np.all(np.isfinite(ball.center)):

@@ -115,7 +115,8 @@ def moving_models(plant: MultibodyPlant, whole_body, file: str, where: str) -> l
         at = f"{file}: {where}.moving[{i}]"
         frame = plant.GetFrameByName(m.frame) if plant.HasFrameNamed(m.frame) else None
         if frame is None or not hasattr(frame, "SetPoseInParentFrame") \
-                or frame.parent_frame().index() != plant.world_frame().index():
+                or not frame.CalcPoseInWorld(context).IsExactlyEqualTo(
+                    frame.GetPoseInParentFrame(context)):
             raise ConfigError(f"{at}.frame: {m.frame!r} is not a frame the directives add "
                               "on the world (add_frame with X_PF.base_frame: world)")
         ball = ts.MovingBall(center=frame.GetPoseInParentFrame(context).translation().tolist(),

@@ -1,0 +1,32 @@
+# The Franka Panda folds its hand down towards its own base: the goal sits
+# just in front of and above link 0, and the straight way there brings the
+# wrist and hand links (5-8) onto the base and the shoulder (links 0-1).
+# With self_collision on, every non-adjacent link pair within the
+# activation distance is a pair of the whole-body leaf and of the QP's hard
+# clearance rows, and the links stay >= d_min apart; the off run
+# (scripts/cell_off_runs.py --off self) lets them touch.
+# Units: m, s, rad. README: "Your cell".
+duration: 5.0
+robot:
+  model_url: package://drake_models/franka_description/urdf/panda_arm.urdf
+  base_frame: panda_link0
+  tool_frame: panda_link8
+  tool_offset: [0.0, 0.0, 0.1]
+initial:
+  q: [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8]
+tree:
+  nodes:
+    - {name: ee, parent: q, manifold: !Euclidean {dim: 3}, map: !BodyPoint {}}
+  tasks:
+    - !EuclideanAttractor {name: reach, node: ee, goal: [0.10, 0.0, 0.18], stiffness: 10.0,
+                           damping: 6.0, potential: soft_norm, length_scale: 0.15}
+    - !WholeBodyObstacles
+      name: own_links
+      node: q
+      activation: 0.1
+      self_collision: {enabled: true}
+      clearance: {enabled: true, k1: 20.0, k2: 100.0, d_min: 0.01, max_pairs: 32}
+    - !JointLimitBarrier {name: joint_limits, node: q}
+    - !JointPosture {name: posture, node: q, stiffness: 1.0, damping: 5.0}
+qp:
+  tracked_node: ee
