@@ -1,6 +1,7 @@
 # The Franka Panda reaches into the manipulation station's bin on a table
-# (Drake model directives), past its walls: the straight line from the
-# start to the goal runs through the bin's near wall, so the arm's
+# (Drake model directives), past its walls: the tool starts beside the bin,
+# below the top of its side wall, so the straight line to the goal runs
+# through that wall, and the arm's
 # collision spheres (58 on its links) must go over it. The QP's hard
 # clearance rows keep every robot-world pair >= d_min.
 # Off run: panda_bin_off.yaml. Units: m, s, rad. README: "Your cell".
@@ -15,8 +16,9 @@ directives:
 - add_weld: {parent: world, child: table::table_body, X_PC: {translation: [0.55, 0.0, 0.0]}}
 - add_model: {name: bin, file: "package://drake_models/manipulation_station/bin.sdf"}
 - add_weld: {parent: world, child: bin::bin_base, X_PC: {translation: [0.55, 0.0, 0.0]}}
-initial:
-  q: [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8]
+initial:                 # beside the bin, below the top of its wall
+  tool_position: [0.55, 0.45, 0.16]
+  tool_axis: [0.0, 0.0, -1.0]
 tree:
   nodes:
     - {name: ee, parent: q, manifold: !Euclidean {dim: 3}, map: !BodyPoint {}}

@@ -1,12 +1,12 @@
-# The Franka Panda folds its hand down towards its own base: the goal sits
-# just in front of and above link 0, and the straight way there brings the
-# wrist and hand links (5-8) onto the base and the shoulder (links 0-1).
+# The Franka Panda folds its hand back onto its own shoulder: the goal sits
+# beside the upper arm, and the way there that the joints take unchecked
+# brings the hand (link 8) onto links 1 and 2.
 # With self_collision on, every non-adjacent link pair within the
 # activation distance is a pair of the whole-body leaf and of the QP's hard
 # clearance rows, and the links stay >= d_min apart; the off run
 # (scripts/cell_off_runs.py --off self) lets them touch.
 # Units: m, s, rad. README: "Your cell".
-duration: 5.0
+duration: 4.0
 robot:
   model_url: package://drake_models/franka_description/urdf/panda_arm.urdf
   base_frame: panda_link0
@@ -18,7 +18,7 @@ tree:
   nodes:
     - {name: ee, parent: q, manifold: !Euclidean {dim: 3}, map: !BodyPoint {}}
   tasks:
-    - !EuclideanAttractor {name: reach, node: ee, goal: [0.10, 0.0, 0.18], stiffness: 10.0,
+    - !EuclideanAttractor {name: reach, node: ee, goal: [-0.02, 0.08, 0.32], stiffness: 10.0,
                            damping: 6.0, potential: soft_norm, length_scale: 0.15}
     - !WholeBodyObstacles
       name: own_links

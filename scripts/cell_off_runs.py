@@ -31,7 +31,7 @@ def main() -> None:
     for name, c in runs.items():
         sim = build(c, file=args.diagram)
         _, logs = simulate(sim, args.duration)
-        out[name] = figures(compute_metrics(sim, logs))
+        out[name] = figures(compute_metrics(sim, logs), logs)
     print(json.dumps(out, indent=1))
 
 

@@ -11,6 +11,9 @@ from __future__ import annotations
 
 import dataclasses as dc
 
+import numpy as np
+
+from drake_pbds.core import DIAGNOSTICS
 from drake_pbds.scenario import tree_schema as ts
 from drake_pbds.scenario.config import ScenarioConfig
 
@@ -41,10 +44,11 @@ def _switched(config: ScenarioConfig, feature: str, on: bool) -> ScenarioConfig:
     return dc.replace(config, tree=dc.replace(config.tree, tasks=tasks))
 
 
-def figures(metrics: dict) -> dict:
-    """The figures an on/off comparison reports, from a run's metrics."""
+def figures(metrics: dict, logs: dict) -> dict:
+    """The figures an on/off comparison reports, from a run's metrics and
+    logs (the controller's step time: its diagnostics)."""
     whole = metrics.get("whole_body") or {}
-    step = metrics.get("controller_step_us") or {}
+    step = logs["diagnostics"][1:, DIAGNOSTICS.index("step_time_us")]
     return {
         "converged": metrics.get("converged"),
         "goal_distance_final_m": metrics.get("goal_distance_final_m"),
@@ -54,5 +58,5 @@ def figures(metrics: dict) -> dict:
         "velocity_ratio_max": metrics.get("velocity_ratio_max"),
         "torque_ratio_max": metrics.get("torque_ratio_max"),
         "joint_limit_margin_min_rad": metrics.get("joint_limit_margin_min_rad"),
-        "controller_step_us_median": step.get("median"),
+        "controller_step_us_median": float(np.median(step)),
     }

@@ -149,13 +149,15 @@ def test_moving_box_is_avoided_and_moves_in_both_plants():
     """A short run of the sliding box: the simulated box is where its path
     says, the arm keeps every pair >= d_min from it, no QP failure."""
     config = load_scenario(BOX)
-    config.duration = 2.5
+    config.duration = 2.0
+    task = config.tree.tasks[1]
+    task.moving[0].path.speed = 0.6  # past the tool by t = 1.7 s
     sim = build(config, file=str(BOX))
-    simulator, logs = simulate(sim, 2.5)
+    simulator, logs = simulate(sim, 2.0)
     box = sim.plant.GetBodyByName("box")
     X = sim.plant.EvalBodyPoseInWorld(sim.plant.GetMyContextFromRoot(simulator.get_context()),
                                       box)
-    expected = sim.obstacle_source.mover_motion(2.5 - config.control_period)[0][0]
+    expected = sim.obstacle_source.mover_motion(2.0 - config.control_period)[0][0]
     assert np.allclose(X.translation(), expected, atol=1e-9)
     from drake_pbds.analysis.metrics import whole_body_figures
 
