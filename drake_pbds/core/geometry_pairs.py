@@ -78,6 +78,12 @@ class GeometryPairs:
                 self.mover_of[table.body == body] = m
         self.origins = np.array(origins, float).reshape(-1, 3)  # at t = 0, world
 
+        # SceneGraph's id values -> rows of the table; the geometries whose
+        # witness point is followed (moving, not spheres)
+        self._row_of_id = np.full(max((g.get_value() for g in table.ids), default=0) + 1, -1,
+                                  int)
+        self._row_of_id[[g.get_value() for g in table.ids]] = np.arange(len(table))
+        self._witness = table.moving & ~table.sphere
         self._points = compiled(followed_points)
         self._rates = compiled(pair_rates)
 
@@ -92,13 +98,16 @@ class GeometryPairs:
         P = len(found)
         if P == 0:
             return ObstaclePairs.empty(self.model.nv)
-        t, index = self.table, self.table.index
-        a = np.fromiter((index[r.id_A] for r in found), int, P)
-        b = np.fromiter((index[r.id_B] for r in found), int, P)
-        d = np.fromiter((r.distance for r in found), float, P)
-        n = np.array([r.nhat_BA_W for r in found]).reshape(P, 3)
-        pa = np.array([r.p_ACa for r in found]).reshape(P, 3)
-        pb = np.array([r.p_BCb for r in found]).reshape(P, 3)
+        t, rows, need = self.table, self._row_of_id, self._witness
+        a, b, d = np.empty(P, int), np.empty(P, int), np.empty(P)
+        n, pa, pb = np.empty((P, 3)), np.zeros((P, 3)), np.zeros((P, 3))
+        for k, r in enumerate(found):  # witness points only where they are followed
+            i, j = rows[r.id_A.get_value()], rows[r.id_B.get_value()]
+            a[k], b[k], d[k], n[k] = i, j, r.distance, r.nhat_BA_W
+            if need[i]:
+                pa[k] = r.p_ACa
+            if need[j]:
+                pb[k] = r.p_BCb
         # the robot's moving side first; the followed points in their bodies
         sa, sb = self._points(a, b, n, pa, pb, t.moving, t.sphere, t.R_BG, t.p_BS)
         moving_b = t.moving[b]
