@@ -4,7 +4,7 @@
 # compartment, out again, and into the top one. The whole arm (its 12
 # collision spheres) avoids the boards and walls (box collision geometry,
 # world pairs from one SceneGraph query per step); the QP's hard clearance
-# rows keep every pair >= d_min. Off run: iiwa_shelf_off.yaml.
+# rows keep every pair >= d_min. Off run: scripts/cell_off_runs.py --off world.
 # Units: m, s, rad. README: "Your cell".
 duration: 10.0
 robot:

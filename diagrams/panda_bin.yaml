@@ -1,11 +1,11 @@
 # The Franka Panda reaches into the manipulation station's bin on a table
-# (Drake model directives), past its walls: the tool starts beside the bin,
-# below the top of its side wall, so the straight line to the goal runs
-# through that wall, and the arm's
+# (Drake model directives), past its walls: the tool starts beside the bin
+# and the straight line to the goal passes 2 cm over the rim of its side
+# wall, too close for the hand, so the arm's
 # collision spheres (58 on its links) must go over it. The QP's hard
 # clearance rows keep every robot-world pair >= d_min.
-# Off run: panda_bin_off.yaml. Units: m, s, rad. README: "Your cell".
-duration: 6.0
+# Off run: scripts/cell_off_runs.py --off world. Units: m, s, rad. README: "Your cell".
+duration: 5.0
 robot:
   model_url: package://drake_models/franka_description/urdf/panda_arm.urdf
   base_frame: panda_link0
@@ -16,8 +16,8 @@ directives:
 - add_weld: {parent: world, child: table::table_body, X_PC: {translation: [0.55, 0.0, 0.0]}}
 - add_model: {name: bin, file: "package://drake_models/manipulation_station/bin.sdf"}
 - add_weld: {parent: world, child: bin::bin_base, X_PC: {translation: [0.55, 0.0, 0.0]}}
-initial:                 # beside the bin, below the top of its wall
-  tool_position: [0.55, 0.45, 0.16]
+initial:                 # beside the bin, 9 cm above the top of its side wall
+  tool_position: [0.55, 0.45, 0.30]
   tool_axis: [0.0, 0.0, -1.0]
 tree:
   nodes:

@@ -6,7 +6,7 @@
 # clearance rows, and the links stay >= d_min apart; the off run
 # (scripts/cell_off_runs.py --off self) lets them touch.
 # Units: m, s, rad. README: "Your cell".
-duration: 4.0
+duration: 6.0
 robot:
   model_url: package://drake_models/franka_description/urdf/panda_arm.urdf
   base_frame: panda_link0

@@ -191,9 +191,10 @@ def body_clearance(t, kinds: dict, names, d_min, path, title: str = "",
         for k, name in enumerate(names):
             ax.plot(t, nearest[:, k], color=colors(k % 10), lw=1.5,
                     label=f"{name} (min {nearest[:, k].min():.1f} mm)")
-        on = hard and kind in avoided
+        state = ("not avoided" if kind not in avoided else
+                 "hard rows on" if hard else "hard rows off")
         ax.axhline(d_min * 1e3, color="k", ls="--", lw=1.2,
-                   label=f"d_min {d_min * 1e3:g} mm ({'hard rows on' if on else 'not avoided' if kind not in avoided else 'hard rows off'})")
+                   label=f"d_min {d_min * 1e3:g} mm ({state})")
         ax.axhline(0.0, color="0.3", lw=2.0, label="contact")
         ax.set_ylim(min(-5.0, nearest.min() - 5.0), min(max(nearest.max(), 50.0), 300.0))
         ax.set_ylabel("clearance [mm]")

@@ -36,9 +36,9 @@ _EXPORTS = {
     "pairs": ("ObstaclePairs", "PAIR_KINDS"),
     "geometry_pairs": ("GeometryPairs",),
     "observer": ("DisturbanceObserver",),
-    "systems": ("PbdsController", "QpInverseDynamicsController", "TaskParameterMux",
-                "TaskReference", "DIAGNOSTICS", "declare_workspace",
-                "ObstacleTrajectorySource", "TaskParameterSchedule"),
+    "systems": ("PbdsController", "QpInverseDynamicsController", "TaskReference",
+                "DIAGNOSTICS", "declare_workspace"),
+    "sources": ("TaskParameterMux", "ObstacleTrajectorySource", "TaskParameterSchedule"),
     "builder": ("add_pbds_qp_controller", "PbdsQpController", "plant_limits"),
 }
 _WHERE = {name: module for module, names in _EXPORTS.items() for name in names}

@@ -46,7 +46,7 @@ import numpy as np
 from drake_pbds.core.barrier import approach_barrier, approach_barrier_into
 from drake_pbds.core.compiled import compiled
 from drake_pbds.core.manifolds import Euclidean
-from drake_pbds.core.pairs import BALL, ObstaclePairs, point_kinematics  # noqa: F401 (ObstaclePairs re-exported)
+from drake_pbds.core.pairs import ObstaclePairs, point_kinematics
 from drake_pbds.core.scene import SceneRobotModel, SceneWorkspace
 from drake_pbds.core.tasks import Task, non_negative, positive
 

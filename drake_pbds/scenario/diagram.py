@@ -186,7 +186,7 @@ def build(config: ScenarioConfig, visualize=None, file: str = "<config>",
     ``ExternallyAppliedSpatialForce``) drives the plant's applied spatial
     force input; ``task_parameters(builder)`` adds a source of
     :class:`~drake_pbds.core.tree.TaskParameters` (e.g. a
-    :class:`~drake_pbds.core.systems.TaskParameterMux` fed by trajectories)
+    :class:`~drake_pbds.core.sources.TaskParameterMux` fed by trajectories)
     and returns its output port, which drives the controller's
     ``task_parameters`` input (task names: :mod:`drake_pbds.scenario.sphere_scene`).
     ``visualize(builder, scene_graph, geometry)`` adds a drawing of the run

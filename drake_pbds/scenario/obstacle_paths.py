@@ -1,7 +1,7 @@
 """Scripted motions of ball obstacles (the ``path`` of a ball of a
 ``!WholeBodyObstacles`` task, :mod:`drake_pbds.scenario.tree_schema`) as Drake
 trajectories, played in the diagram by
-:class:`~drake_pbds.core.systems.ObstacleTrajectorySource` (centres,
+:class:`~drake_pbds.core.sources.ObstacleTrajectorySource` (centres,
 velocities and accelerations on the controller's ``task_parameters``).
 
 With c0 the ball's centre at t = 0, s the speed (m/s) and t0 the start time

@@ -8,10 +8,10 @@ kinematically moved box, and the collision filters."""
 
 import numpy as np
 import pytest
-from pydrake.geometry import Box, Capsule, Sphere
+from pydrake.geometry import Box, Capsule
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import CoulombFriction
-from pydrake.multibody.tree import FixedOffsetFrame, SpatialInertia
+from pydrake.multibody.tree import BodyIndex, FixedOffsetFrame, SpatialInertia
 
 from drake_pbds.core import (
     PAIR_KINDS,
@@ -168,16 +168,16 @@ def test_self_sphere_pairs_are_exact(spheres):
 
 
 def _body(i):
-    from pydrake.multibody.tree import BodyIndex
     return BodyIndex(int(i))
 
 
 @pytest.mark.parametrize("shape", ["Capsule", "Mesh"])
 def test_capsule_and_mesh_pairs_rates(primitive, shape):
     """Capsules (added to links 4 and 6) and meshes (links 6 and 7: Drake
-    takes a Mesh's convex hull for distances) against the board: dd against finite differences of d; the qdd
-    part of ddd (the row J) against finite differences of dd along paths
-    that differ in qdd only; the dropped curvature term stays small."""
+    takes a Mesh's convex hull for distances) against the board: dd
+    against finite differences of d; the qdd part of ddd (the row J)
+    against finite differences of dd along paths that differ in qdd only;
+    the dropped curvature term stays small."""
     model, task = primitive
     checked = 0
     for q, v, qdd in _states(3, 16):
@@ -257,4 +257,3 @@ def test_sphere_obstacle_balls_skip_world_geometry(spheres):
                np.zeros(7))
     assert len(p) and np.all(p.geometry < len(model.geometry))
     assert np.all(p.kinds() == PAIR_KINDS.index("ball"))
-    _ = Sphere  # (the shapes the table knows)

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from pydrake.multibody.tree import BodyIndex
 
 from drake_pbds.analysis.body_clearance import FAR, scene_clearances
 from drake_pbds.analysis.cell_runs import switched_off
@@ -94,7 +95,6 @@ def test_scene_clearances_against_a_hand_computation(shelf):
 
 
 def _index(i):
-    from pydrake.multibody.tree import BodyIndex
     return BodyIndex(int(i))
 
 
@@ -120,7 +120,8 @@ def test_switched_off_leaves_the_rest():
      "      activation: 0.15\n      self_collision: {enabled: true, allowed: "
      "[[iiwa_link_1, no_link]]}\n", "tree.tasks[1].self_collision.allowed[0]"),
     ("      activation: 0.15\n",
-     "      activation: 0.15\n      moving: [{frame: nowhere}]\n", "tree.tasks[1].moving[0].frame"),
+     "      activation: 0.15\n      moving: [{frame: nowhere}]\n",
+     "tree.tasks[1].moving[0].frame"),
     ("{time: 6.0,", "{time: 3.0,", "tree.tasks[0].waypoints[1].time"),
 ])
 def test_bad_input_names_file_and_key(tmp_path, old, new, key):
