@@ -18,7 +18,7 @@ tree:
   nodes:
     - {name: ee, parent: q, manifold: !Euclidean {dim: 3}, map: !BodyPoint {}}
   tasks:
-    - !EuclideanAttractor {name: reach, node: ee, goal: [-0.05, 0.10, 0.30], stiffness: 10.0,
+    - !EuclideanAttractor {name: reach, node: ee, goal: [-0.08, 0.08, 0.30], stiffness: 10.0,
                            damping: 6.0, potential: soft_norm, length_scale: 0.15}
     - !WholeBodyObstacles
       name: own_links

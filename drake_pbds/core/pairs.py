@@ -79,8 +79,10 @@ def point_jacobians(plant, context, table, bodies: np.ndarray, p_B: np.ndarray, 
     K = len(bodies)
     J = np.empty((K, 3, plant.num_velocities()))
     a = np.empty((K, 3))
-    for body in np.unique(bodies).tolist():
-        rows = np.flatnonzero(bodies == body)
+    groups: dict = {}
+    for k, body in enumerate(bodies.tolist()):
+        groups.setdefault(body, []).append(k)
+    for body, rows in groups.items():
         _, J[rows], a[rows] = point_kinematics(plant, context, table.frames[body],
                                                np.asfortranarray(p_B[rows].T), W, False)
     return J, a
