@@ -15,9 +15,8 @@ Because the PBDS outputs are direct feedthrough of the state, the PBDS block
 runs exactly when the QP samples it: once per control period. The QP keeps
 the PBDS references it used on its ``reference`` port, for logging.
 
-:class:`TaskParameterMux` (vector signals) and
-:class:`ObstacleTrajectorySource` (balls moving along a Drake Trajectory)
-drive the PBDS block's ``task_parameters`` input.
+The sources of the PBDS block's ``task_parameters`` input are in
+:mod:`drake_pbds.core.sources`.
 
 Run state lives in the Context, as Drake expects (a diagram can be simulated
 twice, its Context copied or reset): the QP block's torque, warm start,
@@ -416,72 +415,3 @@ class QpInverseDynamicsController(LeafSystem):
         if ref is not None:
             discrete_state.set_value(self._ref, ref)
         discrete_state.set_value(self._diag, diag)
-
-
-class TaskParameterMux(LeafSystem):
-    """Vector signals to a :class:`~drake_pbds.core.tree.TaskParameters`,
-    so that any Drake source (``TrajectorySource``, ``ConstantVectorSource``,
-    a LeafSystem of the user's) can drive the PBDS block's
-    ``task_parameters`` input.
-
-    ``fields`` lists (task name, parameter name, size); each becomes a vector
-    input named ``"<task>.<parameter>"``; the output ``task_parameters``
-    carries, per task, those parameters (size-1 signals as scalars; tasks
-    read 3k numbers as k points). An input left unconnected leaves that
-    parameter at its default.
-    """
-
-    def __init__(self, fields):
-        super().__init__()
-        self._fields = []
-        for task, parameter, size in fields:
-            port = self.DeclareVectorInputPort(f"{task}.{parameter}", int(size))
-            self._fields.append((task, parameter, int(size), port))
-        self.DeclareAbstractOutputPort("task_parameters",
-                                       lambda: AbstractValue.Make(TaskParameters()), self._calc)
-
-    def _calc(self, context, output):
-        values = TaskParameters()
-        for task, parameter, size, port in self._fields:
-            if not port.HasValue(context):
-                continue
-            v = port.Eval(context)
-            values.setdefault(task, {})[parameter] = v[0] if size == 1 else v
-        output.set_value(values)
-
-
-class ObstacleTrajectorySource(LeafSystem):
-    """Ball obstacles moving along a Drake ``Trajectory`` (3N rows: the
-    centres stacked, e.g. a PiecewisePolynomial), as the
-    :class:`~drake_pbds.core.tree.TaskParameters` of the task ``task``:
-    centres, velocities and accelerations (the trajectory's first two
-    derivatives) at the Context's time, and the fixed ``radii``. Its output
-    ``task_parameters`` drives the PBDS block's input; ``extra`` (task
-    parameters, e.g. of other tasks or this one's gains) is merged in.
-    """
-
-    def __init__(self, task: str, radii, trajectory, extra: TaskParameters | None = None):
-        super().__init__()
-        self.radii = np.asarray(radii, float).reshape(-1)
-        if trajectory.rows() != 3 * self.radii.size or trajectory.cols() != 1:
-            raise ValueError(f"ObstacleTrajectorySource: the trajectory needs 3 x "
-                             f"{self.radii.size} rows and one column, has "
-                             f"{trajectory.rows()} x {trajectory.cols()}")
-        self.task, self.trajectory = task, trajectory
-        self._extra = TaskParameters(extra or {})
-        self._velocity = trajectory.MakeDerivative(1)
-        self._acceleration = self._velocity.MakeDerivative(1)
-        self.DeclareAbstractOutputPort("task_parameters",
-                                       lambda: AbstractValue.Make(TaskParameters()), self._calc)
-
-    def motion(self, t: float):
-        """Centres, velocities and accelerations (N x 3 each) at time t."""
-        return tuple(f.value(t).reshape(-1, 3)
-                     for f in (self.trajectory, self._velocity, self._acceleration))
-
-    def _calc(self, context, output):
-        c, v, a = self.motion(context.get_time())
-        values = TaskParameters(self._extra)
-        values[self.task] = {**self._extra.get(self.task, {}), "centers": c,
-                             "radii": self.radii, "velocities": v, "accelerations": a}
-        output.set_value(values)

@@ -238,6 +238,14 @@ class SphereObstacles:
 
 
 @dc.dataclass
+class Waypoint:
+    """A later goal of an attractor, from ``time`` (s) on."""
+
+    time: float = dc.field(default=UNSET, metadata=REQUIRED)
+    goal: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
+
+
+@dc.dataclass
 class EuclideanAttractor:
     """Attractor to ``goal`` on a Euclidean node (through ``map``): H = I,
     potential "soft_norm" k l^2 (sqrt(1 + |e|^2 / l^2) - 1) (smooth, linear
@@ -253,6 +261,10 @@ class EuclideanAttractor:
     weight: float = 1.0
     potential: str = "soft_norm"
     length_scale: float = 0.1
+    waypoints: list[Waypoint] = dc.field(default_factory=list)
+    """Later goals: from each waypoint's ``time`` (s) on, its ``goal``
+    (played through the controller's task_parameters input)."""
+
 
 
 @dc.dataclass
@@ -359,16 +371,41 @@ class ClearanceConfig:
 
 
 @dc.dataclass
+class SelfCollision:
+    """Pairs of the robot's own links (not adjacent: Drake filters those),
+    but for the ``allowed`` pairs of body names."""
+
+    enabled: bool = False
+    allowed: list[list[str]] = dc.field(default_factory=list)
+
+
+@dc.dataclass
+class MovingModel:
+    """A world model moved kinematically: the directives' frame ``frame``
+    (an ``add_frame`` on the world; the models welded to it move with it)
+    has its origin follow ``path`` from where the directive puts it."""
+
+    frame: str = dc.field(default="", metadata=REQUIRED)
+    path: PathConfig = dc.field(default_factory=Static)
+
+
+@dc.dataclass
 class WholeBodyObstacles:
-    """Balls avoided by every collision geometry of the robot (root node
-    only; the model needs collision geometry): each (geometry, ball) pair
-    within ``activation`` (m) is a leaf with the barrier
-    exp(a / (b (d/L)^b)) on its distance d, approach-only, L = length_scale
-    (m); ``clearance`` adds the QP's hard clearance rows."""
+    """What every collision geometry of the robot avoids (root node only;
+    the model needs collision geometry): ``balls``, with ``world`` the
+    collision geometry of the models the file's ``directives`` place, with
+    ``self_collision.enabled`` its own non-adjacent links; ``moving``:
+    world models that follow a path. Each pair within ``activation`` (m)
+    is a leaf with the barrier exp(a / (b (d/L)^b)) on its distance d,
+    approach-only, L = length_scale (m); ``clearance`` adds the QP's hard
+    clearance rows."""
 
     name: str = dc.field(default="", metadata=REQUIRED)
     node: str = dc.field(default="", metadata=REQUIRED)
-    balls: list[MovingBall] = dc.field(default_factory=list, metadata=REQUIRED)
+    balls: list[MovingBall] = dc.field(default_factory=list)
+    world: bool = True
+    self_collision: SelfCollision = dc.field(default_factory=SelfCollision)
+    moving: list[MovingModel] = dc.field(default_factory=list)
     activation: float = 0.2
     a: float = 1.0
     b: float = 3.0
