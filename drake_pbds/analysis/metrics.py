@@ -44,6 +44,7 @@ from drake_pbds.scenario.declared_tree import (
     ORIENTATION_GOAL,
     REGULARIZER,
 )
+from drake_pbds.analysis.camera_clearance import camera_figures
 from drake_pbds.analysis.ds_rollout import DsIntegrationError, ReferenceTrajectory, integrate_node_ds
 
 GOAL_TOLERANCE_M = 5e-3
@@ -312,6 +313,7 @@ def compute_metrics(sim: Simulation, logs: dict, reference: ReferenceTrajectory 
         "nan_outputs": int(np.count_nonzero(~np.isfinite(tau).all(axis=1))),
         "tasks": figures,
         "whole_body": whole_body,
+        "camera": camera_figures(sim, logs),
     }
 
 

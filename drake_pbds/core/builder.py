@@ -25,6 +25,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import Diagram, DiagramBuilder, InputPort, OutputPort
 
 from drake_pbds.core.observer import DisturbanceObserver
+from drake_pbds.core.point_cloud import PointCloudObstacles, PointCloudSettings, TaskParameterMerge
 from drake_pbds.core.qp import ClearanceConstraints, InverseDynamicsQp, QpLimits
 from drake_pbds.core.robot import RobotModel
 from drake_pbds.core.systems import PbdsController, QpInverseDynamicsController
@@ -81,7 +82,8 @@ class PbdsQpController:
     the torque; ``diagnostics_output`` the fields of
     :data:`~drake_pbds.core.systems.DIAGNOSTICS`. ``outputs`` has every
     exported output by name (also ``qp_acceleration``, ``reference``
-    [qdd_d, xdd_d] and ``task_state`` [x, xd] of the tracked node).
+    [qdd_d, xdd_d] and ``task_state`` [x, xd] of the tracked node, and
+    the camera's outputs with ``point_cloud_input``).
     """
 
     system: Diagram
@@ -94,6 +96,7 @@ class PbdsQpController:
     actuation_output: OutputPort
     diagnostics_output: OutputPort
     outputs: dict
+    point_cloud_input: InputPort | None = None  # with point_cloud= (a Drake PointCloud)
 
     def warm_up(self, q) -> None:
         """Run one control step at joints ``q`` at rest, in a scratch
@@ -115,6 +118,8 @@ def add_pbds_qp_controller(builder: DiagramBuilder, model: RobotModel, tree: Pbd
                            disturbance_time_constant: float = 0.0, initial_q=None,
                            plant: MultibodyPlant | None = None, model_instance=None,
                            clearance: ClearanceConstraints | None = None,
+                           point_cloud: PointCloudSettings | None = None,
+                           known_model: RobotModel | None = None,
                            name: str = "pbds_qp_controller") -> PbdsQpController:
     """Add the hybrid QP-PBDS controller of ``tree`` for ``model`` to ``builder``.
 
@@ -127,7 +132,15 @@ def add_pbds_qp_controller(builder: DiagramBuilder, model: RobotModel, tree: Pbd
     torque used before the first valid state; ``clearance`` adds the QP's
     hard clearance rows for the pairs of the tree's task ``clearance.task``
     (the PBDS block's ``clearance_pairs`` output feeds the QP's input of
-    that name). ValueError for inconsistent arguments.
+    that name). ``point_cloud`` adds the input ``point_cloud`` (a Drake
+    ``PointCloud``): a :class:`~drake_pbds.core.point_cloud.PointCloudObstacles`
+    at the camera's period turns it into the balls of the tree's task
+    ``point_cloud.task`` (a ``WholeBodyObstacles``; its pairs join the
+    clearance rows when there are rows), and the outputs ``obstacle_cloud``,
+    ``obstacle_centers`` and ``camera_status``; ``known_model`` is the
+    model it tells the robot's points by (default ``model``; see
+    ``PointCloudObstacles``). ValueError for inconsistent
+    arguments.
     """
     if not (math.isfinite(control_period) and control_period > 0):
         raise ValueError(f"add_pbds_qp_controller: control_period must be positive, "
@@ -136,8 +149,10 @@ def add_pbds_qp_controller(builder: DiagramBuilder, model: RobotModel, tree: Pbd
         raise ValueError("add_pbds_qp_controller: give both plant and model_instance, or "
                          "neither")
     inner = DiagramBuilder()
-    pbds = inner.AddSystem(PbdsController(model, tree, tracked_node,
-                                          None if clearance is None else clearance.task))
+    rows = None if clearance is None else (clearance.task,)
+    if rows is not None and point_cloud is not None and point_cloud.task not in rows:
+        rows += (point_cloud.task,)
+    pbds = inner.AddSystem(PbdsController(model, tree, tracked_node, rows))
     pbds.set_name("pbds")
     qp = InverseDynamicsQp(model.nv, pbds.m, limits, control_period, q_weight, r_weight,
                            slack_weight, osqp_options, clearance)
@@ -148,7 +163,10 @@ def add_pbds_qp_controller(builder: DiagramBuilder, model: RobotModel, tree: Pbd
     qpc.set_name("qp")
     inner.ExportInput(pbds.GetInputPort("estimated_state"), "estimated_state")
     inner.ConnectInput("estimated_state", qpc.GetInputPort("estimated_state"))
-    inner.ExportInput(pbds.GetInputPort("task_parameters"), "task_parameters")
+    if point_cloud is None:
+        inner.ExportInput(pbds.GetInputPort("task_parameters"), "task_parameters")
+    else:
+        _add_point_cloud(inner, model, point_cloud, pbds, known_model)
     for port in _PBDS_TO_QP + (("clearance_pairs",) if clearance is not None else ()):
         inner.Connect(pbds.GetOutputPort(port), qpc.GetInputPort(port))
     blocks = {"pbds": pbds, "qp": qpc}
@@ -157,11 +175,37 @@ def add_pbds_qp_controller(builder: DiagramBuilder, model: RobotModel, tree: Pbd
     system = builder.AddSystem(inner.Build())
     system.set_name(name)
     outputs = {out: system.GetOutputPort(out) for out, _, _ in _EXPORTED}
+    if point_cloud is not None:
+        outputs.update({out: system.GetOutputPort(out) for out in _CAMERA_OUTPUTS})
     handle = PbdsQpController(system, pbds, qpc, model, tree,
                               system.GetInputPort("estimated_state"),
                               system.GetInputPort("task_parameters"),
-                              outputs["actuation"], outputs["diagnostics"], outputs)
+                              outputs["actuation"], outputs["diagnostics"], outputs,
+                              system.GetInputPort("point_cloud") if point_cloud else None)
     if plant is not None:
         builder.Connect(plant.get_state_output_port(model_instance), handle.state_input)
         builder.Connect(handle.actuation_output, plant.get_actuation_input_port(model_instance))
     return handle
+
+
+_CAMERA_OUTPUTS = ("obstacle_cloud", "obstacle_centers", "camera_status")
+
+
+def _add_point_cloud(inner: DiagramBuilder, model, settings: PointCloudSettings, pbds,
+                     known_model) -> None:
+    """The camera's obstacles inside the controller: ``point_cloud`` ->
+    PointCloudObstacles -> merged with ``task_parameters`` -> the PBDS block."""
+    if settings.task not in pbds.tree.tasks:
+        raise ValueError(f"add_pbds_qp_controller: point_cloud.task {settings.task!r} is not "
+                         f"a task of the tree (have {sorted(pbds.tree.tasks)})")
+    camera = inner.AddSystem(PointCloudObstacles(model, settings, known_model))
+    camera.set_name("point_cloud_obstacles")
+    merge = inner.AddSystem(TaskParameterMerge(2))
+    merge.set_name("task_parameter_merge")
+    inner.ExportInput(merge.get_input_port(0), "task_parameters")
+    inner.Connect(camera.GetOutputPort("task_parameters"), merge.get_input_port(1))
+    inner.Connect(merge.get_output_port(), pbds.GetInputPort("task_parameters"))
+    inner.ConnectInput("estimated_state", camera.GetInputPort("estimated_state"))
+    inner.ExportInput(camera.GetInputPort("point_cloud"), "point_cloud")
+    for out in _CAMERA_OUTPUTS:
+        inner.ExportOutput(camera.GetOutputPort(out), out)

@@ -22,7 +22,8 @@ from drake_pbds.core.robot import ModelWorkspace, RobotModel
 
 
 def make_scene_plant(add_models: Callable[[MultibodyPlant], object],
-                     keep: Callable[[object, str], bool] | None = None):
+                     keep: Callable[[object, str], bool] | None = None,
+                     keep_anchored: bool = False):
     """A continuous controller plant registered with a SceneGraph, in a
     Diagram of the two: ``(diagram, plant)``.
 
@@ -30,7 +31,8 @@ def make_scene_plant(add_models: Callable[[MultibodyPlant], object],
     here. Proximity geometry on bodies welded to the world is dropped (it
     cannot move away from an obstacle: its rows would be zero), and so is
     any for which ``keep(body, geometry_name)`` is false (e.g. to keep a
-    few spheres).
+    few spheres). ``keep_anchored`` keeps the anchored geometry (a model of
+    everything known, e.g. to tell a camera's points on the robot's base).
     """
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
@@ -41,7 +43,8 @@ def make_scene_plant(add_models: Callable[[MultibodyPlant], object],
     for gid in inspector.GetGeometryIds(GeometrySet(inspector.GetAllGeometryIds()),
                                         Role.kProximity):
         body = plant.GetBodyFromFrameId(inspector.GetFrameId(gid))
-        if plant.IsAnchored(body) or (keep is not None and not keep(body, inspector.GetName(gid))):
+        if (plant.IsAnchored(body) and not keep_anchored) or (
+                keep is not None and not keep(body, inspector.GetName(gid))):
             scene_graph.RemoveRole(source, gid, Role.kProximity)
     return builder.Build(), plant
 

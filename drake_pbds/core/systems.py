@@ -100,6 +100,12 @@ class TaskReference(NamedTuple):
     A: np.ndarray
 
 
+def join_pairs(found: list) -> ObstaclePairs:
+    """Several tasks' :class:`ObstaclePairs` as one (their rows stacked)."""
+    return ObstaclePairs(*(np.concatenate([getattr(p, f) for p in found])
+                           for f in ("geometry", "obstacle", "d", "dd", "J", "bias")))
+
+
 def declare_workspace(system: LeafSystem, model: RobotModel):
     """A cache entry holding this Context's ModelWorkspace: allocated with
     the Context (and copied with it), never out of date (it is scratch)."""
@@ -125,16 +131,17 @@ class PbdsController(LeafSystem):
     tracked node, for logging; ``task_reference`` carries the first five as
     one :class:`TaskReference` (what the builder connects to the QP block).
     With ``clearance_task`` (the name of a tree task with ``pairs``, e.g. a
-    :class:`~drake_pbds.core.whole_body.WholeBodyObstacles`), the abstract
-    output ``clearance_pairs`` carries that task's
+    :class:`~drake_pbds.core.whole_body.WholeBodyObstacles`, or a tuple of
+    such names), the abstract output ``clearance_pairs`` carries that task's
     :class:`~drake_pbds.core.whole_body.ObstaclePairs` at the state (the
-    same computation as the tree's), for the QP's clearance rows.
+    same computation as the tree's; several tasks' joined), for the QP's
+    clearance rows.
     A non-finite state gives NaN outputs (and no pair): the QP block then
     holds the arm.
     """
 
     def __init__(self, model: RobotModel, tree: PbdsTree, tracked_node: str,
-                 clearance_task: str | None = None):
+                 clearance_task: str | tuple | None = None):
         super().__init__()
         self.model, self.tree, self.tracked = model, tree, tracked_node
         n = model.nq
@@ -171,14 +178,17 @@ class PbdsController(LeafSystem):
             self._declare_clearance(clearance_task)
         self._declare_outputs(n, m)
 
-    def _declare_clearance(self, clearance_task: str) -> None:
+    def _declare_clearance(self, clearance_task) -> None:
         """The ``clearance_pairs`` output: the pairs of the task named
-        ``clearance_task`` at the state."""
-        task = self.tree.tasks.get(clearance_task)
-        if not hasattr(task, "pairs"):
-            raise ValueError(f"PbdsController: clearance_task {clearance_task!r} is not a "
-                             f"task of the tree with pairs (have {sorted(self.tree.tasks)})")
-        self._clearance = task
+        ``clearance_task`` (or of each task of a tuple of names, joined) at
+        the state."""
+        names = (clearance_task,) if isinstance(clearance_task, str) else tuple(clearance_task)
+        tasks = [self.tree.tasks.get(name) for name in names]
+        for name, task in zip(names, tasks):
+            if not hasattr(task, "pairs"):
+                raise ValueError(f"PbdsController: clearance_task {name!r} is not a task of "
+                                 f"the tree with pairs (have {sorted(self.tree.tasks)})")
+        self._clearance = tasks
         self._no_pairs = ObstaclePairs.empty(self.n)
         self.DeclareAbstractOutputPort(
             "clearance_pairs", lambda: AbstractValue.Make(self._no_pairs),
@@ -230,7 +240,8 @@ class PbdsController(LeafSystem):
         # the workspace is at this state: the pairs the tree used, memoized there
         state = self.tree.root.manifold.state(x[:n], x[n:])
         state.robot = ws
-        pairs = self._clearance.pairs(state, params[self._clearance.name])
+        found = [task.pairs(state, params[task.name]) for task in self._clearance]
+        pairs = found[0] if len(found) == 1 else join_pairs(found)
         value.set_value((result.qdd, result.nodes[self.tracked], pairs))
 
 

@@ -27,6 +27,7 @@ import numpy as np
 from pydrake.common.schema import Transform
 from pydrake.manipulation import IiwaDriver
 
+from drake_pbds.scenario.camera import CameraSection
 from drake_pbds.scenario.errors import ConfigError
 from drake_pbds.scenario.tree_schema import ObstacleConfig, SpherePoint, TreeConfig
 
@@ -203,6 +204,9 @@ class ScenarioConfig:
     replaces the sphere scene (``sphere``, ``start``, ``goal``,
     ``obstacles``, ``tasks``)."""
     qp: QpConfig = dc.field(default_factory=QpConfig)
+    camera: CameraSection | None = None
+    """A depth camera whose cloud the controller avoids, and bodies only it
+    sees (:mod:`drake_pbds.scenario.camera`); None: no camera."""
     iiwa_driver: IiwaDriver | None = None
     """Drake's iiwa LCM driver settings for ``drake-pbds control`` and
     ``station`` (:mod:`drake_pbds.hardware.lcm_control`); unset: torque_only mode."""

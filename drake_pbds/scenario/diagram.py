@@ -86,6 +86,7 @@ class Simulation:
     roles: dict = field(default_factory=dict)  # task name -> TaskRole (declared_tree)
     obstacle_source: ObstacleTrajectorySource | None = None  # plays the whole-body balls
     scene: Scene | None = None  # what it was built from
+    camera: object = None  # the depth camera (drake_pbds.scenario.camera_rig.CameraRig)
 
     @property
     def pbds(self) -> PbdsController:
@@ -118,6 +119,9 @@ class Simulation:
             source = self.obstacle_source
             out["body_ball_centers"] = np.array([source.motion(t)[0] for t in out["t"]])
             out["body_ball_radii"] = source.radii.copy()
+        if self.camera is not None:  # its frames' balls, the unknown bodies' poses
+            from drake_pbds.scenario.camera_rig import camera_logs
+            out.update(camera_logs(self.camera, root, out["t"]))
         return out
 
 
@@ -144,13 +148,18 @@ def add_scenario_controller(builder: DiagramBuilder, scene: Scene) -> ScenarioCo
     (:mod:`drake_pbds.hardware.controller`) both use it, so both run the
     same controller."""
     config, qp = scene.config, scene.config.qp
+    clearance, point_cloud, known = clearance_constraints(scene.whole_body), None, None
+    if config.camera is not None:
+        from drake_pbds.scenario.camera_rig import camera_clearance, camera_settings, known_model
+        point_cloud, known = camera_settings(config.camera), known_model(config, scene.file)
+        clearance = clearance or camera_clearance(config.camera)
     try:
         controller = add_pbds_qp_controller(
             builder, scene.model, scene.tree.tree, scene.limits, config.control_period,
             tracked_node=qp.tracked_node, q_weight=qp.q_weight, r_weight=qp.r_weight,
             slack_weight=qp.slack_weight, osqp_options=qp.osqp_options(),
             disturbance_time_constant=qp.disturbance_time_constant, initial_q=scene.q0,
-            clearance=clearance_constraints(scene.whole_body))
+            clearance=clearance, point_cloud=point_cloud, known_model=known)
     except ValueError as err:
         key = "qp.osqp" if "OSQP" in str(err) else "qp.tracked_node"
         raise ConfigError(f"{scene.file}: {key}: {err}") from None
@@ -207,12 +216,21 @@ def build(config: ScenarioConfig, visualize=None, file: str = "<config>",
         out = state if port is None else controller.outputs[port]
         loggers[name] = LogVectorOutput(out, builder, config.control_period)
         loggers[name].set_name(f"log_{name}")
+    rig = None
+    if config.camera is not None:
+        from drake_pbds.scenario.camera_rig import add_camera
+        rig = add_camera(builder, plant, robot, scene_graph, config.camera, controller,
+                         config.duration, file)
     if visualize is not None:  # e.g. analysis.visualization.meshcat_drawing(meshcat)
         visualize(builder, scene_graph, scene.geometry)
     diagram = builder.Build()
-    return Simulation(config, diagram, plant, robot, made.model, controller, scene.geometry,
-                      made.q0, made.limits, made.nominal_limits, loggers, made.warnings,
-                      made.roles, source, scene)
+    sim = Simulation(config, diagram, plant, robot, made.model, controller, scene.geometry,
+                     made.q0, made.limits, made.nominal_limits, loggers, made.warnings,
+                     made.roles, source, scene, rig)
+    if rig is not None:
+        from drake_pbds.scenario.camera_rig import check_sees_something
+        check_sees_something(sim, file)
+    return sim
 
 
 def _connect_plant(builder, plant, robot, controller, state_filter, applied_force) -> None:

@@ -80,7 +80,8 @@ def resolve(config: ScenarioConfig, file: str = "<config>") -> Scene:
     spec, start = expand(config, file)
     geo = tree_geometry(spec, start.point, file)
     whole_body = whole_body_task(spec)
-    plant, model = controller_model(config, collision=whole_body is not None, file=file)
+    plant, model = controller_model(
+        config, collision=whole_body is not None or config.camera is not None, file=file)
     q0 = start_joints(plant, config.robot, start)
     if geo.start is None:  # a tree started from initial.q: the tool point is where it is
         ws = model.workspace()
@@ -93,6 +94,9 @@ def resolve(config: ScenarioConfig, file: str = "<config>") -> Scene:
     scene.warnings = check_start(scene, file) + notes
     scene.tree = build_declared_tree(spec, model, scene.limits.q_min, scene.limits.q_max, q0,
                                      file)
+    if config.camera is not None:  # the camera's balls: a task of their own
+        from drake_pbds.scenario.camera_rig import add_camera_task
+        add_camera_task(scene.tree.tree, model, config.camera)
     check_tracked_node(config, scene.tree.tree, file)
     return scene
 
