@@ -138,6 +138,6 @@ def check_sees_something(sim, file: str) -> None:
     if not np.isfinite(cloud.xyzs()).all(axis=0).any():
         s = rig.section.sensor
         raise ConfigError(
-            f"{file}: camera.sensor.X_PB: the camera sees nothing at the start (no surface "
-            f"within its depth range [{s.z_near:g}, {s.z_far:g}] m in its "
-            f"{s.width} x {s.height} image): point it at the robot's workspace")
+            f"{file}: camera.sensor: the camera sees nothing at the start (no surface within "
+            f"its depth range z_near..z_far = [{s.z_near:g}, {s.z_far:g}] m in its {s.width} x "
+            f"{s.height} image): point it (X_PB) at the robot's workspace")

@@ -84,6 +84,7 @@ def validate(c: ScenarioConfig, file: str = "<config>") -> None:
     else:
         _check_tree(c.tree, check)
     _check_qp(c, check)
+    check_camera(c, check)
 
 
 def _unset(value, default) -> bool:
@@ -276,14 +277,7 @@ def _check_whole_body(spec: ts.WholeBodyObstacles, where: str, check: Checks) ->
         if problem is not None:
             key, what = problem.split(": ", 1)
             raise check.fail(f"{at}.path.{key}", f"!{ts.tag(ball.path)}: {what}")
-    c = spec.clearance
-    for key in ("k1", "k2", "max_pairs"):
-        if not (np.isfinite(getattr(c, key)) and getattr(c, key) > 0):
-            raise check.fail(f"{where}.clearance.{key}",
-                             f"must be positive, got {getattr(c, key)!r}")
-    if not (np.isfinite(c.d_min) and c.d_min >= 0):
-        raise check.fail(f"{where}.clearance.d_min", f"must be a non-negative margin (m), got "
-                                                     f"{c.d_min!r}")
+    _check_clearance_values(spec.clearance, f"{where}.clearance", check)
 
 
 # -- the LCM driver ------------------------------------------------------------------------
@@ -403,3 +397,74 @@ def check_tracked_node(c: ScenarioConfig, tree, file: str) -> None:
         raise ConfigError(f"{file}: qp.tracked_node: node {name!r} is {tracked}, not "
                           "Euclidean: the QP tracks a Euclidean node's acceleration (e.g. the "
                           "tool point's R^3)")
+
+
+# -- the depth camera ------------------------------------------------------------------------
+def check_camera(c: ScenarioConfig, check: Checks) -> None:
+    """The ``camera:`` section (:mod:`drake_pbds.scenario.camera`): the
+    sensor's settings (Drake's own checks, its frame rate, depth on), the
+    cloud's settings and their consistency with the clearance rows, the
+    barrier's gains and the unknown bodies' shapes and paths."""
+    from drake_pbds.scenario.camera_rig import camera_settings
+    from drake_pbds.scenario.obstacle_paths import check_path
+
+    cam = c.camera
+    if cam is None:
+        return
+    s = cam.sensor
+    try:
+        s.MakeCameras()  # Drake checks the config there
+    except RuntimeError as err:
+        raise check.fail("camera.sensor", str(err).splitlines()[0]) from None
+    check.positive("camera.sensor.fps", s.fps)
+    if not s.depth:
+        raise check.fail("camera.sensor.depth", "must be true: the obstacles come from the "
+                                                "depth image")
+    for key in ("voxel_size", "reach", "activation", "a", "b", "weight", "length_scale"):
+        check.positive(f"camera.{key}", getattr(cam, key))
+    for key in ("robot_margin", "obstacle_speed"):
+        check.non_negative(f"camera.{key}", getattr(cam, key))
+    for key in ("max_balls", "perception_vertices"):
+        value = getattr(cam, key)
+        if int(value) != value or value < (4 if key == "perception_vertices" else 1):
+            raise check.fail(f"camera.{key}", f"must be a positive integer"
+                             f"{' of at least 4' if key == 'perception_vertices' else ''}, "
+                             f"got {value!r}")
+    _check_clearance_values(cam.clearance, "camera.clearance", check)
+    settings = camera_settings(cam)
+    if cam.reach < cam.activation + settings.radius:
+        raise check.fail("camera.reach", f"{cam.reach:g} m drops balls that would be active: "
+                         f"it must be at least activation + ball radius = "
+                         f"{cam.activation + settings.radius:.3f} m")
+    if cam.clearance.enabled and not settings.holds_visible(cam.clearance.d_min):
+        raise check.fail("camera.robot_margin", f"{cam.robot_margin:g} m: the clearance rows "
+                         f"hold the obstacle's points only {cam.clearance.d_min:g} + "
+                         f"obstacle_speed / fps = "
+                         f"{cam.clearance.d_min + settings.obstacle_speed * settings.period:.3f}"
+                         " m from the robot, where they would count as the robot's: lower it "
+                         "or raise clearance.d_min")
+    for i, body in enumerate(cam.unknown_bodies):
+        _check_unknown_body(body, f"camera.unknown_bodies[{i}]", check, check_path)
+
+
+def _check_unknown_body(body, where: str, check: Checks, check_path) -> None:
+    from drake_pbds.scenario.camera import capsule_ball
+
+    check.positive(f"{where}.radius", body.radius)
+    check.positive(f"{where}.length", body.length)
+    check.vector(f"{where}.center", body.center, 3)
+    check.vector(f"{where}.axis", body.axis, 3)
+    if not np.linalg.norm(body.axis) > 0:
+        raise check.fail(f"{where}.axis", "must be non-zero")
+    problem = check_path(capsule_ball(body))
+    if problem is not None:
+        key, what = problem.split(": ", 1)
+        raise check.fail(f"{where}.path.{key}", f"!{ts.tag(body.path)}: {what}")
+
+
+def _check_clearance_values(c: ts.ClearanceConfig, where: str, check: Checks) -> None:
+    for key in ("k1", "k2", "max_pairs"):
+        check.positive(f"{where}.{key}", getattr(c, key))
+    if not (np.isfinite(c.d_min) and c.d_min >= 0):
+        raise check.fail(f"{where}.d_min", f"must be a non-negative margin (m), got "
+                                           f"{c.d_min!r}")
