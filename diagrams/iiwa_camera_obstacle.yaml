@@ -22,6 +22,7 @@ tree:
 qp:
   tracked_node: ee
 camera:
+  enabled: true            # false: the "off" run, the cloud not connected
   sensor:
     name: cell_camera
     width: 320

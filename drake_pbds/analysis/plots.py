@@ -173,7 +173,8 @@ def step_time(step_us, path, title: str = "") -> Path:
     return _save(fig, path)
 
 
-def body_clearance(t, d, names, d_min, path, title: str = "", hard: bool = True) -> Path:
+def body_clearance(t, d, names, d_min, path, title: str = "", hard: bool = True,
+                   ylabel: str = "clearance to the nearest ball [mm]") -> Path:
     """Per body (``names``, B), its clearance to the nearest ball over time
     (``d`` (T, B, N) m, shown in mm), the margin ``d_min`` dashed (the hard
     rows' when ``hard``, else for comparison) and contact (0) solid."""
@@ -189,7 +190,7 @@ def body_clearance(t, d, names, d_min, path, title: str = "", hard: bool = True)
     ax.axhline(0.0, color="0.3", lw=2.0, label="contact")
     ax.set_ylim(min(-5.0, nearest.min() - 5.0), min(max(nearest.max(), 50.0), 300.0))
     ax.set_xlabel("t [s]")
-    ax.set_ylabel("clearance to the nearest ball [mm]")
+    ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3)
     ax.legend(loc="upper right", fontsize=8, ncol=2)
     fig.suptitle(title or "Clearance of each body to the obstacles")

@@ -34,7 +34,10 @@ SIMULATE_FILES = {
     "html": "meshcat.html",
 }
 WHOLE_BODY_FILES = {"body_clearance": "body_clearance.png"}  # with a !WholeBodyObstacles task
-LOGGED_EXTRAS = ("body_ball_centers", "body_ball_radii", "body_names", "body_clearance")
+LOGGED_EXTRAS = ("body_ball_centers", "body_ball_radii", "body_names", "body_clearance",
+                 "camera_t", "camera_centers", "camera_status", "unknown_body_poses",
+                 "camera_body_names", "camera_clearance")
+CAMERA_FILES = {"camera_clearance": "camera_clearance.png"}  # with a camera: section
 
 
 def step_times(logs: dict) -> np.ndarray:
@@ -165,6 +168,14 @@ def write_plots(folder: Path, sim, logs: dict, ref, metrics: dict, name: str) ->
                              folder / WHOLE_BODY_FILES["body_clearance"],
                              f"Clearance of each body to the nearest ball: {name}",
                              whole["hard_constraint"])
+    camera = metrics.get("camera")
+    if camera is not None and "camera_clearance" in logs:
+        plots.body_clearance(t, logs["camera_clearance"], logs["camera_body_names"],
+                             camera["d_min_m"], folder / CAMERA_FILES["camera_clearance"],
+                             f"Clearance of each body to the bodies only the camera sees "
+                             f"(true geometry; camera {'on' if camera['enabled'] else 'OFF'}): "
+                             f"{name}", camera["enabled"],
+                             ylabel="clearance to the nearest unknown body [mm]")
 
 
 def record(visualizer, meshcat, sim, logs: dict, ref) -> None:
@@ -178,6 +189,12 @@ def record(visualizer, meshcat, sim, logs: dict, ref) -> None:
     vis.animate_markers(visualizer, meshcat, markers)
     if "body_ball_centers" in logs:
         vis.animate_body_balls(visualizer, meshcat, logs["t"], logs["body_ball_centers"])
+    if "camera_centers" in logs:  # what the controller took from the camera, frame by frame
+        from drake_pbds.scenario.camera_rig import camera_settings
+        section = sim.config.camera
+        vis.animate_camera_cloud(visualizer, meshcat, logs["camera_t"], logs["camera_centers"],
+                                 camera_settings(section).radius,
+                                 section.sensor.X_PB.GetDeterministicValue())
     visualizer.PublishRecording()
 
 

@@ -26,6 +26,7 @@ import re
 
 import numpy as np
 from pydrake.geometry import (
+    Box as BoxShape,
     Meshcat,
     MeshcatVisualizer,
     MeshcatVisualizerParams,
@@ -350,3 +351,34 @@ def start_meshcat(announce: bool):
                        f"{err}") from None
     finally:
         log.setLevel(level)
+
+
+CAMERA_CLOUD = f"{PREFIX}/camera_cloud"
+CAMERA_CLOUD_RGBA = Rgba(0.2, 0.75, 0.95, 0.45)
+
+
+def animate_camera_cloud(visualizer: MeshcatVisualizer, meshcat: Meshcat, t, centers,
+                         radius: float, X_WC=None) -> None:
+    """The camera's obstacle balls frame by frame in the recording: one
+    translucent sphere of ``radius`` per slot of ``centers`` (F, K, 3, NaN
+    where a frame has fewer balls), at camera frame times ``t``, hidden when
+    its slot is empty; ``X_WC`` (the camera's pose) draws the camera."""
+    animation = visualizer.get_mutable_recording()
+    fps = animation.frames_per_second()
+    t = np.asarray(t, float)
+    centers = np.asarray(centers, float)
+    if X_WC is not None:
+        meshcat.SetObject(f"{CAMERA_CLOUD}/camera", BoxShape(0.06, 0.04, 0.08),
+                          Rgba(0.2, 0.2, 0.2, 1.0))
+        meshcat.SetTransform(f"{CAMERA_CLOUD}/camera", X_WC)
+    last = int(np.floor(t[-1] * fps + 1e-9))
+    idx = np.maximum(np.searchsorted(t, np.arange(last + 1) / fps + 1e-9) - 1, 0)
+    for k in range(centers.shape[1]):
+        path = f"{CAMERA_CLOUD}/{k}"
+        meshcat.SetObject(path, SphereShape(radius), CAMERA_CLOUD_RGBA)
+        seen = np.isfinite(centers[:, k, 0])
+        meshcat.SetProperty(path, "visible", bool(seen[-1]))
+        for frame, i in enumerate(idx):
+            animation.SetProperty(frame, path, "visible", bool(seen[i]))
+            if seen[i]:
+                animation.SetTransform(frame, path, RigidTransform(centers[i, k]))

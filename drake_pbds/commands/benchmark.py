@@ -69,6 +69,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", help="write the figures to this JSON file")
     parser.add_argument("--whole-body", action="store_true",
                         help="also time whole-body obstacle avoidance, K spheres x N balls")
+    parser.add_argument("--camera", type=int, nargs="?", const=60, metavar="FRAMES",
+                        help="instead: the depth camera's update per frame (render, cloud, "
+                             "obstacles) on diagrams/iiwa_camera_obstacle.yaml (or DIAGRAM), "
+                             "interleaved with the robot's visual meshes (default 60 frames)")
     parser.add_argument("--call-steps", type=int, default=1000, metavar="N",
                         help="control steps cProfile counts the Python calls over (default "
                              "1000)")
@@ -86,6 +90,8 @@ def run(args) -> int:
     if args.call_steps < 1:
         raise UserError("--call-steps: must be at least 1")
     request = realtime_request(args)
+    if args.camera is not None:
+        return camera(args)
     if args.compare:
         if request is not None:
             raise UserError("--compare: measures each version without the real-time setup "
@@ -106,6 +112,29 @@ def run(args) -> int:
         result["realtime"] = {"setup": realtime.lines, "cyclic_garbage_objects": gc.collect()}
     _print_table(result)
     _write_json(args.json, result)
+    return 0
+
+
+def camera(args) -> int:
+    """``--camera``: the camera update's cost per frame."""
+    if args.camera < 1:
+        raise UserError("--camera: must be at least 1 frame")
+    from drake_pbds.analysis.camera_benchmark import CAMERA_DIAGRAM, PARTS, camera_frames
+
+    diagram = args.diagram or str(CAMERA_DIAGRAM)
+    r = camera_frames(args.camera, diagram)
+    print(f"camera benchmark: {diagram}, {r['frames']} frames; load average "
+          f"{r['load_average'][0]:.1f} -> {r['load_average'][1]:.1f} on {r['cpus']} CPUs")
+    for name in ("hulls", "visual_meshes"):
+        print(f"  {name} (median / p90 ms, wall | CPU)")
+        for part in PARTS:
+            w, c = r[name]["wall_ms"][part], r[name]["cpu_ms"][part]
+            print(f"    {part:<10} {w['median']:6.2f} / {w['p90']:6.2f}  |  "
+                  f"{c['median']:6.2f} / {c['p90']:6.2f}")
+    frame = r["hulls"]["wall_ms"]["frame"]["median"]
+    print(f"frame (wall median) {frame:.2f} ms: "
+          f"{'within' if frame <= r['budget_ms'] else 'OVER'} the {r['budget_ms']:g} ms budget")
+    _write_json(args.json, r)
     return 0
 
 

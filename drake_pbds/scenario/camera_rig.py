@@ -87,7 +87,8 @@ def add_camera(builder, plant, robot, scene_graph, section: CameraSection, contr
     loggers of the camera's balls and status at the camera period."""
     from drake_pbds.scenario.obstacle_paths import balls_trajectory
 
-    use_perception_hulls(plant, scene_graph, robot, int(section.perception_vertices))
+    if section.perception_vertices:  # 0: the camera sees the model's own visual meshes
+        use_perception_hulls(plant, scene_graph, robot, int(section.perception_vertices))
     bodies = None
     if section.unknown_bodies:
         bodies = MovingGeometry(builder, scene_graph, [

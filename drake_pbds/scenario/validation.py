@@ -426,10 +426,10 @@ def check_camera(c: ScenarioConfig, check: Checks) -> None:
         check.non_negative(f"camera.{key}", getattr(cam, key))
     for key in ("max_balls", "perception_vertices"):
         value = getattr(cam, key)
-        if int(value) != value or value < (4 if key == "perception_vertices" else 1):
+        if int(value) != value or (value < 1 if key == "max_balls" else 0 < value < 4):
             raise check.fail(f"camera.{key}", f"must be a positive integer"
-                             f"{' of at least 4' if key == 'perception_vertices' else ''}, "
-                             f"got {value!r}")
+                             f"{' of at least 4, or 0' if key == 'perception_vertices' else ''}"
+                             f", got {value!r}")
     _check_clearance_values(cam.clearance, "camera.clearance", check)
     settings = camera_settings(cam)
     if cam.reach < cam.activation + settings.radius:
