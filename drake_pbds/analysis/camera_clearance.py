@@ -103,3 +103,18 @@ def camera_figures(sim, logs: dict) -> dict | None:
             "clearance_active_steps": int(np.count_nonzero(rows > 0)),
         })
     return out
+
+
+def camera_problems(figures: dict | None) -> list[str]:
+    """The verdict's words on the unknown bodies: contact, or closer than
+    the rows' d_min, on their true geometry."""
+    if not figures or "min_m" not in figures:
+        return []
+    off = "" if figures["enabled"] else ", camera off"
+    if figures["steps_in_contact"]:
+        return [f"in contact with a body only the camera sees for {figures['steps_in_contact']}"
+                f" steps (clearance min {figures['min_m'] * 1e3:.1f} mm{off})"]
+    if figures["steps_below_d_min"]:
+        return [f"{figures['steps_below_d_min']} steps closer than d_min to a body only the "
+                f"camera sees (min {figures['min_m'] * 1e3:.1f} mm{off})"]
+    return []

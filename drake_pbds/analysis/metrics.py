@@ -44,7 +44,7 @@ from drake_pbds.scenario.declared_tree import (
     ORIENTATION_GOAL,
     REGULARIZER,
 )
-from drake_pbds.analysis.camera_clearance import camera_figures
+from drake_pbds.analysis.camera_clearance import camera_figures, camera_problems
 from drake_pbds.analysis.ds_rollout import DsIntegrationError, ReferenceTrajectory, integrate_node_ds
 
 GOAL_TOLERANCE_M = 5e-3
@@ -329,6 +329,7 @@ def verdict(metrics: dict) -> str:
         problems.append(f"{metrics['qp_failures']} QP failures")
     if metrics["invalid_states"]:
         problems.append(f"{metrics['invalid_states']} invalid states")
+    problems += camera_problems(metrics.get("camera"))
     d = metrics["goal_distance_final_m"]
     angle = metrics["orientation_error_final_rad"]
     final = ", ".join(([] if d is None else [f"{d * 1e3:.2f} mm"])

@@ -20,9 +20,11 @@ from pydrake.geometry import Capsule
 from pydrake.math import RotationMatrix
 from pydrake.systems.sensors import CameraConfig
 
+from drake_pbds.core import PointCloudSettings
 from drake_pbds.scenario import tree_schema as ts
 
 CAMERA_TASK = "camera"  # the tree task the camera's balls feed
+_CLOUD = PointCloudSettings(CAMERA_TASK)  # the library's defaults
 
 
 def default_sensor() -> CameraConfig:
@@ -53,19 +55,30 @@ class CameraSection:
     """The ``camera:`` section (README "The depth camera")."""
 
     enabled: bool = True
+    """False: the "off" run, the same scene without the cloud in the controller."""
     sensor: CameraConfig = dc.field(default_factory=default_sensor)
-    voxel_size: float = 0.04
-    robot_margin: float = 0.03
-    obstacle_speed: float = 0.5
-    reach: float = 0.4
-    max_balls: int = 48
+    """Drake's camera config (pose ``X_PB``, image size, fps, depth range)."""
+    voxel_size: float = _CLOUD.voxel_size
+    """m: the voxels' edge; one ball per occupied voxel."""
+    robot_margin: float = _CLOUD.robot_margin
+    """m: a point this close to the robot's collision model is the robot's."""
+    obstacle_speed: float = _CLOUD.obstacle_speed
+    """m/s: the fastest the seen bodies move (the balls cover one frame of it)."""
+    reach: float = _CLOUD.reach
+    """m: voxels farther from the robot are dropped."""
+    max_balls: int = _CLOUD.max_balls
+    """The nearest this many voxels are the balls."""
     perception_vertices: int = 32
+    """The camera sees each robot mesh as its hull on this many vertices (0: the mesh)."""
     activation: float = 0.15
-    a: float = 1.0
-    b: float = 3.0
-    weight: float = 1.0
-    length_scale: float = 1.0
+    """m: ball-body pairs within this are barrier leaves (and clearance rows)."""
+    a: float = ts.WholeBodyObstacles.a
+    b: float = ts.WholeBodyObstacles.b
+    weight: float = ts.WholeBodyObstacles.weight
+    length_scale: float = ts.WholeBodyObstacles.length_scale
+    """m: the barrier exp(a / (b (d/L)^b)) on each pair, as !WholeBodyObstacles."""
     clearance: ts.ClearanceConfig = dc.field(default_factory=ts.ClearanceConfig)
+    """The QP's hard clearance rows of the balls."""
     unknown_bodies: list[UnknownCapsule] = dc.field(default_factory=list)
 
 

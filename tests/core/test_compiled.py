@@ -33,13 +33,14 @@ from drake_pbds.core import (
     SphereSurfaceDistance,
     SpringDamper,
 )
-from drake_pbds.core import (barrier, euclidean, joint_limits, linalg, observer, qp_kernels,
-                             robot, sphere, sphere_maps, sphere_tasks, systems, task_maps)
+from drake_pbds.core import (barrier, euclidean, joint_limits, linalg, observer, point_cloud,
+                             qp_kernels, robot, sphere, sphere_maps, sphere_tasks, systems,
+                             task_maps)
 from drake_pbds.core.compiled import compiled
 from drake_pbds.core.manifolds import EuclideanState
 
 KERNEL_MODULES = (linalg, sphere, task_maps, barrier, sphere_maps, sphere_tasks, euclidean,
-                  joint_limits, robot, qp_kernels, observer, systems)
+                  joint_limits, robot, qp_kernels, observer, systems, point_cloud)
 
 if not machinery.enabled():
     pytest.skip("numba is off (DRAKE_PBDS_KERNELS=numpy) or missing: nothing is compiled",
@@ -215,6 +216,8 @@ def _cases(rng):
                                       _spd(rng, n), rng.normal(size=n), rng.normal(size=n), 1e3),
         "sum_is_finite": lambda: tuple(rng.normal(size=k) for k in ((14,), (7,), (3,), (3, 7),
                                                                     (3,), (3, 3))),
+        "sphere_distances": lambda: (rng.normal(size=(40, 3)), rng.normal(size=(9, 3)),
+                                     rng.uniform(0.0, 0.2, 9), np.empty(40)),
     }
 
 
