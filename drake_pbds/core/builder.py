@@ -132,15 +132,9 @@ def add_pbds_qp_controller(builder: DiagramBuilder, model: RobotModel, tree: Pbd
     torque used before the first valid state; ``clearance`` adds the QP's
     hard clearance rows for the pairs of the tree's task ``clearance.task``
     (the PBDS block's ``clearance_pairs`` output feeds the QP's input of
-    that name). ``point_cloud`` adds the input ``point_cloud`` (a Drake
-    ``PointCloud``): a :class:`~drake_pbds.core.point_cloud.PointCloudObstacles`
-    at the camera's period turns it into the balls of the tree's task
-    ``point_cloud.task`` (a ``WholeBodyObstacles``; its pairs join the
-    clearance rows when there are rows), and the outputs ``obstacle_cloud``,
-    ``obstacle_centers`` and ``camera_status``; ``known_model`` is the
-    model it tells the robot's points by (default ``model``; see
-    ``PointCloudObstacles``). ValueError for inconsistent
-    arguments.
+    that name). ``point_cloud`` adds a camera's input (:func:`_add_point_cloud`;
+    ``known_model``: see ``PointCloudObstacles``). ValueError for
+    inconsistent arguments.
     """
     if not (math.isfinite(control_period) and control_period > 0):
         raise ValueError(f"add_pbds_qp_controller: control_period must be positive, "
@@ -149,10 +143,8 @@ def add_pbds_qp_controller(builder: DiagramBuilder, model: RobotModel, tree: Pbd
         raise ValueError("add_pbds_qp_controller: give both plant and model_instance, or "
                          "neither")
     inner = DiagramBuilder()
-    rows = None if clearance is None else (clearance.task,)
-    if rows is not None and point_cloud is not None and point_cloud.task not in rows:
-        rows += (point_cloud.task,)
-    pbds = inner.AddSystem(PbdsController(model, tree, tracked_node, rows))
+    pbds = inner.AddSystem(PbdsController(model, tree, tracked_node,
+                                          _row_tasks(clearance, point_cloud)))
     pbds.set_name("pbds")
     qp = InverseDynamicsQp(model.nv, pbds.m, limits, control_period, q_weight, r_weight,
                            slack_weight, osqp_options, clearance)
@@ -163,10 +155,7 @@ def add_pbds_qp_controller(builder: DiagramBuilder, model: RobotModel, tree: Pbd
     qpc.set_name("qp")
     inner.ExportInput(pbds.GetInputPort("estimated_state"), "estimated_state")
     inner.ConnectInput("estimated_state", qpc.GetInputPort("estimated_state"))
-    if point_cloud is None:
-        inner.ExportInput(pbds.GetInputPort("task_parameters"), "task_parameters")
-    else:
-        _add_point_cloud(inner, model, point_cloud, pbds, known_model)
+    _add_point_cloud(inner, model, point_cloud, pbds, known_model)
     for port in _PBDS_TO_QP + (("clearance_pairs",) if clearance is not None else ()):
         inner.Connect(pbds.GetOutputPort(port), qpc.GetInputPort(port))
     blocks = {"pbds": pbds, "qp": qpc}
@@ -177,11 +166,11 @@ def add_pbds_qp_controller(builder: DiagramBuilder, model: RobotModel, tree: Pbd
     outputs = {out: system.GetOutputPort(out) for out, _, _ in _EXPORTED}
     if point_cloud is not None:
         outputs.update({out: system.GetOutputPort(out) for out in _CAMERA_OUTPUTS})
+    cloud = system.GetInputPort("point_cloud") if point_cloud is not None else None
     handle = PbdsQpController(system, pbds, qpc, model, tree,
                               system.GetInputPort("estimated_state"),
                               system.GetInputPort("task_parameters"),
-                              outputs["actuation"], outputs["diagnostics"], outputs,
-                              system.GetInputPort("point_cloud") if point_cloud else None)
+                              outputs["actuation"], outputs["diagnostics"], outputs, cloud)
     if plant is not None:
         builder.Connect(plant.get_state_output_port(model_instance), handle.state_input)
         builder.Connect(handle.actuation_output, plant.get_actuation_input_port(model_instance))
@@ -191,10 +180,28 @@ def add_pbds_qp_controller(builder: DiagramBuilder, model: RobotModel, tree: Pbd
 _CAMERA_OUTPUTS = ("obstacle_cloud", "obstacle_centers", "camera_status")
 
 
-def _add_point_cloud(inner: DiagramBuilder, model, settings: PointCloudSettings, pbds,
+def _row_tasks(clearance, point_cloud) -> tuple | None:
+    """The tasks whose pairs fill the clearance rows: the rows' own, and
+    the camera's balls' when there are rows."""
+    if clearance is None:
+        return None
+    if point_cloud is None or point_cloud.task == clearance.task:
+        return (clearance.task,)
+    return (clearance.task, point_cloud.task)
+
+
+def _add_point_cloud(inner: DiagramBuilder, model, settings: PointCloudSettings | None, pbds,
                      known_model) -> None:
-    """The camera's obstacles inside the controller: ``point_cloud`` ->
-    PointCloudObstacles -> merged with ``task_parameters`` -> the PBDS block."""
+    """The camera's obstacles inside the controller: the input
+    ``point_cloud`` (a Drake ``PointCloud``) -> PointCloudObstacles at the
+    camera's period -> the balls of the tree's task ``settings.task`` (a
+    ``WholeBodyObstacles``; its pairs join the clearance rows when there
+    are rows), merged with ``task_parameters`` -> the PBDS block; outputs
+    ``obstacle_cloud``, ``obstacle_centers``, ``camera_status``. Without
+    ``settings``, ``task_parameters`` is the PBDS block's own."""
+    if settings is None:
+        inner.ExportInput(pbds.GetInputPort("task_parameters"), "task_parameters")
+        return
     if settings.task not in pbds.tree.tasks:
         raise ValueError(f"add_pbds_qp_controller: point_cloud.task {settings.task!r} is not "
                          f"a task of the tree (have {sorted(pbds.tree.tasks)})")
