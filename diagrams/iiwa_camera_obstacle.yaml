@@ -6,6 +6,7 @@
 # Units: m, s, rad. README: "The depth camera".
 duration: 8.0
 robot:
+  # 46 collision spheres: they hold the visual links to 2.4 cm (robot_margin 3 cm)
   model_url: package://drake_models/iiwa_description/urdf/iiwa14_spheres_dense_collision.urdf
   base_frame: base
   tool_frame: iiwa_link_7
@@ -28,15 +29,15 @@ camera:
     width: 320
     height: 240
     fps: 30.0
-    X_PB:
+    X_PB:  # at (1.5, -1.0, 1.3) looking at (0.4, 0.05, 0.5): z forward, x right, y down
       translation: [1.5, -1.0, 1.3]
       rotation: !Rpy {deg: [-117.75, 0.0, 46.33]}
-  voxel_size: 0.04
+  voxel_size: 0.05
   robot_margin: 0.03
   obstacle_speed: 0.5
-  activation: 0.15
+  activation: 0.12
   reach: 0.25
-  clearance: {enabled: true, k1: 20.0, k2: 100.0, d_min: 0.02, max_pairs: 32}
+  clearance: {enabled: true, k1: 20.0, k2: 100.0, d_min: 0.02, max_pairs: 24}
   unknown_bodies:
     # a forearm reaching in along -x at elbow height, back and forth at 0.3 m/s
     - name: forearm

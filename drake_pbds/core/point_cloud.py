@@ -84,7 +84,7 @@ class PointCloudSettings:
 
     task: str
     period: float = 1.0 / 30.0
-    voxel_size: float = 0.04
+    voxel_size: float = 0.05
     robot_margin: float = 0.03
     obstacle_speed: float = 0.5
     reach: float = 0.4

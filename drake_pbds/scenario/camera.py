@@ -70,7 +70,7 @@ class CameraSection:
     """The nearest this many voxels are the balls."""
     perception_vertices: int = 32
     """The camera sees each robot mesh as its hull on this many vertices (0: the mesh)."""
-    activation: float = 0.15
+    activation: float = 0.12
     """m: ball-body pairs within this are barrier leaves (and clearance rows)."""
     a: float = ts.WholeBodyObstacles.a
     b: float = ts.WholeBodyObstacles.b

@@ -420,6 +420,10 @@ def check_camera(c: ScenarioConfig, check: Checks) -> None:
     if not s.depth:
         raise check.fail("camera.sensor.depth", "must be true: the obstacles come from the "
                                                 "depth image")
+    if not s.X_BD.GetDeterministicValue().IsExactlyIdentity():
+        raise check.fail("camera.sensor.X_BD", "must be the identity: the cloud is posed by "
+                                               "the sensor's body (RgbdSensor's "
+                                               "body_pose_in_world)")
     for key in ("voxel_size", "reach", "activation", "a", "b", "weight", "length_scale"):
         check.positive(f"camera.{key}", getattr(cam, key))
     for key in ("robot_margin", "obstacle_speed"):

@@ -49,9 +49,9 @@ def _file(tmp_path, old=None, new=None) -> Path:
 
 
 @pytest.mark.parametrize("old, new, key", [
-    ("voxel_size: 0.04", "voxel_sise: 0.04", "camera.voxel_sise: unknown key"),
+    ("voxel_size: 0.05", "voxel_sise: 0.05", "camera.voxel_sise: unknown key"),
     ("width: 320", "widht: 320", "camera.sensor.widht: unknown key"),
-    ("voxel_size: 0.04", "voxel_size: -0.04", "camera.voxel_size: must be positive"),
+    ("voxel_size: 0.05", "voxel_size: -0.05", "camera.voxel_size: must be positive"),
     ("robot_margin: 0.03", "robot_margin: 0.06", "camera.robot_margin: 0.06 m: the clearance"),
     ("radius: 0.045", "radius: 0.0", "camera.unknown_bodies[0].radius: must be positive"),
     ("speed: 0.3, start_time: 0.5", "speed: -0.3", "camera.unknown_bodies[0].path.speed"),
