@@ -60,9 +60,14 @@ def known_model(config, file: str = "<config>"):
     return SceneRobotModel(diagram, plant, config.robot.tool_frame)
 
 
-def add_camera_task(tree, model, section: CameraSection) -> None:
+def add_camera_task(tree, model, section: CameraSection, file: str = "<config>") -> None:
     """The camera's whole-body obstacle task (no ball until a frame comes)
-    at the tree's root."""
+    at the tree's root; ConfigError for a model without collision geometry
+    (its own points could not be told apart, nor kept away from)."""
+    if not len(model.geometry):
+        raise ConfigError(f"{file}: robot.model_url: the camera needs a robot model with "
+                          f"collision geometry (e.g. package://drake_models/iiwa_description/"
+                          f"urdf/iiwa14_spheres_dense_collision.urdf)")
     tree.add_task(tree.root.name, WholeBodyObstacles(
         model, activation=section.activation, a=section.a, b=section.b,
         weight=section.weight, length_scale=section.length_scale, name=CAMERA_TASK))

@@ -96,7 +96,7 @@ def resolve(config: ScenarioConfig, file: str = "<config>") -> Scene:
                                      file)
     if config.camera is not None:  # the camera's balls: a task of their own
         from drake_pbds.scenario.camera_rig import add_camera_task
-        add_camera_task(scene.tree.tree, model, config.camera)
+        add_camera_task(scene.tree.tree, model, config.camera, file)
     check_tracked_node(config, scene.tree.tree, file)
     return scene
 

@@ -113,3 +113,17 @@ def test_the_forearm_is_avoided_through_the_camera_alone(runs):
     assert on["balls"]["max"] >= 1 and on["clearance_active_steps"] > 0
     _, _, off = runs[False]
     assert not off["enabled"] and off["steps_in_contact"] > 0 and off["min_m"] < 0.0
+
+
+def test_a_robot_without_collision_geometry_is_one_line(tmp_path):
+    """The camera tells the robot's points by its collision model: none, no camera."""
+    from drake_pbds.scenario.scene import resolve
+
+    text = DIAGRAM.read_text().replace(
+        "urdf/iiwa14_spheres_dense_collision.urdf", "sdf/iiwa14_no_collision.sdf").replace(
+        "base_frame: base", "base_frame: iiwa_link_0")
+    path = tmp_path / "no_collision.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as err:
+        resolve(read(path), str(path))
+    assert str(err.value).startswith(f"{path}: robot.model_url: the camera needs a robot model")
