@@ -103,7 +103,7 @@ def add_camera(builder, plant, robot, scene_graph, section: CameraSection, contr
     try:
         sensor, to_cloud = add_depth_camera(builder, plant, scene_graph, section.sensor)
     except (RuntimeError, ValueError) as err:
-        raise ConfigError(f"{file}: camera.sensor: {err}") from None
+        raise ConfigError(f"{file}: camera.sensor: {str(err).splitlines()[0]}") from None
     loggers = {}
     if section.enabled:
         builder.Connect(to_cloud.point_cloud_output_port(), controller.point_cloud_input)
