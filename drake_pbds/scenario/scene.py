@@ -84,7 +84,8 @@ def resolve(config: ScenarioConfig, file: str = "<config>") -> Scene:
     geo = tree_geometry(spec, start.point, file)
     whole_body = whole_body_task(spec)
     where = "tree.tasks" if whole_body is None else f"tree.tasks[{spec.tasks.index(whole_body)}]"
-    plant, model = controller_model(config, collision=whole_body is not None, file=file,
+    collision = whole_body is not None or config.camera is not None
+    plant, model = controller_model(config, collision=collision, file=file,
                                     whole_body=whole_body, where=where)
     movers = moving_models(plant, whole_body, file, where)
     q0 = start_joints(plant, config.robot, start)
@@ -99,6 +100,9 @@ def resolve(config: ScenarioConfig, file: str = "<config>") -> Scene:
     scene.warnings = check_start(scene, file) + notes
     scene.tree = build_declared_tree(spec, model, scene.limits.q_min, scene.limits.q_max, q0,
                                      file)
+    if config.camera is not None:  # the camera's balls: a task of their own
+        from drake_pbds.scenario.camera_rig import add_camera_task
+        add_camera_task(scene.tree.tree, model, config.camera, file)
     check_tracked_node(config, scene.tree.tree, file)
     return scene
 
