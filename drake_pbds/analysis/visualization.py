@@ -309,6 +309,12 @@ def animate_body_balls(visualizer: MeshcatVisualizer, meshcat: Meshcat, t, cente
         _animate(visualizer, meshcat, f"{BODY_BALLS}/{i}", t, centers[:, i], frames_per_second)
 
 
+def animate_goal(visualizer: MeshcatVisualizer, meshcat: Meshcat, t, points) -> None:
+    """Move the goal marker that :func:`draw_scene` drew along ``points``
+    (T, 3) at times ``t`` in the recording (a goal moved by hand)."""
+    _animate(visualizer, meshcat, f"{PREFIX}/goal", t, points, None)
+
+
 def _animate(visualizer, meshcat, path: str, t, points, frames_per_second) -> None:
     """Key frames of the object at ``path`` at ``points`` (T, 3), times
     ``t``; it stands at the last point outside the animation."""

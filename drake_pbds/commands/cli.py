@@ -1,6 +1,7 @@
 """The ``drake-pbds`` command line.
 
     drake-pbds simulate DIAGRAM.yaml [--duration S] [--out DIR] [--meshcat] [--json FILE]
+    drake-pbds simulate DIAGRAM.yaml --interactive [--duration S] [--out DIR]
     drake-pbds ds DIAGRAM.yaml [--samples N] [--speed V] [--duration S] [--out DIR]
     drake-pbds graph DIAGRAM.yaml [--out DIR]
     drake-pbds benchmark ...      (drake_pbds.commands.benchmark)
@@ -46,7 +47,7 @@ def _load(path: str):
     return Path(path), load_scenario(path)
 
 
-def _build(config, path: Path, meshcat=None):
+def _build(config, path: Path, meshcat=None, task_parameters=None):
     """diagram.build with every error message naming the scenario file."""
     from drake_pbds.analysis.visualization import meshcat_drawing
     from drake_pbds.core import ModelError
@@ -55,7 +56,7 @@ def _build(config, path: Path, meshcat=None):
 
     try:
         drawing = None if meshcat is None else meshcat_drawing(meshcat)
-        return build(config, drawing, file=str(path))
+        return build(config, drawing, file=str(path), task_parameters=task_parameters)
     except (ConfigError, ModelError, ValueError, RuntimeError) as err:
         # building is a function of the file alone: Drake's RuntimeErrors
         # here come from values in it that Drake rejects
@@ -137,9 +138,17 @@ def cmd_simulate(args) -> int:
     duration = config.duration = _duration(args, config)
     out = OutputDir(args.out)
     json_file = check_output_file(args.json, "--json") if args.json else None
-    if args.meshcat and args.no_recording:
-        raise UserError("--meshcat and --no-recording: the live viewer needs the Meshcat server "
-                        "that --no-recording leaves out")
+    if (args.meshcat or args.interactive) and args.no_recording:
+        option = "--interactive" if args.interactive else "--meshcat"
+        raise UserError(f"{option} and --no-recording: the live viewer needs the Meshcat "
+                        "server that --no-recording leaves out")
+    if args.interactive:
+        if args.json or args.strict:
+            raise UserError("--interactive: a live session writes no metrics "
+                            "(--json and --strict are for a scripted run)")
+        from drake_pbds.commands import interactive
+
+        return interactive.run(args, path, config, _build)
     human = sys.stderr if args.json == "-" else sys.stdout  # --json -: stdout is the JSON only
 
     # the heavy imports only once the input is known to be good
@@ -256,6 +265,11 @@ def _add_simulate(sub) -> None:
     s.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
     s.add_argument("--meshcat", action="store_true",
                    help="print the live Meshcat URL and pace the run to real time")
+    s.add_argument("--interactive", action="store_true",
+                   help="a live Meshcat session paced to real time: sliders move the goal "
+                        "and the whole-body balls, 'Stop' ends it (--duration: at most S, "
+                        "default 600); writes meshcat.html, session.yaml and, if recorded, "
+                        "demonstrations.npz to --out")
     s.add_argument("--json", metavar="FILE", help="also write the metrics to FILE ('-': stdout)")
     s.add_argument("--no-recording", action="store_true",
                    help="no Meshcat server and no meshcat.html (faster, nothing served)")

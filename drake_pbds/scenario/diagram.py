@@ -184,7 +184,9 @@ def build(config: ScenarioConfig, visualize=None, file: str = "<config>",
     :class:`~drake_pbds.core.tree.TaskParameters` (e.g. a
     :class:`~drake_pbds.core.systems.TaskParameterMux` fed by trajectories)
     and returns its output port, which drives the controller's
-    ``task_parameters`` input (task names: :mod:`drake_pbds.scenario.sphere_scene`).
+    ``task_parameters`` input (task names: :mod:`drake_pbds.scenario.sphere_scene`)
+    in place of the whole-body balls' scripted paths (a hook that leaves
+    them out leaves the balls at their ``center``).
     ``visualize(builder, scene_graph, geometry)`` adds a drawing of the run
     (:func:`drake_pbds.analysis.visualization.meshcat_drawing`).
     """
@@ -196,12 +198,11 @@ def build(config: ScenarioConfig, visualize=None, file: str = "<config>",
     controller = made.controller
     state = plant.get_state_output_port(robot)
     _connect_plant(builder, plant, robot, controller, state_filter, applied_force)
-    if task_parameters is not None and scene.whole_body is not None:
-        raise ValueError("build: task_parameters and a !WholeBodyObstacles task both "
-                         "drive the controller's task_parameters input")
-    if task_parameters is not None:
+    source = None
+    if task_parameters is not None:  # it drives the whole-body balls too, if any
         builder.Connect(task_parameters(builder), controller.task_parameters_input)
-    source = _obstacle_paths(builder, scene, controller)
+    else:
+        source = _obstacle_paths(builder, scene, controller)
     loggers = {}
     for name, port in LOGGED.items():
         out = state if port is None else controller.outputs[port]

@@ -174,6 +174,12 @@ JS_POSITIONS = "(paths) => {" + JS_FIND + """
         return viewer.scene.worldToLocal(p).toArray();
       });
     }"""
+JS_TOOL_POINT = "(path) => {" + JS_FIND + """
+      const o = find(path);
+      if (!o) return null;
+      const p = o.localToWorld(new MeshCat.THREE.Vector3(0, 0, 0.1));
+      return viewer.scene.worldToLocal(p).toArray();
+    }"""
 JS_WEBGL = """() => {
       const gl = viewer.renderer.getContext();
       const webgl = (typeof WebGL2RenderingContext !== 'undefined' &&
@@ -583,3 +589,79 @@ def test_fig4a_shows_the_start_goal_arc_as_an_arc():
     bulge = np.max(np.abs((flat(arc) - flat(s0)) @ np.cross(view, chord)))
     assert bulge > 0.1                  # curved: seen along its plane it would be 0
     assert np.min(arc @ view) > 0.3     # and well inside the outline (0 there)
+
+
+# -- a live session, driven through the page ----------------------------------------------
+def _session(diagram: Path, out: Path, duration: float):
+    """``drake-pbds simulate DIAGRAM --interactive`` in a subprocess, and the
+    page address it prints."""
+    env = dict(os.environ)
+    if not env.get("DRAKE_PBDS_MODELS_DIR") and SHARED_MODELS.is_dir():
+        env["DRAKE_PBDS_MODELS_DIR"] = str(SHARED_MODELS)
+    proc = subprocess.Popen([sys.executable, "-u", "-m", "drake_pbds.commands.cli", "simulate",
+                             str(diagram), "--interactive", "--duration", str(duration),
+                             "--out", str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)
+    first = proc.stdout.readline()
+    match = re.search(r"Meshcat: (http://\S+)", first)
+    if match is None:
+        proc.kill()
+        raise AssertionError(f"no Meshcat address: {first!r} {proc.stderr.read()}")
+    return proc, match.group(1)
+
+
+def set_slider(page, name: str, value: float) -> None:
+    """Type ``value`` into the slider's box in the controls, as a person would."""
+    open_controls(page)
+    box = page.locator(f'li.cr.number:has(> div > span.property-name:text-is("{name}")) input')
+    if not box.count():
+        raise AssertionError(f"the controls have no {name!r} slider")
+    box.fill(f"{value:g}")
+    box.press("Enter")
+
+
+@pytest.mark.slow
+def test_a_slider_moves_the_goal_the_robot_follows_and_stop_ends_the_session(browser, tmp_path):
+    """The live session's page: a goal slider moved in the controls moves
+    the goal marker and the controller's goal; the tool point reaches it in
+    real time; the Stop button ends the process with exit 0, and the saved
+    scenario holds the new goal."""
+    from drake_pbds.analysis.interactive import GOAL_PREFIX, STOP
+    from drake_pbds.scenario.config import load_scenario
+    from drake_pbds.scenario.sphere_scene import expand
+
+    scene = ROOT / "diagrams" / "iiwa_moving_obstacles.yaml"
+    proc, url = _session(scene, tmp_path / "out", 120.0)
+    page = browser.new_page()
+    goal_path = f"{vis.PREFIX}/goal"
+    try:
+        page.goto(url, timeout=PAGE_LOAD_MS)
+        page.wait_for_function("() => typeof viewer !== 'undefined' && "
+                               "viewer.scene.getObjectByName('drake_pbds')", timeout=PAGE_LOAD_MS)
+        settle(page)
+        page.set_default_timeout(PAGE_LOAD_MS)  # a loaded machine: the bounds are below
+        before = np.array(page.evaluate(JS_POSITIONS, [goal_path])[0])
+        target = before[1] - 0.15
+        set_slider(page, f"{GOAL_PREFIX}_y", target)
+        page.wait_for_function(  # the server moved the goal marker: it got the new goal
+            f"() => {{ const p = ({JS_POSITIONS})(['{goal_path}'])[0];"
+            f" return p && Math.abs(p[1] - ({target})) < 1e-3; }}", timeout=30_000)
+        # the arm in the page gets there (the tool point 0.1 m along link 7's z)
+        page.wait_for_function(
+            f"() => {{ const [g] = ({JS_POSITIONS})(['{goal_path}']);"
+            f" const p = ({JS_TOOL_POINT})('{ROBOT_LINK}');"
+            f" return p && Math.hypot(p[0] - g[0], p[1] - g[1], p[2] - g[2]) < 5e-3; }}",
+            timeout=90_000)
+        click_control(page, STOP)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        page.close()
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    d_mm = float(re.search(r"tool point ([\d.]+) mm from the goal", out).group(1))
+    assert "ended by stop" in out and d_mm < 5.0, out
+    saved = expand(load_scenario(tmp_path / "out" / "session.yaml"))[0]
+    reach = next(t for t in saved.tasks if t.name == "reach")
+    assert reach.goal[1] == pytest.approx(target, abs=1e-9)
+    assert (tmp_path / "out" / "meshcat.html").stat().st_size > 100_000

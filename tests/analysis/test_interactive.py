@@ -1,0 +1,119 @@
+"""The live session's parts without a browser: the sliders' task
+parameters (goal as read, balls with held velocities), the scenario a
+session leaves, and the command's bad input. The browser drives a whole
+session in tests/analysis/test_browser.py."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.systems.analysis import Simulator
+
+from drake_pbds.analysis.interactive import (
+    SLIDER_PERIOD,
+    LiveTargets,
+    LiveTaskParameters,
+    live_targets,
+    session_scenario,
+)
+from drake_pbds.commands.cli import main
+from drake_pbds.scenario.config import load_scenario
+from drake_pbds.scenario.scene import scene_geometry
+
+ROOT = Path(__file__).resolve().parents[2]
+MOVING = ROOT / "diagrams" / "iiwa_moving_obstacles.yaml"
+ORIENTATION = ROOT / "diagrams" / "iiwa_reach_orientation.yaml"
+PAPER = ROOT / "diagrams" / "iiwa_sphere_obstacles.yaml"
+
+
+def _live(n_balls=2):
+    targets = LiveTargets("reach", np.zeros(3), "turn", RollPitchYaw(0, 0, 0).ToRotationMatrix(),
+                          "balls", np.arange(3.0 * n_balls).reshape(-1, 3), np.full(n_balls, 0.1))
+    system = LiveTaskParameters(targets)
+    simulator = Simulator(system)
+    ctx = simulator.get_mutable_context()
+    return system, simulator, ctx
+
+
+def _fix(system, ctx, port, pose):
+    system.GetInputPort(port).FixValue(ctx, AbstractValue.Make(pose))
+
+
+def test_the_goal_and_orientation_pass_through_as_read():
+    system, _, ctx = _live()
+    R = RollPitchYaw(0.1, -0.2, 0.3).ToRotationMatrix()
+    _fix(system, ctx, "goal_pose", RigidTransform(R, [0.4, 0.1, 0.5]))
+    for i in range(2):
+        _fix(system, ctx, f"ball_{i}_pose", RigidTransform(system.targets.centers[i]))
+    out = system.get_output_port().Eval(ctx)
+    assert np.allclose(out["reach"]["goal"], [0.4, 0.1, 0.5])
+    assert np.allclose(out["turn"]["target"].reshape(3, 3, order="F"), R.matrix())
+    assert np.allclose(out["balls"]["centers"], system.targets.centers)
+    assert np.allclose(out["balls"]["velocities"], 0.0)
+
+
+def test_a_dragged_ball_moves_at_its_held_velocity_never_jumps():
+    system, simulator, ctx = _live()
+    _fix(system, ctx, "goal_pose", RigidTransform())
+    start = system.targets.centers.copy()
+    _fix(system, ctx, "ball_0_pose", RigidTransform(start[0]))
+    _fix(system, ctx, "ball_1_pose", RigidTransform(start[1]))
+    simulator.Initialize()
+    simulator.AdvanceTo(0.5 * SLIDER_PERIOD)
+    step = np.array([0.02, 0.0, -0.01])
+    _fix(system, ctx, "ball_0_pose", RigidTransform(start[0] + step))  # the slider moves
+    assert np.allclose(system.ball_centers(ctx), start)  # nothing seen before the next read
+    simulator.AdvanceTo(1.5 * SLIDER_PERIOD)  # one read, at t = SLIDER_PERIOD
+    out = system.get_output_port().Eval(ctx)
+    v = step / SLIDER_PERIOD
+    assert np.allclose(out["balls"]["velocities"][0], v)
+    assert np.allclose(out["balls"]["velocities"][1], 0.0)
+    # half way from where it was to the slider, at that velocity
+    assert np.allclose(out["balls"]["centers"][0], start[0] + 0.5 * step)
+    simulator.AdvanceTo(2.5 * SLIDER_PERIOD)  # the slider stayed: the ball is there, at rest
+    assert np.allclose(system.ball_centers(ctx)[0], start[0] + step)
+    assert np.allclose(system.get_output_port().Eval(ctx)["balls"]["velocities"], 0.0, atol=1e-9)
+
+
+def test_the_targets_of_the_scenes():
+    moving = live_targets(load_scenario(MOVING), str(MOVING))
+    assert moving.goal_task == "reach" and moving.balls_task is not None
+    assert len(moving.radii) == len(moving.centers) > 0 and moving.orientation_task is None
+    turn = live_targets(load_scenario(ORIENTATION), str(ORIENTATION))
+    assert turn.orientation_task is not None and turn.rotation is not None
+    paper = live_targets(load_scenario(PAPER), str(PAPER))
+    assert paper.goal_task == "attractor" and len(paper.radii) == 0
+    assert np.allclose(paper.goal, scene_geometry(load_scenario(PAPER)).goal)
+
+
+@pytest.mark.parametrize("scene", [MOVING, ORIENTATION, PAPER])
+def test_the_session_scenario_reloads_with_the_goal_and_balls_where_left(tmp_path, scene):
+    from pydrake.common.yaml import yaml_dump_typed
+
+    config = load_scenario(scene)
+    targets = live_targets(config, str(scene))
+    goal = RigidTransform(RollPitchYaw(0.0, 0.2, 0.0), targets.goal + [0.0, 0.05, 0.0])
+    centers = targets.centers + 0.1
+    f = tmp_path / "session.yaml"
+    f.write_text(yaml_dump_typed(session_scenario(config, targets, goal, centers)))
+    again = live_targets(load_scenario(f), str(f))
+    if scene == PAPER:  # on the sphere: the goal in the slider's direction
+        sphere = scene_geometry(load_scenario(f)).sphere
+        d = goal.translation() - sphere.center
+        assert np.allclose(again.goal, sphere.center + sphere.radius * d / np.linalg.norm(d))
+    else:
+        assert np.allclose(again.goal, goal.translation())
+    assert np.allclose(again.centers, centers)
+    if again.orientation_task is not None:
+        assert np.allclose(again.rotation.matrix(), goal.rotation().matrix())
+    # the file's own config is untouched
+    assert yaml_dump_typed(load_scenario(scene)) == yaml_dump_typed(config)
+
+
+def test_interactive_with_metrics_options_is_one_line(capsys, tmp_path):
+    for extra in (["--json", "-"], ["--strict"], ["--no-recording"]):
+        code = main(["simulate", str(MOVING), "--interactive", "--out", str(tmp_path), *extra])
+        err = capsys.readouterr().err
+        assert code == 2 and err.startswith("error: --interactive") and err.count("\n") == 1
