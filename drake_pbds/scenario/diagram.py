@@ -197,7 +197,10 @@ def build(config: ScenarioConfig, visualize=None, file: str = "<config>",
     :class:`~drake_pbds.core.tree.TaskParameters` (e.g. a
     :class:`~drake_pbds.core.sources.TaskParameterMux` fed by trajectories)
     and returns its output port, which drives the controller's
-    ``task_parameters`` input (task names: :mod:`drake_pbds.scenario.sphere_scene`).
+    ``task_parameters`` input (task names: :mod:`drake_pbds.scenario.sphere_scene`)
+    in place of the whole-body balls' and moved models' scripted paths and
+    the attractors' waypoints (a hook that leaves them out leaves the balls
+    at their ``center``, the models where the file puts them).
     ``visualize(builder, scene_graph, geometry)`` adds a drawing of the run
     (:func:`drake_pbds.analysis.visualization.meshcat_drawing`).
     """
@@ -209,13 +212,12 @@ def build(config: ScenarioConfig, visualize=None, file: str = "<config>",
     controller = made.controller
     state = plant.get_state_output_port(robot)
     _connect_plant(builder, plant, robot, controller, state_filter, applied_force)
-    if task_parameters is not None and (_moving_balls(scene) or _waypoints(scene)):
-        raise ValueError("build: task_parameters and the file's paths or waypoints both "
-                         "drive the controller's task_parameters input")
-    if task_parameters is not None:
+    source = None
+    if task_parameters is not None:  # in place of the file's paths and waypoints
         builder.Connect(task_parameters(builder), controller.task_parameters_input)
-    source = _obstacle_paths(builder, scene)
-    _parameter_sources(builder, scene, source, controller)
+    else:
+        source = _obstacle_paths(builder, scene)
+        _parameter_sources(builder, scene, source, controller)
     loggers = {}
     for name, port in LOGGED.items():
         out = state if port is None else controller.outputs[port]
