@@ -248,6 +248,21 @@ class _Look:
         meshcat.AddButton(STOP)
         meshcat.AddButton(RECORD)
         self.t, self.goals, self.centers, self.demos, self._demo = [], [], [], [], None
+        self._shown = {}  # Meshcat path -> the position last sent
+
+    def move_markers(self, goal, centers, targets) -> None:
+        """The goal's and the balls' markers where they are, each sent only
+        when it moved (the page also gets the robot's poses at 64 Hz)."""
+        from drake_pbds.analysis import visualization as vis
+
+        moved = {}
+        if goal is not None and targets.goal_task is not None:
+            moved[f"{vis.PREFIX}/goal"] = goal.translation()
+        moved.update({f"{vis.BODY_BALLS}/{i}": c for i, c in enumerate(centers)})
+        for path, p in moved.items():
+            if path not in self._shown or np.any(self._shown[path] != p):
+                self.meshcat.SetTransform(path, RigidTransform(p))
+                self._shown[path] = np.array(p)
 
     def stopped(self) -> bool:
         return self.meshcat.GetButtonClicks(STOP) > 0
@@ -328,17 +343,8 @@ def _loop(sim, simulator, look, live, targets, duration, wall0, clock) -> float:
         tool = sim.model.tool_trajectory(q[None], v[None])[0][0]
         centers = live.ball_centers(live.GetMyContextFromRoot(root))
         look.sample(t, None if goal is None else goal.translation(), centers, tool)
-        _move_markers(look.meshcat, goal, centers, targets)
+        look.move_markers(goal, centers, targets)
     return t
-
-
-def _move_markers(meshcat, goal, centers, targets) -> None:
-    from drake_pbds.analysis import visualization as vis
-
-    if goal is not None and targets.goal_task is not None:
-        meshcat.SetTransform(f"{vis.PREFIX}/goal", RigidTransform(goal.translation()))
-    for i, c in enumerate(centers):
-        meshcat.SetTransform(f"{vis.BODY_BALLS}/{i}", RigidTransform(c))
 
 
 def write_session(folder: Path, sim, meshcat, visualizer, result: SessionResult,
