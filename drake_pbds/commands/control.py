@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from drake_pbds.core import DIAGNOSTICS
+from drake_pbds.scenario.errors import UserError
 from drake_pbds.hardware.lcm_control import (
     COMMAND_CHANNEL,
     DEFAULT_LCM_URL,
@@ -47,6 +48,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "interrupted)")
     parser.add_argument("--no-meshcat", action="store_true",
                         help="no Meshcat view of the robot")
+    parser.add_argument("--interactive", action="store_true",
+                        help="the goal and the whole-body balls on sliders in the Meshcat page, "
+                             "as simulate --interactive; the page's Stop button stops. It moves "
+                             "the real arm: needs --allow-live-goals")
+    parser.add_argument("--allow-live-goals", action="store_true",
+                        help="confirm --interactive: the sliders move the arm's goal while it runs")
     add_realtime_arguments(parser)
 
 
@@ -77,11 +84,37 @@ def _print_summary(ctl, context, why: str, wall: float) -> None:
               f"{np.percentile(step, 99):.0f} us (sampled every {SUMMARY_LOG_PERIOD * 1e3:g} ms)")
 
 
+def _live(args, path, config, meshcat):
+    """(the sliders' task_parameters hook, the Stop button's check) of
+    --interactive, else (None, None)."""
+    if not args.interactive:
+        return None, None
+    from drake_pbds.analysis import interactive
+
+    hook = interactive.live_controls(meshcat, interactive.live_targets(config, str(path)))
+    meshcat.AddButton(interactive.STOP)
+    print("control: LIVE GOALS: the sliders in the Meshcat page move the arm's goal (and the "
+          "balls it avoids) while it runs; 'Stop' or Ctrl-C stops", flush=True)
+    return hook, lambda: meshcat.GetButtonClicks(interactive.STOP) > 0
+
+
+def _check_interactive(args) -> None:
+    if not args.interactive:
+        return
+    if not args.allow_live_goals:
+        raise UserError("--interactive: the sliders would move the real arm's goal while it "
+                        "runs; add --allow-live-goals to confirm")
+    if args.no_meshcat:
+        raise UserError("--interactive and --no-meshcat: the sliders are in the Meshcat page")
+
+
 def run(args) -> int:
     request = realtime_request(args)
+    _check_interactive(args)
     path, config, driver, duration, lcm, meshcat = open_command(args, not args.no_meshcat)
+    hook, stop_button = _live(args, path, config, meshcat)
     ctl = built(path, build_controller, config, driver, lcm, meshcat,
-                log_period=SUMMARY_LOG_PERIOD)
+                log_period=SUMMARY_LOG_PERIOD, task_parameters=hook)
     # numba's kernels loaded now, not in the first tick (nor after a freeze)
     ctl.scenario.controller.warm_up(ctl.scenario.q0)
     simulator = ctl.simulator()
@@ -100,7 +133,7 @@ def run(args) -> int:
 
     wall0 = time.perf_counter()
     try:
-        why = run_in_real_time(simulator, duration, step)
+        why = run_in_real_time(simulator, duration, step, stop_button)
     finally:  # also when the run fails: Drake's receiver stops the process on a status
         send_hold(ctl, simulator)  # for another number of joints (exit status 1)
     wall = time.perf_counter() - wall0

@@ -62,16 +62,20 @@ class LcmController:
 
 def build_controller(config: ScenarioConfig, driver: IiwaDriver, lcm, meshcat=None,
                      file: str = "<config>", log_period: float | None = None,
-                     log=_stderr) -> LcmController:
+                     log=_stderr, task_parameters=None) -> LcmController:
     """The scenario's controller, talking LCM on ``lcm`` (not pumped by the
     diagram: :func:`~drake_pbds.hardware.loop.advance` does it). With
     ``meshcat``, the robot at its last accepted status and the scenario's
     scene; with ``log_period``, loggers of the QP's ``diagnostics`` and
     acceleration (``qdd_qp``), the watchdog's ``mode`` and the ``torque``
-    command at that period."""
+    command at that period; ``task_parameters(builder)`` (e.g.
+    :func:`drake_pbds.analysis.interactive.live_controls`) drives the
+    controller's task parameters."""
     scene = resolve(config, file)
     builder = DiagramBuilder()
     made = add_scenario_controller(builder, scene)
+    if task_parameters is not None:
+        builder.Connect(task_parameters(builder), made.controller.task_parameters_input)
     status = builder.AddSystem(LcmSubscriberSystem.Make(STATUS_CHANNEL, lcmt_iiwa_status, lcm,
                                                         use_cpp_serializer=True))
     watchdog = _add_watchdog(builder, status, made, driver, config.control_period, log)

@@ -117,10 +117,10 @@ def built(path: Path, make, *args, **kwargs):
         raise UserError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
 
 
-def run_in_real_time(simulator: Simulator, duration: float, step) -> str:
+def run_in_real_time(simulator: Simulator, duration: float, step, stop_button=None) -> str:
     """``step()`` once a tick, each tick started at its time of the wall
-    clock, until ``duration`` or SIGINT / SIGTERM (the tick under way ends
-    first); returns why it stopped."""
+    clock, until ``duration``, SIGINT / SIGTERM or ``stop_button()`` (the
+    tick under way ends first); returns why it stopped."""
     stop = []
 
     def handler(signum, frame):
@@ -133,6 +133,8 @@ def run_in_real_time(simulator: Simulator, duration: float, step) -> str:
     while context.get_time() < duration - 1e-9:
         if stop:
             return stop[0]
+        if stop_button is not None and stop_button():
+            return "the page's Stop button"
         pace_to_real_time(context.get_time(), wall0)
         step()
     return "end of --duration"

@@ -605,3 +605,15 @@ def test_a_bad_lcm_url_is_one_line(capsys, command, url, what):
     assert cli.main([command, str(PAPER), "--lcm-url", url]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"error: --lcm-url {url}: ") and what in err[0]
+
+
+@pytest.mark.parametrize("extra, what", [
+    ([], "add --allow-live-goals to confirm"),
+    (["--allow-live-goals", "--no-meshcat"], "the sliders are in the Meshcat page"),
+])
+def test_live_goals_on_the_robot_need_their_own_flag(capsys, extra, what):
+    """control --interactive moves the real arm: refused, in one line,
+    before any bus is opened, unless confirmed."""
+    assert cli.main(["control", str(PAPER), "--interactive", *extra]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: --interactive") and what in err[0]
