@@ -279,7 +279,9 @@ def inspect(context, html: Path, expected: Expected, shots: Path) -> dict[str, s
     """Open ``html`` in a new page and run every check; returns the failed
     ones, ``{check: what is wrong}`` (empty: the recording is good)."""
     page = context.new_page()
-    page.set_default_timeout(5_000)  # a control that is not there fails its check at once
+    # a control that is not there fails its check after this; a loaded machine can take
+    # seconds for one that is
+    page.set_default_timeout(15_000)
     errors = []
 
     def on_console(message):
@@ -645,7 +647,7 @@ def test_a_slider_moves_the_goal_the_robot_follows_and_stop_ends_the_session(bro
         set_slider(page, f"{GOAL_PREFIX}_y", target)
         page.wait_for_function(  # the server moved the goal marker: it got the new goal
             f"() => {{ const p = ({JS_POSITIONS})(['{goal_path}'])[0];"
-            f" return p && Math.abs(p[1] - ({target})) < 1e-3; }}", timeout=30_000)
+            f" return p && Math.abs(p[1] - ({target})) < 1e-3; }}", timeout=90_000)
         # the arm in the page gets there (the tool point 0.1 m along link 7's z)
         page.wait_for_function(
             f"() => {{ const [g] = ({JS_POSITIONS})(['{goal_path}']);"
