@@ -27,6 +27,8 @@ __all__ = [
     "SpringDamper", "JointPosture", "EuclideanAttractor", "SphereAttractor", "SphereDamping", "SphereObstacles",
     "OrientationAttractor", "DistanceBarrier", "JointLimitBarrier", "BallObstacles",
     "WholeBodyObstacles", "make_scene_plant", "SceneRobotModel",
+    # a motion learned from demonstrations (drake_pbds.learning fits it)
+    "LpvDs", "LearnedDs",
     # the tree, its parameters and what moves them
     "PbdsTree", "TaskParameters", "TaskParameterMux", "ObstacleTrajectorySource",
     # limits and the builder

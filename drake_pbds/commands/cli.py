@@ -5,6 +5,7 @@
     drake-pbds graph DIAGRAM.yaml [--out DIR]
     drake-pbds benchmark ...      (drake_pbds.commands.benchmark)
     drake-pbds campaign ...       (drake_pbds.commands.campaign)
+    drake-pbds learn ...          (drake_pbds.commands.learn)
 
 Bad input (a wrong scenario file, an unreachable start pose, a missing
 robot model, an output folder that cannot be written) prints one line
@@ -36,6 +37,8 @@ EXTERNAL = {
     "campaign": "batch of scenario runs (drake_pbds.commands.campaign)",
     "control": "the controller alone, driving an iiwa over LCM (drake_pbds.commands.control)",
     "station": "a simulated iiwa speaking the robot's LCM messages (drake_pbds.commands.station)",
+    "learn": "a certified LPV-DS from demonstrations, or the LASA benchmark "
+             "(drake_pbds.commands.learn)",
 }
 
 

@@ -11,6 +11,7 @@ reorganised without touching them; users import the public API from
 import importlib
 
 _EXPORTS = {
+    "compiled": ("kernel", "jit"),
     "manifolds": ("Euclidean", "angle_between"),
     "sphere": ("Sphere", "NORTH", "SOUTH"),
     "linalg": ("tangent_basis",),
@@ -24,6 +25,7 @@ _EXPORTS = {
                   "rotation_error_angle"),
     "sphere_tasks": ("SphereAttractor", "SphereDamping", "SphereObstacles"),
     "barrier": ("DistanceBarrier", "BallObstacles"),
+    "learned_ds": ("LpvDs", "LearnedDs", "mahalanobis_squared", "certificate", "certified", "CERTIFICATE_MARGIN"),
     "tree": ("PbdsTree", "TaskParameters"),
     "robot": ("RobotModel", "ToolPosition", "ToolAxisAlignment", "BodyFrame", "BodyPoint",
               "BodyAxis", "FrameRotation"),

@@ -60,6 +60,11 @@ def compiled(function):
     return jitted
 
 
+# the name the layers above import it by (in drake_pbds.core, ``compiled``
+# is this module)
+jit = compiled
+
+
 def _load():
     """numba, imported on first use (None when it cannot be), with every
     kernel marked so far registered."""

@@ -1,0 +1,208 @@
+"""A motion learned from demonstrations as a leaf task: the LPV-DS vector
+field and its certificate (:class:`LpvDs`), and the second-order leaf that
+follows it (:class:`LearnedDs`).
+
+The field (Figueroa & Billard, CoRL 2018, Eq. 4-5), in the model's own
+coordinates x (the attractor at the origin)::
+
+    f(x) = sum_k gamma_k(x) A_k x,
+    gamma_k(x) = pi_k N(x | mu_k, Sigma_k) / sum_j pi_j N(x | mu_j, Sigma_j)
+
+The certificate: P = P^T > 0 and A_k^T P + P A_k <= -margin I for every k.
+Then V = x^T P x decreases along f, dV/dt = sum_k gamma_k x^T (A_k^T P +
+P A_k) x <= -margin |x|^2 (the gammas are convex weights), and V is radially
+unbounded: the origin is globally asymptotically stable. :class:`LpvDs`
+checks it (eigenvalues, with the margin) when it is built and refuses a
+field that fails, so that no uncertified field is ever evaluated. How the
+parameters are fitted is the learning layer's (:mod:`drake_pbds.learning`);
+this module only holds the field.
+
+The leaf (docs/learning.md has the derivation) turns the first-order field
+into the second-order DS the tree pulls back (paper Eq. 1-3), in metres on
+its leaf manifold R^m: u = E^T (y - o) for a node point y (E: m orthonormal
+columns, o: where the attractor is placed), z = u / s in model units
+(s: metres per model unit) and
+
+    udd = -d (ud - f_s(u)),   f_s(u) = c s f(u / s)
+
+with damping d > 0 (D = d I) and a time scale c (``speed``). The velocity
+error e = ud - f_s(u) obeys ed = -d e - Df_s ud: for d large against the
+field's Jacobian the velocity follows the certified field, and
+W = V + |e|^2 / 2 decreases (the bound on d is in docs/learning.md).
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+
+import numpy as np
+
+from drake_pbds.core.tasks import Task, positive
+
+CERTIFICATE_MARGIN = 1e-3  # A_k^T P + P A_k <= -margin I, in model units (data scaled to ~1)
+
+
+def certificate(A: np.ndarray, P: np.ndarray) -> dict:
+    """The Lyapunov certificate's figures: P's smallest eigenvalue and, per
+    component k, the largest eigenvalue of A_k^T P + P A_k."""
+    P = np.asarray(P, float)
+    sym = [np.linalg.eigvalsh(a.T @ P + P @ a).max() for a in np.asarray(A, float)]
+    return {"p_min_eigenvalue": float(np.linalg.eigvalsh(0.5 * (P + P.T)).min()),
+            "lyapunov_max_eigenvalues": [float(e) for e in sym]}
+
+
+def certified(figures: dict, margin: float = CERTIFICATE_MARGIN) -> str | None:
+    """None if the figures of :func:`certificate` pass with ``margin``, else
+    what fails."""
+    if not figures["p_min_eigenvalue"] >= margin:
+        return f"P is not positive definite (smallest eigenvalue {figures['p_min_eigenvalue']:.3g}" \
+               f" < {margin:g})"
+    worst = max(figures["lyapunov_max_eigenvalues"])
+    if not worst <= -margin:
+        k = int(np.argmax(figures["lyapunov_max_eigenvalues"]))
+        return f"A_{k}^T P + P A_{k} is not negative definite (largest eigenvalue {worst:.3g} " \
+               f"> -{margin:g})"
+    return None
+
+
+def mahalanobis_squared(x: np.ndarray, means: np.ndarray, whiten: np.ndarray) -> np.ndarray:
+    """|L_k^-1 (x_i - mu_k)|^2, (N, K), for points x (N, n), means (K, n)
+    and the inverse Cholesky factors L_k^-1 (K, n, n) of the covariances:
+    the Gaussians' exponent (the mixture's fit and its weights share it)."""
+    d = x[None, :, :] - means[:, None, :]  # (K, N, n)
+    w = np.matmul(d, whiten.transpose(0, 2, 1))
+    return (w * w).sum(axis=2).T
+
+
+class LpvDs:
+    """The LPV-DS field f(x) = sum_k gamma_k(x) A_k x (module docstring), in
+    model units, with its certificate checked: ValueError if any parameter
+    is malformed or the certificate fails (the field is refused).
+
+    ``priors`` (K,), ``means`` (K, n), ``covariances`` (K, n, n), ``A``
+    (K, n, n), ``P`` (n, n)."""
+
+    def __init__(self, priors, means, covariances, A, P, margin: float = CERTIFICATE_MARGIN):
+        self.priors = np.asarray(priors, float).reshape(-1)
+        self.means = np.asarray(means, float)
+        self.covariances = np.asarray(covariances, float)
+        self.A, self.P = np.asarray(A, float), np.asarray(P, float)
+        k, n = self.means.shape if self.means.ndim == 2 else (0, 0)
+        shapes = {"priors": (self.priors, (k,)), "covariances": (self.covariances, (k, n, n)),
+                  "A": (self.A, (k, n, n)), "P": (self.P, (n, n))}
+        if k < 1 or n < 1:
+            raise ValueError(f"LpvDs: means must be (K, n) with K, n >= 1, got shape "
+                             f"{self.means.shape}")
+        for key, (value, shape) in shapes.items():
+            if value.shape != shape or not np.all(np.isfinite(value)):
+                raise ValueError(f"LpvDs: {key} must be finite of shape {shape}, got "
+                                 f"{value.shape}")
+        if not np.all(self.priors > 0):
+            raise ValueError(f"LpvDs: priors must be positive, got {self.priors.tolist()}")
+        self.dim, self.components = n, k
+        try:  # gamma's log-densities from the inverse Cholesky factors
+            chol = np.linalg.cholesky(self.covariances)
+        except np.linalg.LinAlgError:
+            raise ValueError("LpvDs: every covariance must be positive definite") from None
+        self._whiten = np.linalg.inv(chol)  # L^-1: |L^-1 (x - mu)|^2 is the Mahalanobis term
+        self._log_weight = np.log(self.priors / self.priors.sum()) \
+            - np.log(np.abs(np.diagonal(chol, axis1=1, axis2=2))).sum(axis=1)
+        self.margin = float(margin)
+        self.certificate = certificate(self.A, self.P)
+        failure = certified(self.certificate, self.margin)
+        if failure is not None:
+            raise ValueError(f"LpvDs: the stability certificate fails: {failure}; the model "
+                             "is refused")
+
+    def gammas(self, x: np.ndarray) -> np.ndarray:
+        """The mixing weights (N, K) at points x (N, n) (a softmax of the
+        components' log-densities: no underflow far from the data)."""
+        log = self._log_weight[None] - 0.5 * mahalanobis_squared(x, self.means, self._whiten)
+        log -= log.max(axis=1, keepdims=True)
+        g = np.exp(log)
+        return g / g.sum(axis=1, keepdims=True)
+
+    def velocity(self, x: np.ndarray) -> np.ndarray:
+        """f at x: one point (n,) or many (N, n)."""
+        x = np.asarray(x, float)
+        many = x.reshape(-1, self.dim)
+        Ax = np.matmul(many[None], self.A.transpose(0, 2, 1))  # A_k x, (K, N, n)
+        f = (self.gammas(many).T[:, :, None] * Ax).sum(axis=0)
+        return f if x.ndim == 2 else f[0]
+
+    def lyapunov(self, x: np.ndarray) -> np.ndarray:
+        """V = x^T P x at points x (N, n)."""
+        return np.einsum("ni,ij,nj->n", x, self.P, x)
+
+
+@dc.dataclass(frozen=True)
+class LearnedDsParameters:
+    damping: float
+    weight: float
+    speed: float
+    weights: np.ndarray  # the weight per coordinate (diagonal W)
+
+
+class LearnedDs(Task):
+    """Leaf udd = -d (ud - f_s(u)) that follows a certified :class:`LpvDs`
+    (module docstring), H = I, W = w I on R^m, m the field's dimension.
+
+    ``task_map``: from the node to R^n (the node itself by default);
+    ``origin`` (n,): where the field's attractor is placed; ``axes``
+    (n, m) orthonormal columns, the plane (or space) the field is drawn in
+    (None: the identity, n = m); ``scale``: metres per model unit.
+    Parameters: ``damping`` (1/s), ``weight``, ``speed`` (the time scale c).
+    """
+
+    parameter_names = ("damping", "weight", "speed")
+
+    def __init__(self, task_map, ds: LpvDs, origin, axes=None, scale: float = 1.0,
+                 damping: float = 10.0, weight: float = 1.0, speed: float = 1.0,
+                 name: str = "learned_ds"):
+        if not task_map.codomain.is_euclidean:
+            raise ValueError(f"{name}: codomain must be Euclidean, got {task_map.codomain}")
+        if not isinstance(ds, LpvDs):
+            raise ValueError(f"{name}: ds must be a certified LpvDs, got {type(ds).__name__}")
+        n, m = task_map.codomain.dim, ds.dim
+        E = np.eye(n) if axes is None else np.asarray(axes, float)
+        if E.shape != (n, m) or not np.allclose(E.T @ E, np.eye(m), atol=1e-6):
+            raise ValueError(f"{name}: axes must be {m} orthonormal columns in R^{n} (shape "
+                             f"({n}, {m})), got shape {E.shape}")
+        self.origin = np.asarray(origin, float).reshape(-1)
+        if self.origin.shape != (n,) or not np.all(np.isfinite(self.origin)):
+            raise ValueError(f"{name}: origin must be {n} finite numbers, got {origin!r}")
+        positive(name, scale=scale)
+        self.map, self.name, self.ds = task_map, name, ds
+        self.axes, self.scale = E, float(scale)
+        self.defaults = self._make(damping, weight, speed)
+
+    def _make(self, damping, weight, speed) -> LearnedDsParameters:
+        positive(self.name, damping=damping, weight=weight, speed=speed)
+        return LearnedDsParameters(float(damping), float(weight), float(speed),
+                                   np.full(self.ds.dim, float(weight)))
+
+    def leaf_point(self, y: np.ndarray) -> np.ndarray:
+        """u = E^T (y - o), m, of a node point y (n,) or points (N, n)."""
+        return (np.asarray(y, float) - self.origin) @ self.axes
+
+    def world_point(self, u: np.ndarray) -> np.ndarray:
+        """The node point o + E u of leaf coordinates u (m,) or (N, m)."""
+        return self.origin + np.asarray(u, float) @ self.axes.T
+
+    def field(self, u: np.ndarray, speed: float | None = None) -> np.ndarray:
+        """f_s(u) = c s f(u / s), m/s, at leaf coordinates u (m,) or (N, m)."""
+        c = self.defaults.speed if speed is None else speed
+        return c * self.scale * self.ds.velocity(np.asarray(u, float) / self.scale)
+
+    def terms(self, state, p: LearnedDsParameters | None = None):
+        p = self.defaults if p is None else p
+        y, J, jdv, _ = self.map.evaluate(state)
+        Ju = self.axes.T @ J
+        u, ud = self.leaf_point(y), Ju @ state.xd
+        return Ju, p.weights, -p.damping * (ud - self.field(u, p.speed)) - self.axes.T @ jdv
+
+    def goal_distance(self, state) -> float:
+        """|u|, m: the distance of the node's point, in the field's plane, to
+        the attractor (the metrics' goal figure)."""
+        return float(np.linalg.norm(self.leaf_point(self.map.evaluate(state)[0])))
+

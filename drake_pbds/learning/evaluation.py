@@ -1,0 +1,154 @@
+"""How well a learned field reproduces demonstrations, and the LASA
+benchmark (the LPV-DS authors' protocol: train on demonstrations 1-4, test
+on 5-7).
+
+Per shape, on the test demonstrations:
+
+- velocity RMSE: sqrt(mean_t |xd_t - f(x_t)|^2), data units per s (LASA: mm/s);
+- e_dot: mean_t |1 - f(x_t) . xd_t / (|f(x_t)| |xd_t|)|, the cosine error
+  (samples with a zero velocity left out);
+- DTW: the dynamic-time-warping distance (sum of the Euclidean distances
+  along the best alignment) between the reproduction from each test
+  demonstration's start, sampled as the demonstration, and that
+  demonstration, mean over the test demonstrations (data units);
+- the fraction of 100 random starts in the training data's bounding box
+  that end within 1 % of the data's scale of the attractor after
+  :data:`HORIZON_FACTOR` times the demonstrations' duration;
+- the training time (s) and the number of components.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from drake_pbds.core import jit, kernel
+from drake_pbds.learning.demonstrations import Demonstrations, lasa_shapes, load_lasa
+from drake_pbds.learning.lpv_fit import LearnedModel, fit
+
+TRAIN, TEST = (0, 1, 2, 3), (4, 5, 6)  # demonstrations 1-4 and 5-7
+RANDOM_STARTS = 100
+HORIZON_FACTOR = 10.0  # random starts run for this many demonstration durations
+ROLLOUT_STEPS = 2000  # RK4 steps of a random-start rollout
+CONVERGED_FRACTION = 0.01  # of the data's scale, from the attractor
+
+
+def rollout(field, x0: np.ndarray, dt: float, steps: int) -> np.ndarray:
+    """RK4 of xd = field(x) from x0 (n,) or many (N, n): (steps + 1, ...)."""
+    x = np.asarray(x0, float)
+    path = np.empty((steps + 1,) + x.shape)
+    path[0] = x
+    for i in range(steps):
+        k1 = field(x)
+        k2 = field(x + 0.5 * dt * k1)
+        k3 = field(x + 0.5 * dt * k2)
+        k4 = field(x + dt * k3)
+        x = x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        path[i + 1] = x
+    return path
+
+
+@kernel
+def dtw_distance(a, b):
+    """Dynamic time warping of paths a (N, n) and b (M, n): the least sum
+    of Euclidean distances along a monotone alignment of their samples."""
+    N, M = a.shape[0], b.shape[0]
+    prev = np.full(M + 1, np.inf)
+    prev[0] = 0.0
+    row = np.empty(M + 1)
+    for i in range(N):
+        row[0] = np.inf
+        for j in range(M):
+            c = np.sqrt(np.sum((a[i] - b[j]) ** 2))
+            row[j + 1] = c + min(prev[j], prev[j + 1], row[j])
+        prev[:] = row
+    return prev[M]
+
+
+def velocity_errors(model: LearnedModel, demos: Demonstrations) -> tuple[float, float]:
+    """(velocity RMSE, e_dot) of the field on the demonstrations' samples."""
+    x, xd = demos.stacked()
+    f = model.velocity(x)
+    rmse = float(np.sqrt(np.mean(np.sum((f - xd) ** 2, axis=1))))
+    norms = np.linalg.norm(f, axis=1) * np.linalg.norm(xd, axis=1)
+    use = norms > 0
+    e_dot = float(np.mean(np.abs(1.0 - np.sum(f[use] * xd[use], axis=1) / norms[use])))
+    return rmse, e_dot
+
+
+def reproductions(model: LearnedModel, demos: Demonstrations) -> np.ndarray:
+    """The field's paths (D, T, n) from each demonstration's start, in one
+    batch: T samples (the longest demonstration's) at the demonstrations'
+    mean period."""
+    T = max(len(d.positions) for d in demos.demos)
+    dt = float(np.mean([np.mean(np.diff(d.t)) for d in demos.demos]))
+    starts = np.array([d.positions[0] for d in demos.demos])
+    return rollout(model.velocity, starts, dt, T - 1).transpose(1, 0, 2)
+
+
+def reproduction_dtw(model: LearnedModel, demos: Demonstrations) -> float:
+    """The mean DTW distance of each demonstration to the field's path from
+    its start (:func:`reproductions`)."""
+    dtw = jit(dtw_distance)
+    paths = reproductions(model, demos)
+    return float(np.mean([dtw(np.ascontiguousarray(p[:len(d.positions)]),
+                              np.ascontiguousarray(d.positions))
+                          for p, d in zip(paths, demos.demos)]))
+
+
+def random_start_convergence(model: LearnedModel, box: np.ndarray, duration: float,
+                             seed: int = 0, starts: int = RANDOM_STARTS) -> tuple[float, np.ndarray]:
+    """(fraction converged, the starts' final points) of ``starts`` uniform
+    random starts in ``box`` (2, n: lower and upper corners)."""
+    rng = np.random.default_rng(seed)
+    x0 = rng.uniform(box[0], box[1], size=(starts, len(box[0])))
+    horizon = HORIZON_FACTOR * duration
+    end = rollout(model.velocity, x0, horizon / ROLLOUT_STEPS, ROLLOUT_STEPS)[-1]
+    distance = np.linalg.norm(end - model.attractor, axis=1)
+    return float(np.mean(distance <= CONVERGED_FRACTION * model.scale)), end
+
+
+def evaluate_shape(shape: str, seed: int = 0, max_components: int | None = None) -> tuple:
+    """(figures, model, the shape's demonstrations) of one LASA shape."""
+    demos = load_lasa(shape)
+    train, test = demos.subset(TRAIN), demos.subset(TEST)
+    start = time.perf_counter()
+    kwargs = {} if max_components is None else {"max_components": max_components}
+    model = fit(train, seed=seed, **kwargs)
+    training = time.perf_counter() - start
+    rmse, e_dot = velocity_errors(model, test)
+    x, _ = train.stacked()
+    box = np.array([x.min(axis=0), x.max(axis=0)])
+    duration = float(np.mean([d.t[-1] - d.t[0] for d in train.demos]))
+    converged, _ = random_start_convergence(model, box, duration, seed)
+    figures = {"shape": shape, "velocity_rmse": rmse, "e_dot": e_dot,
+               "dtw": reproduction_dtw(model, test), "training_time_s": training,
+               "components": model.ds.components, "converged_fraction": converged,
+               "certified": True,
+               "lyapunov_max_eigenvalue": max(model.ds.certificate["lyapunov_max_eigenvalues"])}
+    return figures, model, demos
+
+
+def benchmark(shapes=None, seed: int = 0, progress=None) -> tuple[list, dict]:
+    """(figures per shape, {shape: (model, demonstrations)}) of the LASA
+    shapes (default: every single-pattern shape); ``progress(shape)`` after
+    each."""
+    rows, fitted = [], {}
+    for shape in shapes or lasa_shapes():
+        figures, model, demos = evaluate_shape(shape, seed)
+        rows.append(figures)
+        fitted[shape] = (model, demos)
+        if progress is not None:
+            progress(shape)
+    return rows, fitted
+
+
+def summary(rows: list) -> dict:
+    """Mean of each figure over the shapes, and the counts that matter."""
+    keys = ("velocity_rmse", "e_dot", "dtw", "training_time_s", "components",
+            "converged_fraction")
+    out = {f"mean_{k}": float(np.mean([r[k] for r in rows])) for k in keys}
+    out.update(shapes=len(rows), certified=sum(r["certified"] for r in rows),
+               all_starts_converged=sum(r["converged_fraction"] == 1.0 for r in rows))
+    return out

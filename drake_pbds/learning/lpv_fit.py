@@ -1,0 +1,238 @@
+"""The LPV-DS fit (Figueroa & Billard, CoRL 2018) with a Lyapunov
+certificate, and the model file.
+
+The fit, in the model's units z = (x - x*) / s (x* the demonstrations'
+common end, s their largest distance from it, so |z| <= 1):
+
+1. a Gaussian mixture over the positions (:mod:`~drake_pbds.learning.gmm`,
+   K by BIC) gives the mixing weights gamma_k(z);
+2. a first SDP estimates the Lyapunov matrix P: the demonstrations should
+   run downhill in V = z^T P z, z^T P zd < 0, so it minimises the summed
+   hinge sum_t max(0, z_t^T P zd_t / (|z_t| |zd_t|)) (linear in P) over
+   P - p_min I >= 0, trace P = n (P's scale is free; the floor bounds its
+   condition number). This is the convex relaxation of the LPV-DS paper's
+   P-estimation (which minimises a non-convex smooth version of the same
+   violations); with P fixed, stability is linear in the A_k;
+3. a second SDP fits the A_k by least squares on the demonstrated
+   velocities, min sum_t |zd_t - sum_k gamma_k(z_t) A_k z_t|^2, subject to
+   A_k^T P + P A_k <= -eps I for every k: a quadratic cost over linear
+   matrix inequalities, solved by Clarabel (SCS if Clarabel fails) through
+   Drake's MathematicalProgram.
+
+Solving both at once (P and the A_k) is bilinear; fixing P first keeps each
+step convex and the fitted model certified by construction. The solved
+certificate is then checked numerically (:class:`drake_pbds.core.LpvDs`
+computes the eigenvalues, with a margin); a model that fails is refused.
+
+The model file (JSON, :data:`FORMAT_VERSION`): the mixture, the A_k, P, the
+certificate's figures, the data's frame (x*, s, the demonstrations' starts)
+and the provenance (source, demonstrations used, seed, BIC per K, solver,
+training time, versions).
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from drake_pbds.core import LpvDs
+from drake_pbds.learning.demonstrations import DemonstrationError, Demonstrations
+from drake_pbds.learning.gmm import MAX_COMPONENTS, select_mixture
+
+FORMAT = "drake_pbds.lpv_ds"
+FORMAT_VERSION = 1
+LYAPUNOV_EPSILON = 0.05  # A_k^T P + P A_k <= -eps I in the SDP (the check's margin is 1e-3)
+P_FLOOR = 0.05  # P >= P_FLOOR I with trace P = n: condition number <= n / P_FLOOR
+FIT_SAMPLES = 1000  # samples the mixture and the SDPs see (every k-th of the demonstrations)
+
+
+@dc.dataclass
+class LearnedModel:
+    """A certified field and its frame: f in data units is
+    s f_model((x - x*) / s)."""
+
+    ds: LpvDs
+    attractor: np.ndarray  # x*, data units
+    scale: float  # s, data units per model unit
+    starts: np.ndarray  # (D, n): the demonstrations' first points, data units
+    provenance: dict
+
+    def velocity(self, x: np.ndarray) -> np.ndarray:
+        """f at data points x (n,) or (N, n), data units per s."""
+        return self.scale * self.ds.velocity((np.asarray(x, float) - self.attractor) / self.scale)
+
+    def to_model(self, x: np.ndarray) -> np.ndarray:
+        return (np.asarray(x, float) - self.attractor) / self.scale
+
+
+def data_frame(demos: Demonstrations) -> tuple[np.ndarray, float]:
+    """(x*, s): the attractor and the largest distance of a sample from it."""
+    x, _ = demos.stacked()
+    attractor = demos.attractor
+    return attractor, float(np.max(np.linalg.norm(x - attractor, axis=1)))
+
+
+def fit(demos: Demonstrations, max_components: int = MAX_COMPONENTS, seed: int = 0,
+        progress=None) -> LearnedModel:
+    """The certified LPV-DS of ``demos``; DemonstrationError if a solver
+    fails or the certificate does not hold (the model is refused).
+    ``progress(stage)`` is called after each of the three stages."""
+    step = progress or (lambda stage: None)
+    start = time.perf_counter()
+    attractor, scale = data_frame(demos)
+    x, xd = demos.stacked()
+    keep = np.arange(0, len(x), max(1, len(x) // FIT_SAMPLES))
+    z, zd = (x[keep] - attractor) / scale, xd[keep] / scale
+    mixture, bics = select_mixture(z, max_components, seed)
+    step("mixture")
+    P, solver_p = estimate_lyapunov(z, zd, demos.source)
+    step("lyapunov")
+    probe = LpvDs(mixture.priors, mixture.means, mixture.covariances,
+                  np.zeros((len(mixture.priors),) + P.shape) - np.eye(len(P)), np.eye(len(P)))
+    A, solver_a = fit_dynamics(z, zd, probe.gammas(z), P, demos.source)
+    try:
+        ds = LpvDs(mixture.priors, mixture.means, mixture.covariances, A, P)
+    except ValueError as err:
+        raise DemonstrationError(f"{demos.source}: {err}") from None
+    step("dynamics")
+    provenance = {"source": demos.source, "demonstrations": len(demos.demos), "seed": seed,
+                  "samples": len(z), "components": len(mixture.priors),
+                  "bic": [float(b) for b in bics], "solvers": [solver_p, solver_a],
+                  "lyapunov_epsilon": LYAPUNOV_EPSILON,
+                  "training_time_s": time.perf_counter() - start, "versions": _versions()}
+    return LearnedModel(ds, attractor, scale, np.array([d.positions[0] for d in demos.demos]),
+                        provenance)
+
+
+def _solve(prog, source: str, what: str):
+    """Clarabel, then SCS if it fails: (result, solver name)."""
+    from pydrake.solvers import ClarabelSolver, ScsSolver
+
+    for solver in (ClarabelSolver(), ScsSolver()):
+        if solver.available() and solver.enabled():
+            result = solver.Solve(prog)
+            if result.is_success():
+                return result, solver.solver_id().name()
+    raise DemonstrationError(f"{source}: the {what} SDP has no solution (Clarabel and SCS "
+                             "failed)")
+
+
+def _symmetric_basis(n: int) -> list[np.ndarray]:
+    """E_ij + E_ji (i < j) and E_ii: the coordinates of a symmetric matrix."""
+    basis = []
+    for i in range(n):
+        for j in range(i, n):
+            E = np.zeros((n, n))
+            E[i, j] = E[j, i] = 1.0
+            basis.append(E)
+    return basis
+
+
+def estimate_lyapunov(z: np.ndarray, zd: np.ndarray, source: str = "<data>"):
+    """(P, solver): step 2 of the module docstring."""
+    from pydrake.solvers import MathematicalProgram
+
+    n = z.shape[1]
+    norms = np.linalg.norm(z, axis=1) * np.linalg.norm(zd, axis=1)
+    use = norms > 1e-9 * max(norms.max(), 1e-300)
+    z, zd, norms = z[use], zd[use], norms[use]
+    basis = _symmetric_basis(n)
+    prog = MathematicalProgram()
+    p = prog.NewContinuousVariables(len(basis), "p")
+    s = prog.NewContinuousVariables(len(z), "s")
+    # z^T P zd / |z||zd| per sample, linear in P's coordinates p
+    C = np.column_stack([np.einsum("ti,ij,tj->t", z, E, zd) / norms for E in basis])
+    prog.AddLinearConstraint(np.hstack([-C, np.eye(len(z))]), np.zeros(len(z)),
+                             np.full(len(z), np.inf), np.concatenate([p, s]))
+    prog.AddBoundingBoxConstraint(0.0, np.inf, s)
+    prog.AddLinearCost(np.ones(len(z)), 0.0, s)
+    prog.AddLinearEqualityConstraint(np.array([[np.trace(E) for E in basis]]), [float(n)], p)
+    prog.AddLinearMatrixInequalityConstraint([-P_FLOOR * np.eye(n)] + basis, p)
+    result, name = _solve(prog, source, "Lyapunov")
+    P = sum(v * E for v, E in zip(result.GetSolution(p), basis))
+    return 0.5 * (P + P.T), name
+
+
+def fit_dynamics(z: np.ndarray, zd: np.ndarray, gammas: np.ndarray, P: np.ndarray,
+                 source: str = "<data>"):
+    """(A (K, n, n), solver): step 3 of the module docstring."""
+    from pydrake.solvers import MathematicalProgram
+
+    N, n = z.shape
+    K = gammas.shape[1]
+    # (Phi a)_(t, i) = sum_k gamma_tk sum_j A_k[i, j] z_tj, a = vec of the A_k row-major
+    Phi = np.zeros((N, n, K, n, n))
+    for i in range(n):
+        Phi[:, i, :, i, :] = gammas[:, :, None] * z[:, None, :]
+    Phi = Phi.reshape(N * n, K * n * n)
+    v = zd.reshape(-1)
+    prog = MathematicalProgram()
+    a = prog.NewContinuousVariables(K * n * n, "a")
+    H = Phi.T @ Phi / N
+    prog.AddQuadraticCost(2.0 * H + 1e-9 * np.eye(len(a)), -2.0 * Phi.T @ v / N, a,
+                          is_convex=True)
+    for k in range(K):
+        F = [-LYAPUNOV_EPSILON * np.eye(n)]
+        for i in range(n):
+            for j in range(n):
+                E = np.zeros((n, n))
+                E[i, j] = 1.0
+                F.append(-(E.T @ P + P @ E))
+        prog.AddLinearMatrixInequalityConstraint(F, a[k * n * n:(k + 1) * n * n])
+    result, name = _solve(prog, source, "dynamics")
+    return result.GetSolution(a).reshape(K, n, n), name
+
+
+def _versions() -> dict:
+    import pydrake
+
+    from drake_pbds import __version__
+
+    return {"drake_pbds": __version__, "drake": getattr(pydrake, "__version__", "unknown")}
+
+
+# -- the model file ----------------------------------------------------------------
+def save(model: LearnedModel, path: str) -> None:
+    ds = model.ds
+    data = {"format": FORMAT, "format_version": FORMAT_VERSION, "dim": ds.dim,
+            "components": ds.components, "priors": ds.priors.tolist(),
+            "means": ds.means.tolist(), "covariances": ds.covariances.tolist(),
+            "A": ds.A.tolist(), "P": ds.P.tolist(),
+            "certificate": dict(ds.certificate, margin=ds.margin),
+            "frame": {"attractor": model.attractor.tolist(), "scale": model.scale,
+                      "starts": model.starts.tolist()},
+            "provenance": model.provenance}
+    Path(path).write_text(json.dumps(data, indent=1) + "\n")
+
+
+def load(path: str) -> LearnedModel:
+    """The model in ``path``, its certificate checked again;
+    DemonstrationError (one line) for a file that is not one, of another
+    format version, or whose certificate fails."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as err:
+        raise DemonstrationError(f"{path}: not a model file ({err})") from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise DemonstrationError(f"{path}: not a {FORMAT} model file")
+    if data.get("format_version") != FORMAT_VERSION:
+        raise DemonstrationError(f"{path}: model file of format version "
+                                 f"{data.get('format_version')!r}; this drake_pbds reads "
+                                 f"version {FORMAT_VERSION} (learn it again)")
+    try:
+        frame = data["frame"]
+        ds = LpvDs(data["priors"], data["means"], data["covariances"], data["A"], data["P"],
+                   data["certificate"]["margin"])
+        model = LearnedModel(ds, np.asarray(frame["attractor"], float), float(frame["scale"]),
+                             np.asarray(frame["starts"], float).reshape(-1, ds.dim),
+                             dict(data.get("provenance", {})))
+    except (KeyError, TypeError, ValueError) as err:
+        raise DemonstrationError(f"{path}: {err if str(err) else type(err).__name__}") from None
+    if model.attractor.shape != (ds.dim,) or not model.scale > 0:
+        raise DemonstrationError(f"{path}: frame: needs a {ds.dim}-vector attractor and a "
+                                 "positive scale")
+    return model
