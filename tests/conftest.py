@@ -93,3 +93,29 @@ def s2_fan(s2_scenario):
          rollout_sphere_ds(tree, "S", sc.start, sc.fan_velocity(j), sc.dt, sc.duration))
         for j in range(sc.fan_size)
     ]
+
+
+def _random_certified(rng, n=2, k=3, contraction=1.0):
+    """A random LPV-DS with A_k = P^-1 (-Q_k + S_k) (Q_k > 0, S_k skew), so
+    that A_k^T P + P A_k = -2 Q_k <= -2 contraction I."""
+    Q, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    P = Q @ np.diag(rng.uniform(1.0, 2.0, n)) @ Q.T  # condition number <= 2
+    A = []
+    for _ in range(k):
+        R = rng.normal(size=(n, n))
+        S = rng.normal(size=(n, n))
+        A.append(np.linalg.solve(P, -(R @ R.T + contraction * np.eye(n)) + (S - S.T)))
+    covs = []
+    for _ in range(k):
+        L = 0.3 * rng.normal(size=(n, n))
+        covs.append(L @ L.T + 0.05 * np.eye(n))
+    from drake_pbds.core import LpvDs
+
+    return LpvDs(rng.uniform(0.5, 1.0, k), rng.uniform(-1, 1, (k, n)), covs, A, P)
+
+
+@pytest.fixture(scope="session")
+def random_certified():
+    """``f(rng, n=2, k=3, contraction=1.0)``: a random certified LpvDs
+    (tests/core/test_learned_ds.py, tests/learning)."""
+    return _random_certified

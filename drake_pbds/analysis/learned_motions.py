@@ -29,7 +29,8 @@ def markdown_table(rows: list, command: str) -> str:
     for r in rows:
         lines.append("| " + " | ".join(fmt.format(r[key]) for key, _, fmt in COLUMNS) + " |")
     s = summary(rows)
-    means = ["**mean**"] + [fmt.format(s[f"mean_{key}"]) for key, _, fmt in COLUMNS[1:]]
+    means = ["**mean**"] + [("{:.1f}" if key == "components" else fmt).format(s[f"mean_{key}"])
+                            for key, _, fmt in COLUMNS[1:]]
     lines.append("| " + " | ".join(means) + " |")
     lines += ["", f"{s['certified']}/{s['shapes']} models certified; all 100 random starts "
               f"converged on {s['all_starts_converged']}/{s['shapes']} shapes."]

@@ -31,6 +31,7 @@ from drake_pbds.core import SphereRetraction
 from drake_pbds.core import (
     BallObstacles,
     EuclideanAttractor,
+    LearnedDs,
     OrientationAttractor,
     SphereAttractor,
     SpringDamper,
@@ -120,6 +121,8 @@ def task_value(task, kind: str, state) -> float:
         return rotation_error_angle(y.reshape(3, 3, order="F"), p.target.reshape(3, 3, order="F"))
     if isinstance(task, EuclideanAttractor):
         return float(np.linalg.norm(task.map.evaluate(state)[0] - p.goal))
+    if isinstance(task, LearnedDs):  # the distance to the learned field's attractor
+        return task.goal_distance(state)
     if isinstance(task, SpringDamper):
         return float(np.max(np.abs(task.map.evaluate(state)[0] - p.target)))
     if isinstance(task, BallObstacles):

@@ -37,6 +37,7 @@ import dataclasses as dc
 
 import numpy as np
 
+from drake_pbds.core.compiled import compiled, kernel
 from drake_pbds.core.tasks import Task, positive
 
 CERTIFICATE_MARGIN = 1e-3  # A_k^T P + P A_k <= -margin I, in model units (data scaled to ~1)
@@ -65,13 +66,63 @@ def certified(figures: dict, margin: float = CERTIFICATE_MARGIN) -> str | None:
     return None
 
 
-def mahalanobis_squared(x: np.ndarray, means: np.ndarray, whiten: np.ndarray) -> np.ndarray:
+@kernel
+def mahalanobis_squared(x, means, whiten):
     """|L_k^-1 (x_i - mu_k)|^2, (N, K), for points x (N, n), means (K, n)
     and the inverse Cholesky factors L_k^-1 (K, n, n) of the covariances:
     the Gaussians' exponent (the mixture's fit and its weights share it)."""
-    d = x[None, :, :] - means[:, None, :]  # (K, N, n)
-    w = np.matmul(d, whiten.transpose(0, 2, 1))
-    return (w * w).sum(axis=2).T
+    N, n = x.shape
+    K = means.shape[0]
+    out = np.empty((N, K))
+    d = np.empty(n)
+    for i in range(N):
+        for k in range(K):
+            for j in range(n):
+                d[j] = x[i, j] - means[k, j]
+            total = 0.0
+            for a in range(n):
+                w = 0.0
+                for b in range(a + 1):  # L^-1 is lower triangular
+                    w += whiten[k, a, b] * d[b]
+                total += w * w
+            out[i, k] = total
+    return out
+
+
+@kernel
+def lpv_gammas(x, log_weight, means, whiten):
+    """The mixing weights gamma_k(x_i), (N, K): a softmax of the components'
+    log-densities log pi_k N(x_i | mu_k, Sigma_k) (no underflow far away)."""
+    log = -0.5 * mahalanobis_squared(x, means, whiten)
+    N, K = log.shape
+    for i in range(N):
+        top = -np.inf
+        for k in range(K):
+            log[i, k] += log_weight[k]
+            top = max(top, log[i, k])
+        total = 0.0
+        for k in range(K):
+            log[i, k] = np.exp(log[i, k] - top)
+            total += log[i, k]
+        for k in range(K):
+            log[i, k] /= total
+    return log
+
+
+@kernel
+def lpv_velocity(x, log_weight, means, whiten, A):
+    """f(x_i) = sum_k gamma_k(x_i) A_k x_i, (N, n)."""
+    g = lpv_gammas(x, log_weight, means, whiten)
+    N, n = x.shape
+    f = np.zeros((N, n))
+    for i in range(N):
+        for k in range(A.shape[0]):
+            for a in range(n):
+                s = 0.0
+                for b in range(n):
+                    s += A[k, a, b] * x[i, b]
+                f[i, a] += g[i, k] * s
+    return f
 
 
 class LpvDs:
@@ -84,9 +135,9 @@ class LpvDs:
 
     def __init__(self, priors, means, covariances, A, P, margin: float = CERTIFICATE_MARGIN):
         self.priors = np.asarray(priors, float).reshape(-1)
-        self.means = np.asarray(means, float)
+        self.means = np.ascontiguousarray(means, float)
         self.covariances = np.asarray(covariances, float)
-        self.A, self.P = np.asarray(A, float), np.asarray(P, float)
+        self.A, self.P = np.ascontiguousarray(A, float), np.asarray(P, float)
         k, n = self.means.shape if self.means.ndim == 2 else (0, 0)
         shapes = {"priors": (self.priors, (k,)), "covariances": (self.covariances, (k, n, n)),
                   "A": (self.A, (k, n, n)), "P": (self.P, (n, n))}
@@ -104,7 +155,8 @@ class LpvDs:
             chol = np.linalg.cholesky(self.covariances)
         except np.linalg.LinAlgError:
             raise ValueError("LpvDs: every covariance must be positive definite") from None
-        self._whiten = np.linalg.inv(chol)  # L^-1: |L^-1 (x - mu)|^2 is the Mahalanobis term
+        self._whiten = np.ascontiguousarray(np.linalg.inv(chol))  # L^-1, lower triangular
+        self._gammas, self._velocity = compiled(lpv_gammas), compiled(lpv_velocity)
         self._log_weight = np.log(self.priors / self.priors.sum()) \
             - np.log(np.abs(np.diagonal(chol, axis1=1, axis2=2))).sum(axis=1)
         self.margin = float(margin)
@@ -115,19 +167,15 @@ class LpvDs:
                              "is refused")
 
     def gammas(self, x: np.ndarray) -> np.ndarray:
-        """The mixing weights (N, K) at points x (N, n) (a softmax of the
-        components' log-densities: no underflow far from the data)."""
-        log = self._log_weight[None] - 0.5 * mahalanobis_squared(x, self.means, self._whiten)
-        log -= log.max(axis=1, keepdims=True)
-        g = np.exp(log)
-        return g / g.sum(axis=1, keepdims=True)
+        """The mixing weights (N, K) at points x (N, n) (:func:`lpv_gammas`)."""
+        return self._gammas(np.ascontiguousarray(x, float), self._log_weight, self.means,
+                            self._whiten)
 
     def velocity(self, x: np.ndarray) -> np.ndarray:
-        """f at x: one point (n,) or many (N, n)."""
+        """f at x: one point (n,) or many (N, n) (:func:`lpv_velocity`)."""
         x = np.asarray(x, float)
-        many = x.reshape(-1, self.dim)
-        Ax = np.matmul(many[None], self.A.transpose(0, 2, 1))  # A_k x, (K, N, n)
-        f = (self.gammas(many).T[:, :, None] * Ax).sum(axis=0)
+        f = self._velocity(np.ascontiguousarray(x.reshape(-1, self.dim)), self._log_weight,
+                           self.means, self._whiten, self.A)
         return f if x.ndim == 2 else f[0]
 
     def lyapunov(self, x: np.ndarray) -> np.ndarray:

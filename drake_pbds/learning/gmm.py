@@ -15,7 +15,7 @@ import dataclasses as dc
 
 import numpy as np
 
-from drake_pbds.core import mahalanobis_squared
+from drake_pbds.core import jit, mahalanobis_squared
 
 MAX_COMPONENTS = 10
 EM_ITERATIONS = 300
@@ -37,7 +37,9 @@ def log_densities(x: np.ndarray, means, covariances) -> np.ndarray:
     n = x.shape[1]
     chol = np.linalg.cholesky(covariances)
     logdet = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
-    return -0.5 * (mahalanobis_squared(x, means, np.linalg.inv(chol)) + logdet
+    maha = jit(mahalanobis_squared)(np.ascontiguousarray(x), np.ascontiguousarray(means),
+                                    np.ascontiguousarray(np.linalg.inv(chol)))
+    return -0.5 * (maha + logdet
                    + n * np.log(2.0 * np.pi))
 
 

@@ -40,7 +40,7 @@ from drake_pbds.core import (
 )
 from drake_pbds.scenario import tree_schema as ts
 from drake_pbds.scenario.errors import ConfigError
-from drake_pbds.scenario.validation import sphere_point
+from drake_pbds.scenario.validation import learned_model, sphere_point
 
 CHARTS = {"north": NORTH, "south": SOUTH}
 
@@ -321,6 +321,13 @@ class _Builder:
         # a direction's goal (the node is a frame's axis): its figure is an angle
         return task, ORIENTATION_GOAL if isinstance(node.map, BodyAxis) else GOAL
 
+    def _learned_ds(self, spec, node, where):
+        model = learned_model(spec, self.file, f"tree.{where}")
+        task_map = self._map(spec.map, node.manifold, None, f"{where}.map")
+        axes = None if spec.axes is None else np.array(spec.axes, float).T  # columns
+        return core.LearnedDs(task_map, model.ds, spec.origin, axes, spec.size, spec.damping,
+                              spec.weight, spec.speed, name=spec.name), GOAL
+
     def _sphere_damping(self, spec, node, where):
         return core.SphereDamping(node.manifold, spec.damping, spec.weight,
                                   name=spec.name), REGULARIZER
@@ -366,6 +373,7 @@ _TASKS = {  # schema class -> builder of (the core task of the same name, its ro
     ts.DistanceBarrier: _Builder._distance_barrier,
     ts.BallObstacles: _Builder._ball_obstacles,
     ts.WholeBodyObstacles: _Builder._whole_body,
+    ts.LearnedDs: _Builder._learned_ds,
 }
 _ROOT_ONLY = ("the root (the joints)", _is_root)
 _ON_SPHERE = ("a sphere", lambda b, node: isinstance(node.manifold, core.Sphere))
@@ -373,5 +381,6 @@ _NEEDS = {  # what node a task acts on: (said as, test)
     ts.JointPosture: _ROOT_ONLY, ts.JointLimitBarrier: _ROOT_ONLY,
     ts.OrientationAttractor: _ROOT_ONLY, ts.WholeBodyObstacles: _ROOT_ONLY,
     ts.SphereAttractor: _ON_SPHERE, ts.SphereDamping: _ON_SPHERE, ts.SphereObstacles: _ON_SPHERE,
+    ts.LearnedDs: ("a Euclidean node", lambda b, node: node.manifold.is_euclidean),
     ts.BallObstacles: ("R^3 (a point)", lambda b, node: node.manifold.same_as(core.Euclidean(3))),
 }

@@ -307,6 +307,28 @@ class BallObstacles:
     length_scale: float = 0.1
 
 
+@dc.dataclass
+class LearnedDs:
+    """The leaf udd = -d (ud - c s f(u / s)) that follows a certified LPV-DS
+    f learned by ``drake-pbds learn`` (``model``: its file, relative to this
+    one), on a Euclidean node (through ``map``): u = E^T (y - origin) in the
+    plane spanned by ``axes`` (the columns of E, orthonormal; none: the
+    node's own coordinates), s = ``size`` (m per model unit: the
+    demonstrations' largest distance from their attractor), c = ``speed``,
+    d = ``damping`` (1/s)."""
+
+    name: str = dc.field(default="", metadata=REQUIRED)
+    node: str = dc.field(default="", metadata=REQUIRED)
+    model: str = dc.field(default="", metadata=REQUIRED)
+    origin: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
+    map: MapConfig = dc.field(default_factory=Identity)
+    axes: list[list[float]] | None = None
+    size: float = 0.15
+    speed: float = 1.0
+    damping: float = 10.0
+    weight: float = 1.0
+
+
 # -- whole-body obstacles (drake_pbds.scenario.obstacle_paths plays their paths) ---------
 @dc.dataclass
 class Static:
@@ -379,7 +401,7 @@ class WholeBodyObstacles:
 
 TaskConfig = (SpringDamper | JointPosture | JointLimitBarrier | SphereAttractor | SphereDamping
               | SphereObstacles | EuclideanAttractor | OrientationAttractor | DistanceBarrier
-              | BallObstacles | WholeBodyObstacles)
+              | BallObstacles | WholeBodyObstacles | LearnedDs)
 
 
 @dc.dataclass

@@ -261,6 +261,25 @@ def _check_tree(spec: ts.TreeConfig, check: Checks) -> None:
                              f"{where}.obstacles[{j}].center")
         if isinstance(task, ts.WholeBodyObstacles):
             _check_whole_body(task, where, check)
+        if isinstance(task, ts.LearnedDs):
+            learned_model(task, check.file, where)
+
+
+def learned_model(spec: ts.LearnedDs, file: str, where: str):
+    """The model file a !LearnedDs names (relative to the scenario file),
+    loaded and its certificate checked; ConfigError naming the key."""
+    from pathlib import Path
+
+    from drake_pbds.learning.demonstrations import DemonstrationError
+    from drake_pbds.learning.lpv_fit import load
+
+    path = Path(spec.model)
+    if not path.is_absolute() and not file.startswith("<"):
+        path = Path(file).parent / path
+    try:
+        return load(str(path))
+    except DemonstrationError as err:
+        raise ConfigError(f"{file}: {where}.model: {err}") from None
 
 
 def _check_whole_body(spec: ts.WholeBodyObstacles, where: str, check: Checks) -> None:
