@@ -5,8 +5,9 @@
 # vertical board in front of the robot (the plane x = 0.72 m). The page's
 # x axis is the world's -y, its y axis the world's z; the S ends at
 # `origin`. A ball on the page (a disc of radius 0.025 m where the board cuts
-# it) lies on the learned path: the pen goes around it. The tool axis points
-# into the board. Units: m, s, rad. README: "Learned motions".
+# it) lies across the learned path (its centre 2 cm off it): the pen goes
+# around it. The tool axis points into the board. Units: m, s, rad.
+# README: "Learned motions".
 duration: 7.0
 initial:
   # the first demonstration's start, placed on the page: origin + E * size * z0
@@ -27,7 +28,6 @@ tree:
       origin: [0.72, 0.11, 0.35]
       axes: [[0, -1, 0], [0, 0, 1]]    # the page's x and y axes, in the world
       size: 0.37                       # m per model unit: the S is ~0.3 m tall
-      damping: 10.0
     - !SpringDamper
       name: board
       node: ee
@@ -38,7 +38,7 @@ tree:
     - !BallObstacles
       name: ball
       node: ee
-      balls: [{center: [0.72, 0.028, 0.504], radius: 0.025}]
+      balls: [{center: [0.72, -0.109, 0.358], radius: 0.025}]
       a: 0.2
       b: 3.0
       length_scale: 0.1

@@ -13,7 +13,8 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from drake_pbds.analysis.plots import _save
-from drake_pbds.learning.evaluation import TEST, TRAIN, reproductions, summary
+from drake_pbds.core import BallObstacles, LearnedDs
+from drake_pbds.learning.evaluation import TEST, TRAIN, reproductions, rollout, summary
 
 COLUMNS = (("shape", "shape", "{}"), ("components", "K", "{}"),
            ("velocity_rmse", "velocity RMSE (mm/s)", "{:.2f}"), ("e_dot", "e_dot", "{:.3f}"),
@@ -91,26 +92,87 @@ def lasa_grid(fitted: dict, path) -> Path:
     return _save(fig, path)
 
 
-def board_plot(demos_world: list, path_xy: np.ndarray, rollout_xy: np.ndarray, ball,
-               path) -> Path:
-    """The board drawing, in the page's coordinates (m): the demonstrations
-    (scaled onto the page), the learned field's own path and the robot's
-    tool path, and the ball's cut by the page."""
-    fig = Figure(figsize=(5.0, 4.5))
+LEARNED_FILE = "learned_path_{}.png"  # per !LearnedDs task of a run
+
+
+def learned_path_figures(task, t: np.ndarray, y: np.ndarray) -> tuple[dict, np.ndarray, np.ndarray]:
+    """(figures, u, reference) of a learned leaf over a run: the node's
+    path y (T, n) in the field's plane, u (T, m), against the learned
+    first-order field's own path from the run's first point, sampled at the
+    run's times (RK4): their RMSE and largest distance, m, time-aligned,
+    and the largest distance of the node's path from the field's path (the
+    nearest point: the shape's deviation, without the lag).
+    The field's path ignores the tree's other leaves (a ball on the page
+    makes the two differ there)."""
+    u = task.leaf_point(y)
+    dt = float(np.mean(np.diff(t)))
+    reference = rollout(task.field, u[0], dt, len(u) - 1)
+    error = np.linalg.norm(u - reference, axis=1)
+    every = max(1, len(u) // 1000)  # the nearest-point distances on <= 1000 samples each
+    a, b = u[::every], reference[::every]
+    nearest = np.sqrt(np.min(((a[:, None, :] - b[None]) ** 2).sum(axis=2), axis=1))
+    return {"learned_rollout_rmse_m": float(np.sqrt(np.mean(error ** 2))),
+            "learned_rollout_max_m": float(np.max(error)),
+            "learned_path_distance_max_m": float(np.max(nearest))}, u, reference
+
+
+def learned_plots(folder: Path, sim, logs: dict, name: str) -> list[Path]:
+    """Per learned leaf of the run's tree: the demonstrations (scaled onto
+    the field's plane), the field's own path and the node's path
+    (:data:`LEARNED_FILE`)."""
+    from drake_pbds.analysis.metrics import node_states  # metrics imports this module
+
+    written = []
+    for task_name, task in sim.pbds.tree.tasks.items():
+        if not isinstance(task, LearnedDs) or task.ds.dim != 2:
+            continue
+        node = sim.roles[task_name].node
+        n = sim.q0.size
+        y = np.array([s[node].x for s in node_states(sim.pbds.tree, sim.model.workspace(),
+                                                      logs["state"][:, :n],
+                                                      logs["state"][:, n:])])
+        _, u, reference = learned_path_figures(task, logs["t"], y)
+        demos = [task.scale * m for m in task.demonstrations]
+        balls = [cut for other in sim.pbds.tree.tasks.values() if isinstance(other, BallObstacles)
+                 and sim.roles[other.name].node == node for cut in _cuts(task, other)]
+        written.append(board_plot(demos, u, reference, balls,
+                                  folder / LEARNED_FILE.format(task_name),
+                                  f"{task_name}: the learned motion on its plane: {name}"))
+    return written
+
+
+def _cuts(task, balls) -> list:
+    """(centre u, radius) of each ball's cut by the learned field's plane
+    (through its origin; the balls that reach it)."""
+    normal_part = lambda c: c - task.origin - task.axes @ task.leaf_point(c)  # noqa: E731
+    cuts = []
+    for c, r in zip(balls.defaults.centers, balls.defaults.radii):
+        h = np.linalg.norm(normal_part(c))
+        if h < r:
+            cuts.append((task.leaf_point(c), float(np.sqrt(r * r - h * h))))
+    return cuts
+
+
+def board_plot(demos: list, path_u: np.ndarray, reference_u: np.ndarray, balls: list, path,
+               title: str) -> Path:
+    """The demonstrations (grey), the learned field's own path (blue), the
+    robot's path (orange, dashed) and the balls' cuts (red), in the
+    field's plane (m, the attractor at the origin)."""
+    fig = Figure(figsize=(5.5, 5.0))
     ax = fig.add_subplot(1, 1, 1)
-    for i, d in enumerate(demos_world):
-        ax.plot(*d.T, color="0.6", lw=0.8, label="demonstrations" if i == 0 else None)
-    ax.plot(*rollout_xy.T, color="tab:blue", lw=1.4, label="learned DS (no ball)")
-    ax.plot(*path_xy.T, color="tab:orange", ls="--", lw=1.8, label="tool path")
-    if ball is not None:
-        center, radius = ball
-        t = np.linspace(0, 2 * np.pi, 100)
-        ax.fill(center[0] + radius * np.cos(t), center[1] + radius * np.sin(t), color="tab:red",
-                alpha=0.3, label="ball on the page")
-    ax.plot(0, 0, "k*", ms=8)
+    angle = np.linspace(0.0, 2.0 * np.pi, 100)
+    for i, (c, r) in enumerate(balls):
+        ax.fill(c[0] + r * np.cos(angle), c[1] + r * np.sin(angle), color="tab:red", alpha=0.35,
+                label="ball on the page" if i == 0 else None)
+    for i, d in enumerate(demos):
+        ax.plot(*d.T, color="0.6", lw=0.8, label="demonstrations (scaled)" if i == 0 else None)
+    ax.plot(*reference_u.T, color="tab:blue", lw=1.4, label="learned DS (first order)")
+    ax.plot(*path_u.T, color="tab:orange", ls="--", lw=1.8, label="tool path")
+    ax.plot(0, 0, "k*", ms=8, label="attractor")
     ax.set_aspect("equal")
     ax.set_xlabel("page x (m)")
     ax.set_ylabel("page y (m)")
+    ax.set_title(title, fontsize=8)
     ax.legend(fontsize=7)
     fig.tight_layout()
     return _save(fig, path)

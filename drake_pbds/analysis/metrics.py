@@ -37,6 +37,7 @@ from drake_pbds.core import (
     SpringDamper,
     rotation_error_angle,
 )
+from drake_pbds.analysis.learned_motions import learned_path_figures
 from drake_pbds.scenario.declared_tree import (
     BODY_CLEARANCE,
     CLEARANCE,
@@ -145,9 +146,12 @@ def task_figures(sim: Simulation, logs: dict) -> dict:
     t = logs["t"]
     values = {name: np.empty(len(t)) for name in roles}
     states = node_states(tree, sim.model.workspace(), logs["state"][:, :n], logs["state"][:, n:])
+    points = {name: [] for name in roles if isinstance(tasks[name], LearnedDs)}
     for i, st in enumerate(states):
         for name, role in roles.items():
             values[name][i] = task_value(tasks[name], role.kind, st[role.node])
+        for name, p in points.items():  # the learned leaves' node paths
+            p.append(st[roles[name].node].x)
     out = {}
     for name, role in roles.items():
         x = values[name]
@@ -161,6 +165,8 @@ def task_figures(sim: Simulation, logs: dict) -> dict:
                          "final": float(x[-1])}
         else:
             out[name] = {"kind": role.kind, "min": float(np.min(x))}
+    for name, p in points.items():
+        out[name].update(learned_path_figures(tasks[name], t, np.array(p))[0])
     return out
 
 

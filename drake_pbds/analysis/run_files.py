@@ -21,6 +21,7 @@ from drake_pbds.analysis import plots
 from drake_pbds.analysis import visualization as vis
 from drake_pbds.analysis.ds_rollout import DsIntegrationError
 from drake_pbds.analysis.metrics import compute_metrics, ds_reference, reference_node
+from drake_pbds.analysis.learned_motions import learned_plots
 from drake_pbds.core import DIAGNOSTICS
 
 SIMULATE_FILES = {
@@ -159,6 +160,7 @@ def write_plots(folder: Path, sim, logs: dict, ref, metrics: dict, name: str) ->
                  f"Joint positions against their limits: {name}")
     plots.step_time(step_times(logs), folder / f["step_time"],
                     f"Controller step time, PBDS + QP (wall clock): {name}")
+    learned_plots(folder, sim, logs, name)
     whole = metrics.get("whole_body")
     if whole is not None:
         plots.body_clearance(t, logs["body_clearance"], logs["body_names"], whole["d_min_m"],

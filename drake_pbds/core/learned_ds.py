@@ -198,15 +198,16 @@ class LearnedDs(Task):
     ``task_map``: from the node to R^n (the node itself by default);
     ``origin`` (n,): where the field's attractor is placed; ``axes``
     (n, m) orthonormal columns, the plane (or space) the field is drawn in
-    (None: the identity, n = m); ``scale``: metres per model unit.
-    Parameters: ``damping`` (1/s), ``weight``, ``speed`` (the time scale c).
+    (None: the identity, n = m); ``scale``: metres per model unit;
+    ``demonstrations``: what the field was learned from, in model units
+    (figures only). Parameters: ``damping`` (1/s), ``weight``, ``speed`` (the time scale c).
     """
 
     parameter_names = ("damping", "weight", "speed")
 
     def __init__(self, task_map, ds: LpvDs, origin, axes=None, scale: float = 1.0,
-                 damping: float = 10.0, weight: float = 1.0, speed: float = 1.0,
-                 name: str = "learned_ds"):
+                 damping: float = 50.0, weight: float = 1.0, speed: float = 1.0,
+                 name: str = "learned_ds", demonstrations=()):
         if not task_map.codomain.is_euclidean:
             raise ValueError(f"{name}: codomain must be Euclidean, got {task_map.codomain}")
         if not isinstance(ds, LpvDs):
@@ -222,6 +223,7 @@ class LearnedDs(Task):
         positive(name, scale=scale)
         self.map, self.name, self.ds = task_map, name, ds
         self.axes, self.scale = E, float(scale)
+        self.demonstrations = [np.asarray(d, float) for d in demonstrations]
         self.defaults = self._make(damping, weight, speed)
 
     def _make(self, damping, weight, speed) -> LearnedDsParameters:

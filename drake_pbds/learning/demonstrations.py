@@ -215,12 +215,15 @@ def _load_csv(path: Path) -> Demonstrations:
     if "demo" not in head or len(axes) < 2:
         raise DemonstrationError(f"{path}: the header must name the columns demo, x, y (z, t, "
                                  f"vx, vy, vz optional), got {', '.join(head)}")
+    body = [r for r in rows[1:] if r]
+    for i, r in enumerate(body):
+        if len(r) != len(head):
+            raise DemonstrationError(f"{path}: line {i + 2}: every row needs {len(head)} values "
+                                     f"({', '.join(head)}), got {len(r)}")
     try:
-        table = np.array([[float(v) for v in r] for r in rows[1:] if r], float)
+        table = np.array([[float(v) for v in r] for r in body], float).reshape(-1, len(head))
     except ValueError as err:
         raise DemonstrationError(f"{path}: {err}") from None
-    if table.ndim != 2 or table.shape[1] != len(head):
-        raise DemonstrationError(f"{path}: every row needs {len(head)} values")
     col = {h: table[:, i] for i, h in enumerate(head)}
     vel = [f"v{a}" for a in axes]
     return from_arrays(np.column_stack([col[a] for a in axes]), col["demo"].astype(int),

@@ -25,7 +25,8 @@ certificate is then checked numerically (:class:`drake_pbds.core.LpvDs`
 computes the eigenvalues, with a margin); a model that fails is refused.
 
 The model file (JSON, :data:`FORMAT_VERSION`): the mixture, the A_k, P, the
-certificate's figures, the data's frame (x*, s, the demonstrations' starts)
+certificate's figures, the data's frame (x*, s, the demonstrations' starts and every
+demonstration at up to 100 samples, for figures)
 and the provenance (source, demonstrations used, seed, BIC per K, solver,
 training time, versions).
 """
@@ -47,7 +48,9 @@ FORMAT = "drake_pbds.lpv_ds"
 FORMAT_VERSION = 1
 LYAPUNOV_EPSILON = 0.05  # A_k^T P + P A_k <= -eps I in the SDP (the check's margin is 1e-3)
 P_FLOOR = 0.05  # P >= P_FLOOR I with trace P = n: condition number <= n / P_FLOOR
-FIT_SAMPLES = 1000  # samples the mixture and the SDPs see (every k-th of the demonstrations)
+HINGE_MARGIN = 0.1  # the hinge asks z^T P zd / (|z| |zd|) <= -HINGE_MARGIN of every sample
+FIT_SAMPLES = 1000
+PREVIEW_SAMPLES = 100  # per demonstration, kept in the model file for its figures  # samples the mixture and the SDPs see (every k-th of the demonstrations)
 
 
 @dc.dataclass
@@ -60,6 +63,7 @@ class LearnedModel:
     scale: float  # s, data units per model unit
     starts: np.ndarray  # (D, n): the demonstrations' first points, data units
     provenance: dict
+    demonstrations: list  # each (T_i, n), at most PREVIEW_SAMPLES samples, data units (figures)
 
     def velocity(self, x: np.ndarray) -> np.ndarray:
         """f at data points x (n,) or (N, n), data units per s."""
@@ -104,8 +108,9 @@ def fit(demos: Demonstrations, max_components: int = MAX_COMPONENTS, seed: int =
                   "bic": [float(b) for b in bics], "solvers": [solver_p, solver_a],
                   "lyapunov_epsilon": LYAPUNOV_EPSILON,
                   "training_time_s": time.perf_counter() - start, "versions": _versions()}
+    preview = [d.positions[::max(1, len(d.positions) // PREVIEW_SAMPLES)] for d in demos.demos]
     return LearnedModel(ds, attractor, scale, np.array([d.positions[0] for d in demos.demos]),
-                        provenance)
+                        provenance, preview)
 
 
 def _solve(prog, source: str, what: str):
@@ -146,7 +151,7 @@ def estimate_lyapunov(z: np.ndarray, zd: np.ndarray, source: str = "<data>"):
     s = prog.NewContinuousVariables(len(z), "s")
     # z^T P zd / |z||zd| per sample, linear in P's coordinates p
     C = np.column_stack([np.einsum("ti,ij,tj->t", z, E, zd) / norms for E in basis])
-    prog.AddLinearConstraint(np.hstack([-C, np.eye(len(z))]), np.zeros(len(z)),
+    prog.AddLinearConstraint(np.hstack([-C, np.eye(len(z))]), np.full(len(z), HINGE_MARGIN),
                              np.full(len(z), np.inf), np.concatenate([p, s]))
     prog.AddBoundingBoxConstraint(0.0, np.inf, s)
     prog.AddLinearCost(np.ones(len(z)), 0.0, s)
@@ -204,7 +209,8 @@ def save(model: LearnedModel, path: str) -> None:
             "A": ds.A.tolist(), "P": ds.P.tolist(),
             "certificate": dict(ds.certificate, margin=ds.margin),
             "frame": {"attractor": model.attractor.tolist(), "scale": model.scale,
-                      "starts": model.starts.tolist()},
+                      "starts": model.starts.tolist(),
+                      "demonstrations": [d.tolist() for d in model.demonstrations]},
             "provenance": model.provenance}
     Path(path).write_text(json.dumps(data, indent=1) + "\n")
 
@@ -229,7 +235,9 @@ def load(path: str) -> LearnedModel:
                    data["certificate"]["margin"])
         model = LearnedModel(ds, np.asarray(frame["attractor"], float), float(frame["scale"]),
                              np.asarray(frame["starts"], float).reshape(-1, ds.dim),
-                             dict(data.get("provenance", {})))
+                             dict(data.get("provenance", {})),
+                             [np.asarray(d, float).reshape(-1, ds.dim)
+                              for d in frame.get("demonstrations", [])])
     except (KeyError, TypeError, ValueError) as err:
         raise DemonstrationError(f"{path}: {err if str(err) else type(err).__name__}") from None
     if model.attractor.shape != (ds.dim,) or not model.scale > 0:

@@ -326,7 +326,9 @@ class _Builder:
         task_map = self._map(spec.map, node.manifold, None, f"{where}.map")
         axes = None if spec.axes is None else np.array(spec.axes, float).T  # columns
         return core.LearnedDs(task_map, model.ds, spec.origin, axes, spec.size, spec.damping,
-                              spec.weight, spec.speed, name=spec.name), GOAL
+                              spec.weight, spec.speed, name=spec.name,
+                              demonstrations=[model.to_model(d) for d in model.demonstrations]), \
+            GOAL
 
     def _sphere_damping(self, spec, node, where):
         return core.SphereDamping(node.manifold, spec.damping, spec.weight,

@@ -325,7 +325,7 @@ class LearnedDs:
     axes: list[list[float]] | None = None
     size: float = 0.15
     speed: float = 1.0
-    damping: float = 10.0
+    damping: float = 50.0
     weight: float = 1.0
 
 
