@@ -108,7 +108,7 @@ def fit(demos: Demonstrations, max_components: int = MAX_COMPONENTS, seed: int =
                   "bic": [float(b) for b in bics], "solvers": [solver_p, solver_a],
                   "lyapunov_epsilon": LYAPUNOV_EPSILON,
                   "training_time_s": time.perf_counter() - start, "versions": _versions()}
-    preview = [d.positions[::max(1, len(d.positions) // PREVIEW_SAMPLES)] for d in demos.demos]
+    preview = [d.positions[::-(-len(d.positions) // PREVIEW_SAMPLES)] for d in demos.demos]
     return LearnedModel(ds, attractor, scale, np.array([d.positions[0] for d in demos.demos]),
                         provenance, preview)
 
@@ -210,9 +210,10 @@ def save(model: LearnedModel, path: str) -> None:
             "certificate": dict(ds.certificate, margin=ds.margin),
             "frame": {"attractor": model.attractor.tolist(), "scale": model.scale,
                       "starts": model.starts.tolist(),
-                      "demonstrations": [d.tolist() for d in model.demonstrations]},
+                      "demonstrations": [[[float(f"{v:.5g}") for v in row] for row in d]
+                                         for d in model.demonstrations]},
             "provenance": model.provenance}
-    Path(path).write_text(json.dumps(data, indent=1) + "\n")
+    Path(path).write_text(json.dumps(data) + "\n")
 
 
 def load(path: str) -> LearnedModel:

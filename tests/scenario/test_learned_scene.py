@@ -5,6 +5,7 @@ draws on the board: no QP failure, on the plane, tracking the tree's own
 DS, the pen nearing the attractor along the learned field."""
 
 import dataclasses as dc
+import re
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +32,7 @@ def test_bad_learned_ds_values_are_one_line_naming_the_key(tmp_path):
                              ({"damping": -1.0}, "damping must be positive")]:
         bad = dc.replace(config, tree=dc.replace(config.tree, tasks=[dc.replace(spec, **change)]
                                                  + config.tree.tasks[1:]))
-        with pytest.raises(ConfigError, match=expected) as err:
+        with pytest.raises(ConfigError, match=re.escape(expected)) as err:
             validate(bad, str(BOARD))
             build(bad, file=str(BOARD))
         assert "\n" not in str(err.value) and str(err.value).startswith(str(BOARD))
