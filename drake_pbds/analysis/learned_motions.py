@@ -34,7 +34,8 @@ def markdown_table(rows: list, command: str) -> str:
                             for key, _, fmt in COLUMNS[1:]]
     lines.append("| " + " | ".join(means) + " |")
     lines += ["", f"{s['certified']}/{s['shapes']} models certified; all 100 random starts "
-              f"converged on {s['all_starts_converged']}/{s['shapes']} shapes."]
+              f"converged on {s['all_starts_converged']}/{s['shapes']} shapes; median training "
+              f"time {s['median_training_time_s']:.2f} s."]
     return "\n".join(lines) + "\n"
 
 

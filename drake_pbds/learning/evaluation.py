@@ -134,6 +134,7 @@ def benchmark(shapes=None, seed: int = 0, progress=None) -> tuple[list, dict]:
     """(figures per shape, {shape: (model, demonstrations)}) of the LASA
     shapes (default: every single-pattern shape); ``progress(shape)`` after
     each."""
+    _warm_up()
     rows, fitted = [], {}
     for shape in shapes or lasa_shapes():
         figures, model, demos = evaluate_shape(shape, seed)
@@ -144,11 +145,24 @@ def benchmark(shapes=None, seed: int = 0, progress=None) -> tuple[list, dict]:
     return rows, fitted
 
 
+def _warm_up() -> None:
+    """Load (or compile) the kernels before any timing: the first shape's
+    training time must not include numba's compile."""
+    from drake_pbds.core import LpvDs
+    from drake_pbds.learning.gmm import log_densities
+
+    x = np.zeros((2, 2))
+    LpvDs([1.0], [[0.0, 0.0]], [np.eye(2)], [-np.eye(2)], np.eye(2)).velocity(x)
+    log_densities(x, np.zeros((1, 2)), np.eye(2)[None])
+    jit(dtw_distance)(x, x)
+
+
 def summary(rows: list) -> dict:
     """Mean of each figure over the shapes, and the counts that matter."""
     keys = ("velocity_rmse", "e_dot", "dtw", "training_time_s", "components",
             "converged_fraction")
     out = {f"mean_{k}": float(np.mean([r[k] for r in rows])) for k in keys}
+    out["median_training_time_s"] = float(np.median([r["training_time_s"] for r in rows]))
     out.update(shapes=len(rows), certified=sum(r["certified"] for r in rows),
                all_starts_converged=sum(r["converged_fraction"] == 1.0 for r in rows))
     return out

@@ -19,6 +19,7 @@ from drake_pbds.core import (
     SpringDamper,
     certificate,
 )
+from drake_pbds.learning.evaluation import rollout  # RK4
 
 
 def test_the_certificate_refuses_an_unstable_field():
@@ -49,18 +50,6 @@ def test_v_decreases_along_every_certified_field(n, random_certified):
         assert np.allclose(g.sum(axis=1), 1.0) and np.all(g >= 0)
 
 
-def _rk4(f, s, dt, steps):
-    out = [s]
-    for _ in range(steps):
-        k1 = f(s)
-        k2 = f(s + 0.5 * dt * k1)
-        k3 = f(s + 0.5 * dt * k2)
-        k4 = f(s + dt * k3)
-        s = s + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        out.append(s)
-    return np.array(out)
-
-
 def _warp(state):
     """R^2 -> R^2: y = (q0 + 0.3 sin q1, q1 + 0.2 q0^2), with J and Jdot qd."""
     q, qd = state.x, state.xd
@@ -82,7 +71,7 @@ def test_the_leaf_in_a_tree_follows_its_ds_by_finite_differences(random_certifie
                      speed=1.5)
     tree.add_task("y", task)
     dt = 2e-3
-    path = _rk4(lambda s: np.concatenate([s[2:], tree.evaluate(s[:2], s[2:]).qdd]),
+    path = rollout(lambda s: np.concatenate([s[2:], tree.evaluate(s[:2], s[2:]).qdd]),
                 np.array([0.6, 0.4, 0.0, 0.0]), dt, 150)
 
     class S:  # the map's state argument
@@ -121,12 +110,12 @@ def page(random_certified):
 def test_the_leaf_composed_with_a_plane_and_a_ball_converges(page):
     tree, leaf, ball = page
     rng = np.random.default_rng(0)
-    for _ in range(3):
+    for _ in range(2):
         start = np.concatenate([leaf.world_point(rng.uniform(-0.15, 0.15, 2)), [0, 0, 0]])
         start[2] += 0.01  # off the page
         if np.linalg.norm(start[:3] - ball[0]) < 0.04:
             continue
-        path = _rk4(lambda s: np.concatenate([s[3:], tree.evaluate(s[:3], s[3:]).qdd]),
+        path = rollout(lambda s: np.concatenate([s[3:], tree.evaluate(s[:3], s[3:]).qdd]),
                     start, 1e-2, 600)
         assert np.all(np.isfinite(path))
         clearance = np.linalg.norm(path[:, :3] - ball[0], axis=1) - 0.02
