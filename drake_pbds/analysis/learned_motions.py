@@ -90,9 +90,11 @@ def lasa_grid(fitted: dict, path) -> Path:
                  "test demonstrations (green, dashed), reproductions from their starts (red)",
                  fontsize=8)
     fig.tight_layout(rect=(0, 0, 1, 1.0 - 0.5 / (2.0 * rows + 0.4)))
-    return _save(fig, path)
+    fig.savefig(Path(path), dpi=GRID_DPI)  # 26 panels: at the plots' DPI the file is > 1 MB
+    return Path(path)
 
 
+GRID_DPI = 70
 LEARNED_FILE = "learned_path_{}.png"  # per !LearnedDs task of a run
 
 
