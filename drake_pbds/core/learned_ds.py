@@ -34,10 +34,12 @@ W = V + |e|^2 / 2 decreases (the bound on d is in docs/learning.md).
 from __future__ import annotations
 
 import dataclasses as dc
+import math
 
 import numpy as np
 
 from drake_pbds.core.compiled import compiled, kernel
+from drake_pbds.core.linalg import matvec, normal_equations
 from drake_pbds.core.tasks import Task, positive
 
 CERTIFICATE_MARGIN = 1e-3  # A_k^T P + P A_k <= -margin I, in model units (data scaled to ~1)
@@ -99,10 +101,11 @@ def lpv_gammas(x, log_weight, means, whiten):
         top = -np.inf
         for k in range(K):
             log[i, k] += log_weight[k]
-            top = max(top, log[i, k])
+            if log[i, k] > top:  # max(), spelt out: the same NaN rule compiled and not
+                top = log[i, k]
         total = 0.0
         for k in range(K):
-            log[i, k] = np.exp(log[i, k] - top)
+            log[i, k] = math.exp(log[i, k] - top)
             total += log[i, k]
         for k in range(K):
             log[i, k] /= total
@@ -183,6 +186,38 @@ class LpvDs:
         return np.einsum("ni,ij,nj->n", x, self.P, x)
 
 
+@kernel
+def learned_ds_terms(y, J, jdv, xd, origin, axes, scale, speed, damping, log_weight, means,
+                     whiten, A):
+    """(J_u, b) of :class:`LearnedDs`: J_u = E^T J and b = -d (J_u xd -
+    c s f(u / s)) - E^T Jdot*v at u = E^T (y - o) (f: :func:`lpv_velocity`)."""
+    n, m = axes.shape
+    Ju = np.zeros((m, J.shape[1]))
+    z = np.zeros((1, m))
+    tjdv = np.zeros(m)
+    for a in range(m):
+        for i in range(n):
+            z[0, a] += axes[i, a] * (y[i] - origin[i]) / scale
+            tjdv[a] += axes[i, a] * jdv[i]
+            for j in range(J.shape[1]):
+                Ju[a, j] += axes[i, a] * J[i, j]
+    f = lpv_velocity(z, log_weight, means, whiten, A)
+    ud = matvec(Ju, xd)
+    b = np.empty(m)
+    for a in range(m):
+        b[a] = -damping * (ud[a] - speed * scale * f[0, a]) - tjdv[a]
+    return Ju, b
+
+
+@kernel
+def learned_ds_into(AA, BB, y, J, jdv, xd, origin, axes, scale, speed, damping, weights,
+                    log_weight, means, whiten, A):
+    """AA += J_u^T W J_u and BB += J_u^T W b of :func:`learned_ds_terms`, in place."""
+    Ju, b = learned_ds_terms(y, J, jdv, xd, origin, axes, scale, speed, damping, log_weight,
+                             means, whiten, A)
+    normal_equations(AA, BB, Ju, weights, b)
+
+
 @dc.dataclass(frozen=True)
 class LearnedDsParameters:
     damping: float
@@ -222,7 +257,8 @@ class LearnedDs(Task):
             raise ValueError(f"{name}: origin must be {n} finite numbers, got {origin!r}")
         positive(name, scale=scale)
         self.map, self.name, self.ds = task_map, name, ds
-        self.axes, self.scale = E, float(scale)
+        self.axes, self.scale = np.ascontiguousarray(E), float(scale)
+        self._terms, self._into = compiled(learned_ds_terms), compiled(learned_ds_into)
         self.demonstrations = [np.asarray(d, float) for d in demonstrations]
         self.defaults = self._make(damping, weight, speed)
 
@@ -244,12 +280,25 @@ class LearnedDs(Task):
         c = self.defaults.speed if speed is None else speed
         return c * self.scale * self.ds.velocity(np.asarray(u, float) / self.scale)
 
+    def _field_arrays(self):
+        ds = self.ds
+        return ds._log_weight, ds.means, ds._whiten, ds.A
+
     def terms(self, state, p: LearnedDsParameters | None = None):
         p = self.defaults if p is None else p
         y, J, jdv, _ = self.map.evaluate(state)
-        Ju = self.axes.T @ J
-        u, ud = self.leaf_point(y), Ju @ state.xd
-        return Ju, p.weights, -p.damping * (ud - self.field(u, p.speed)) - self.axes.T @ jdv
+        Ju, b = self._terms(np.asarray(y, float), np.ascontiguousarray(J), jdv, state.xd,
+                            self.origin, self.axes, self.scale, p.speed, p.damping,
+                            *self._field_arrays())
+        return Ju, p.weights, b
+
+    def accumulate(self, A, B, state, p: LearnedDsParameters | None = None):
+        """A += J_u^T W J_u, B += J_u^T W b of :meth:`terms`, in one compiled call."""
+        p = self.defaults if p is None else p
+        y, J, jdv, _ = self.map.evaluate(state)
+        self._into(A, B, np.asarray(y, float), np.ascontiguousarray(J), jdv, state.xd,
+                   self.origin, self.axes, self.scale, p.speed, p.damping, p.weights,
+                   *self._field_arrays())
 
     def goal_distance(self, state) -> float:
         """|u|, m: the distance of the node's point, in the field's plane, to

@@ -33,13 +33,14 @@ from drake_pbds.core import (
     SphereSurfaceDistance,
     SpringDamper,
 )
-from drake_pbds.core import (barrier, euclidean, joint_limits, linalg, observer, qp_kernels,
-                             robot, sphere, sphere_maps, sphere_tasks, systems, task_maps)
+from drake_pbds.core import (barrier, euclidean, joint_limits, learned_ds, linalg, observer,
+                             qp_kernels, robot, sphere, sphere_maps, sphere_tasks, systems,
+                             task_maps)
 from drake_pbds.core.compiled import compiled
 from drake_pbds.core.manifolds import EuclideanState
 
 KERNEL_MODULES = (linalg, sphere, task_maps, barrier, sphere_maps, sphere_tasks, euclidean,
-                  joint_limits, robot, qp_kernels, observer, systems)
+                  joint_limits, robot, qp_kernels, observer, systems, learned_ds)
 
 if not machinery.enabled():
     pytest.skip("numba is off (DRAKE_PBDS_KERNELS=numpy) or missing: nothing is compiled",
@@ -122,7 +123,19 @@ def _cases(rng):
     lower, upper = -rng.uniform(1, 3, n), rng.uniform(1, 3, n)
     J6 = rng.normal(size=(6, n))
     R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    field = lambda: (rng.normal(size=3), rng.normal(size=(3, 2)),  # noqa: E731
+                     np.tril(rng.normal(size=(3, 2, 2))), rng.normal(size=(3, 2, 2)))
+    leaf = lambda: (rng.normal(size=3), rng.normal(size=(3, n)), rng.normal(size=3),  # noqa: E731
+                    rng.normal(size=n), rng.normal(size=3),
+                    np.ascontiguousarray(np.linalg.qr(rng.normal(size=(3, 2)))[0]),
+                    float(rng.uniform(0.1, 1)), float(rng.uniform(0.5, 2)), 50.0)
     return {
+        "mahalanobis_squared": lambda: (rng.normal(size=(5, 2)),) + field()[1:3],
+        "lpv_gammas": lambda: (rng.normal(size=(5, 2)),) + field()[:3],
+        "lpv_velocity": lambda: (rng.normal(size=(5, 2)),) + field(),
+        "learned_ds_terms": lambda: leaf() + field(),
+        "learned_ds_into": lambda: (A(n), rng.normal(size=n)) + leaf() + (rng.random(2),)
+        + field(),
         "cross": lambda: (rng.normal(size=3), rng.normal(size=3)),
         "mv3": lambda: (rng.normal(size=(3, 3)), rng.normal(size=3)),
         "dot3": lambda: (rng.normal(size=3), rng.normal(size=3)),
