@@ -13,7 +13,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from drake_pbds.analysis.plots import _save
-from drake_pbds.core import BallObstacles, LearnedDs
+from drake_pbds.core import BallObstacles, Identity, LearnedDs
 from drake_pbds.learning.evaluation import TEST, TRAIN, reproductions, rollout, summary
 
 COLUMNS = (("shape", "shape", "{}"), ("components", "K", "{}"),
@@ -99,8 +99,8 @@ LEARNED_FILE = "learned_path_{}.png"  # per !LearnedDs task of a run
 
 
 def learned_path_figures(task, t: np.ndarray, y: np.ndarray) -> tuple[dict, np.ndarray, np.ndarray]:
-    """(figures, u, reference) of a learned leaf over a run: the node's
-    path y (T, n) in the field's plane, u (T, m), against the learned
+    """(figures, u, reference) of a learned leaf over a run: the path y
+    (T, n) of its map's value in the field's plane, u (T, m), against the learned
     first-order field's own path from the run's first point, sampled at the
     run's times (RK4): their RMSE and largest distance, m, time-aligned,
     and the largest distance of the node's path from the field's path (the
@@ -131,13 +131,14 @@ def learned_plots(folder: Path, sim, logs: dict, name: str) -> list[Path]:
             continue
         node = sim.roles[task_name].node
         n = sim.q0.size
-        y = np.array([s[node].x for s in node_states(sim.pbds.tree, sim.model.workspace(),
-                                                      logs["state"][:, :n],
-                                                      logs["state"][:, n:])])
+        y = np.array([task.map.evaluate(s[node])[0]
+                      for s in node_states(sim.pbds.tree, sim.model.workspace(),
+                                           logs["state"][:, :n], logs["state"][:, n:])])
         _, u, reference = learned_path_figures(task, logs["t"], y)
         demos = [task.scale * m for m in task.demonstrations]
         balls = [cut for other in sim.pbds.tree.tasks.values() if isinstance(other, BallObstacles)
-                 and sim.roles[other.name].node == node for cut in _cuts(task, other)]
+                 and sim.roles[other.name].node == node and isinstance(task.map, Identity)
+                 for cut in _cuts(task, other)]
         written.append(board_plot(demos, u, reference, balls,
                                   folder / LEARNED_FILE.format(task_name),
                                   f"{task_name}: the learned motion on its plane: {name}"))

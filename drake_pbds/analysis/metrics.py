@@ -150,8 +150,8 @@ def task_figures(sim: Simulation, logs: dict) -> dict:
     for i, st in enumerate(states):
         for name, role in roles.items():
             values[name][i] = task_value(tasks[name], role.kind, st[role.node])
-        for name, p in points.items():  # the learned leaves' node paths
-            p.append(st[roles[name].node].x)
+        for name, p in points.items():  # the learned leaves' map values
+            p.append(tasks[name].map.evaluate(st[roles[name].node])[0])
     out = {}
     for name, role in roles.items():
         x = values[name]

@@ -25,7 +25,7 @@ _EXPORTS = {
                   "rotation_error_angle"),
     "sphere_tasks": ("SphereAttractor", "SphereDamping", "SphereObstacles"),
     "barrier": ("DistanceBarrier", "BallObstacles"),
-    "learned_ds": ("LpvDs", "LearnedDs", "mahalanobis_squared", "certificate", "certified", "CERTIFICATE_MARGIN"),
+    "learned_ds": ("LpvDs", "LearnedDs", "SphereLogChart", "mahalanobis_squared", "certificate", "certified", "CERTIFICATE_MARGIN"),
     "tree": ("PbdsTree", "TaskParameters"),
     "robot": ("RobotModel", "ToolPosition", "ToolAxisAlignment", "BodyFrame", "BodyPoint",
               "BodyAxis", "FrameRotation"),

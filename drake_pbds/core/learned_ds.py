@@ -305,3 +305,66 @@ class LearnedDs(Task):
         the attractor (the metrics' goal figure)."""
         return float(np.linalg.norm(self.leaf_point(self.map.evaluate(state)[0])))
 
+
+
+SERIES_BELOW = 0.02  # rad: k(theta) and k'(theta) / sin(theta) by their series below this
+
+
+def _log_ratios(theta: float, s: float, c: float) -> tuple[float, float, float]:
+    """h = theta / sin, k = h' / sin and k' / sin at theta (series near 0,
+    where the closed forms cancel)."""
+    if theta < SERIES_BELOW:
+        t2 = theta * theta
+        return 1.0 + t2 / 6.0, 1.0 / 3.0 + 2.0 * t2 / 15.0, 4.0 / 15.0
+    return theta / s, (s - theta * c) / s ** 3, theta / s ** 3 - 3.0 * c * (s - theta * c) / s ** 5
+
+
+class SphereLogChart:
+    """R^3 -> R^2: the log map at ``attractor`` (a direction from the
+    sphere's centre) of the point's radial projection on the sphere, in
+    metres along the surface: y = r theta w / |w| = r h(theta) w with
+    u = (p - c) / |p - c|, w = E^T u (E: :func:`~drake_pbds.core.linalg.tangent_basis`
+    at the attractor), theta = atan2(|w|, a . u) the geodesic angle and
+    h = theta / sin(theta). A learned field on R^2 in this chart is a field
+    on the sphere (less the attractor's antipode), certified there by the
+    same V. Closed-form J and Jdot*v (finite-difference tested)."""
+
+    def __init__(self, sphere, attractor):
+        from drake_pbds.core.linalg import tangent_basis
+        from drake_pbds.core.manifolds import Euclidean
+
+        a = np.asarray(attractor, float).reshape(-1)
+        if a.shape != (3,) or not np.linalg.norm(a) > 0:
+            raise ValueError(f"SphereLogChart: attractor must be a non-zero 3-vector, got "
+                             f"{attractor!r}")
+        self.sphere, self.attractor = sphere, a / np.linalg.norm(a)
+        self.basis = np.column_stack(tangent_basis(self.attractor))  # E (3, 2)
+        self.domain, self.codomain = Euclidean(3), Euclidean(2)
+
+    def point(self, y: np.ndarray) -> np.ndarray:
+        """The sphere's point of chart coordinates y (2,) (the exp map)."""
+        theta = np.linalg.norm(y) / self.sphere.radius
+        d = self.basis @ (np.asarray(y, float) / max(np.linalg.norm(y), 1e-300))
+        return self.sphere.center + self.sphere.radius * (np.cos(theta) * self.attractor
+                                                          + np.sin(theta) * d)
+
+    def evaluate(self, state, chart=None):
+        a, E, r = self.attractor, self.basis, self.sphere.radius
+        q, v = state.x - self.sphere.center, state.xd
+        rho = np.linalg.norm(q)
+        u = q / rho
+        w, c = E.T @ u, a @ u
+        s = np.linalg.norm(w)
+        theta = np.arctan2(s, c)
+        h, k, k2 = _log_ratios(theta, s, c)
+        P = (np.eye(3) - np.outer(u, u)) / rho
+        J = r * (k * c * np.outer(w, E @ w) - k * s * s * np.outer(w, a) + h * E.T) @ P
+        ud = P @ v
+        wd, cd = E.T @ ud, a @ ud
+        alpha = k * (c * (w @ wd) - s * s * cd)  # = h-dot; y-dot = r (alpha w + h wd)
+        udd = -(2.0 * ud * (u @ v) + u * (ud @ v)) / rho  # at pdd = 0
+        wdd, cdd = E.T @ udd, a @ udd
+        alpha_d = k2 * alpha ** 2 / k ** 2 + k * (cd * (w @ wd) + c * (wd @ wd + w @ wdd)
+                                                   + 2.0 * c * cd ** 2 - s * s * cdd)
+        jdv = r * (alpha_d * w + 2.0 * alpha * wd + h * wdd)
+        return r * h * w, J, jdv, None

@@ -362,6 +362,8 @@ _MAPS = {  # schema class -> builder of the core map of the same name
         core.Sphere(spec.center, spec.radius)),
     ts.PlaneDistance: lambda b, spec, domain, codomain, where: core.PlaneDistance(
         spec.normal, spec.point),
+    ts.SphereLogChart: lambda b, spec, domain, codomain, where: core.SphereLogChart(
+        core.Sphere(spec.center, spec.radius), spec.attractor),
 }
 _TASKS = {  # schema class -> builder of (the core task of the same name, its role kind)
     ts.SpringDamper: _Builder._spring_damper,

@@ -142,8 +142,19 @@ class PlaneDistance:
     point: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
 
 
+@dc.dataclass
+class SphereLogChart:
+    """R^3 -> R^2: the log map at ``attractor`` (a direction from
+    ``center``) of the point's radial projection on the sphere, m along the
+    surface: the chart a learned field lives in on a sphere."""
+
+    center: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
+    radius: float = dc.field(default=UNSET, metadata=REQUIRED)
+    attractor: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
+
+
 MapConfig = (Identity | BodyPoint | BodyAxis | FrameRotation | ToolAxisAlignment
-             | SphereRetraction | SphereSurfaceDistance | PlaneDistance)
+             | SphereRetraction | SphereSurfaceDistance | PlaneDistance | SphereLogChart)
 
 
 @dc.dataclass

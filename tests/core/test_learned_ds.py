@@ -123,3 +123,33 @@ def test_the_leaf_composed_with_a_plane_and_a_ball_converges(page):
         assert np.linalg.norm(path[-1, :3] - leaf.origin) < 2e-3
         assert np.linalg.norm(path[-1, 3:]) < 1e-2
         assert abs(path[-1, 2] - 0.3) < 1e-4
+
+
+def test_the_sphere_log_chart_is_the_log_map_with_its_jacobians_by_finite_differences():
+    """SphereLogChart: exp then log is the identity, |y| / r is the geodesic
+    angle to the attractor, and J, Jdot*v match central differences, near
+    the attractor (its series) and far from it, on and off the sphere."""
+    from types import SimpleNamespace as State
+
+    from drake_pbds.core import Sphere, SphereLogChart
+
+    sphere = Sphere([0.7, 0.0, 0.5], 0.3)
+    chart = SphereLogChart(sphere, [-1.0, 0.5, 2.0])
+    rng = np.random.default_rng(5)
+    h = 1e-6
+    for theta in (1e-4, 0.01, 0.03, 0.6, 2.5):
+        d = rng.normal(size=2)
+        y0 = theta * sphere.radius * d / np.linalg.norm(d)
+        p = chart.point(y0)
+        assert np.allclose(chart.evaluate(State(x=p, xd=np.zeros(3)))[0], y0, atol=1e-12)
+        u = (p - sphere.center) / sphere.radius
+        assert np.isclose(np.arccos(np.clip(u @ chart.attractor, -1, 1)), theta, atol=1e-6)
+        p = sphere.center + (p - sphere.center) * rng.uniform(0.8, 1.2)  # off the sphere
+        v = rng.normal(size=3)
+        y, J, jdv, _ = chart.evaluate(State(x=p, xd=v))
+        at = lambda x: chart.evaluate(State(x=x, xd=v))  # noqa: E731
+        J_fd = np.column_stack([(at(p + h * e)[0] - at(p - h * e)[0]) / (2 * h)
+                                for e in np.eye(3)])
+        jdv_fd = (at(p + h * v)[1] @ v - at(p - h * v)[1] @ v) / (2 * h)
+        assert np.allclose(J, J_fd, atol=1e-6), theta
+        assert np.allclose(jdv, jdv_fd, atol=1e-5 * (1 + np.abs(jdv).max())), theta
