@@ -32,6 +32,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the mixture (default 0)")
     parser.add_argument("--max-components", type=int, default=10, metavar="K",
                         help="largest number of components BIC chooses from (default 10)")
+    parser.add_argument("--sphere", metavar="CX,CY,CZ,R",
+                        help="the demonstrations are on this sphere (m): learn in its log chart "
+                             "at their end (for !LearnedDs with map !SphereLogChart)")
     parser.add_argument("--lasa", metavar="all|SHAPE,...", help="run the LASA benchmark")
     parser.add_argument("--report", metavar="DIR", help="the benchmark's output folder")
 
@@ -62,6 +65,22 @@ def _indices(text: str | None, count: int, lasa: bool):
     return chosen
 
 
+def _sphere_chart(demos, text: str):
+    """The demonstrations in the log chart of the sphere ``--sphere``, and
+    the chart as the provenance (and the scenario's !SphereLogChart) says it."""
+    from drake_pbds.learning.demonstrations import in_sphere_chart
+
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 4:
+        raise UserError(f"--sphere: must be CX,CY,CZ,R (m), got {text!r}")
+    mapped, chart = in_sphere_chart(demos, values[:3], values[3])
+    return mapped, {"map": "SphereLogChart", "center": values[:3], "radius": values[3],
+                    "attractor": chart.attractor.tolist()}
+
+
 def _learn(args) -> int:
     from tqdm import tqdm
 
@@ -72,16 +91,23 @@ def _learn(args) -> int:
     out = check_output_file(args.out, "--out")
     demos, lasa = _demonstrations(args.source)
     demos = demos.subset(_indices(args.demos, len(demos.demos), lasa))
+    chart = None
+    if args.sphere is not None:
+        demos, chart = _sphere_chart(demos, args.sphere)
     with tqdm(total=3, desc=f"learn {demos.source}", unit="stage", file=sys.stderr,
               dynamic_ncols=True) as bar:
         model = lpv_fit.fit(demos, args.max_components, args.seed,
-                            progress=lambda stage: (bar.set_postfix_str(stage), bar.update(1)))
+                            progress=lambda stage: (bar.set_postfix_str(stage), bar.update(1)),
+                            chart=chart)
     out.parent.mkdir(parents=True, exist_ok=True)
     lpv_fit.save(model, str(out))
     worst = max(model.ds.certificate["lyapunov_max_eigenvalues"])
     print(f"{demos.source}: {model.ds.components} components (BIC), certified: "
           f"max eig(A_k^T P + P A_k) = {worst:.3g} <= -{model.ds.margin:g}, "
           f"{model.provenance['training_time_s']:.2f} s")
+    if chart is not None:
+        print(f"chart: !SphereLogChart {{center: {chart['center']}, radius: {chart['radius']}, "
+              f"attractor: {[round(a, 6) for a in chart['attractor']]}}}")
     print(f"wrote {out}")
     return 0
 

@@ -81,10 +81,12 @@ def data_frame(demos: Demonstrations) -> tuple[np.ndarray, float]:
 
 
 def fit(demos: Demonstrations, max_components: int = MAX_COMPONENTS, seed: int = 0,
-        progress=None) -> LearnedModel:
+        progress=None, chart: dict | None = None) -> LearnedModel:
     """The certified LPV-DS of ``demos``; DemonstrationError if a solver
     fails or the certificate does not hold (the model is refused).
-    ``progress(stage)`` is called after each of the three stages."""
+    ``progress(stage)`` is called after each of the three stages; ``chart``
+    (e.g. the sphere's log chart the data were mapped by) is kept in the
+    provenance."""
     step = progress or (lambda stage: None)
     start = time.perf_counter()
     attractor, scale = data_frame(demos)
@@ -108,6 +110,8 @@ def fit(demos: Demonstrations, max_components: int = MAX_COMPONENTS, seed: int =
                   "bic": [float(b) for b in bics], "solvers": [solver_p, solver_a],
                   "lyapunov_epsilon": LYAPUNOV_EPSILON,
                   "training_time_s": time.perf_counter() - start, "versions": _versions()}
+    if chart is not None:
+        provenance["chart"] = chart
     preview = [d.positions[::-(-len(d.positions) // PREVIEW_SAMPLES)] for d in demos.demos]
     return LearnedModel(ds, attractor, scale, np.array([d.positions[0] for d in demos.demos]),
                         provenance, preview)

@@ -117,3 +117,36 @@ def test_a_scenario_with_a_model_of_another_version_is_refused(tmp_path, capsys)
     assert rc == 2 and err.count("\n") == 1, err
     assert f"{scenario}: tree.tasks[0].model:" in err and "format version" in err, err
     assert not (tmp_path / "out").exists()
+
+
+def test_demonstrations_on_a_sphere_are_learned_in_its_log_chart(tmp_path, capsys):
+    """A spiral drawn in the log chart of the paper's sphere, recorded as
+    points on the sphere: learned with --sphere, the model is in R^2, its
+    chart's attractor is the spiral's end, and the field gives the recorded
+    velocities back in the chart."""
+    from types import SimpleNamespace
+
+    from drake_pbds.core import Sphere, SphereLogChart
+
+    sphere = Sphere([0.7, 0.0, 0.5], 0.3)
+    truth = SphereLogChart(sphere, [-1.0, 0.5, 2.0])
+    table = _spiral(steps=160)
+    points = np.array([truth.point(0.1 * y) for y in table[:, 2:4]])
+    path = str(tmp_path / "sphere.npz")  # positions only: the velocities by differences
+    np.savez(path, positions=points, demo=table[:, 0].astype(int), t=table[:, 1])
+    rc, out, err = _run(["learn", path, "--sphere", "0.7,0,0.5,0.3", "--out",
+                         str(tmp_path / "s2.json"), "--max-components", "2"], capsys)
+    assert rc == 0, err
+    model = load(str(tmp_path / "s2.json"))
+    chart = model.provenance["chart"]
+    assert model.ds.dim == 2 and chart["map"] == "SphereLogChart" and "!SphereLogChart" in out
+    assert np.degrees(np.arccos(np.clip(np.dot(chart["attractor"], truth.attractor), -1, 1))) < 1
+    y = np.array([truth.evaluate(SimpleNamespace(x=p, xd=np.zeros(3)))[0] for p in points])
+    f = model.velocity(y)
+    expected = 0.1 * table[:, 4:6]
+    assert np.sqrt(np.mean(np.sum((f - expected) ** 2, axis=1))) < 0.1 * np.sqrt(
+        np.mean(np.sum(expected ** 2, axis=1)))
+    for argv, what in ([["--sphere", "0.7,0,0.5"], "CX,CY,CZ,R"],
+                       [["--sphere", "0.7,0,0.5,0.1"], "off the sphere"]):
+        rc, _, err = _run(["learn", path, *argv, "--out", str(tmp_path / "x.json")], capsys)
+        assert rc == 2 and what in err and err.count("\n") == 1, err
