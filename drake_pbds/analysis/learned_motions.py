@@ -36,7 +36,33 @@ def markdown_table(rows: list, command: str) -> str:
     lines += ["", f"{s['certified']}/{s['shapes']} models certified; all 100 random starts "
               f"converged on {s['all_starts_converged']}/{s['shapes']} shapes; median training "
               f"time {s['median_training_time_s']:.2f} s."]
+    if "gmr" in s:
+        lines += ["", *_gmr_table(rows, s["gmr"])]
     return "\n".join(lines) + "\n"
+
+
+GMR_COLUMNS = (("velocity_rmse", "velocity RMSE (mm/s)", "{:.2f}"), ("e_dot", "e_dot", "{:.3f}"),
+               ("dtw", "DTW (mm)", "{:.0f}"), ("converged_fraction", "converged", "{:.0%}"),
+               ("spurious_attractors", "spurious attractors", "{}"),
+               ("diverged", "diverged", "{}"), ("still_moving", "still moving", "{}"))
+
+
+def _gmr_table(rows: list, s: dict) -> list:
+    """The GMR baseline's table (same components, no stability guarantee)."""
+    fmt = lambda f, v: "-" if v is None else f.format(v)  # noqa: E731
+    lines = ["GMR baseline (the `gmr` package, as many components, no stability guarantee; "
+             "random starts that failed: stopped away from the attractor, left the box "
+             "3 times the data's, or still moving at the end):", "",
+             "| shape | " + " | ".join(c[1] for c in GMR_COLUMNS) + " |",
+             "| --- |" + " --- |" * len(GMR_COLUMNS)]
+    for r in rows:
+        lines.append(f"| {r['shape']} | " + " | ".join(fmt(f, r["gmr"][k])
+                                                      for k, _, f in GMR_COLUMNS) + " |")
+    means = [fmt(f, s[f"mean_{k}"]) for k, _, f in GMR_COLUMNS[:4]]
+    lines.append("| **mean** | " + " | ".join(means) + f" | {s['spurious_attractors']} | "
+                 f"{s['diverged']} | {s['still_moving']} |")
+    return lines + ["", f"GMR: all 100 random starts converged on {s['all_starts_converged']}/"
+                    f"{len(rows)} shapes."]
 
 
 def write_report(folder: Path, rows: list, fitted: dict, command: str) -> list[Path]:

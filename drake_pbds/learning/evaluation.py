@@ -14,7 +14,10 @@ Per shape, on the test demonstrations:
 - the fraction of 100 random starts in the training data's bounding box
   that end within 1 % of the data's scale of the attractor after
   :data:`HORIZON_FACTOR` times the demonstrations' duration;
-- the training time (s) and the number of components.
+- the training time (s) and the number of components;
+- the same for the GMR baseline without a stability guarantee
+  (:mod:`~drake_pbds.learning.baseline`, when ``gmr`` is installed), with
+  its failed random starts sorted into spurious attractors and divergent.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import time
 import numpy as np
 
 from drake_pbds.core import jit, kernel
+from drake_pbds.learning import baseline
 from drake_pbds.learning.demonstrations import Demonstrations, lasa_shapes, load_lasa
 from drake_pbds.learning.lpv_fit import LearnedModel, fit
 
@@ -127,7 +131,28 @@ def evaluate_shape(shape: str, seed: int = 0, max_components: int | None = None)
                "components": model.ds.components, "converged_fraction": converged,
                "certified": True,
                "lyapunov_max_eigenvalue": max(model.ds.certificate["lyapunov_max_eigenvalues"])}
+    if baseline.available():
+        figures["gmr"] = gmr_figures(train, test, model.ds.components, box, duration, seed)
     return figures, model, demos
+
+
+def gmr_figures(train, test, components: int, box, duration: float, seed: int) -> dict:
+    """The same figures of the GMR baseline (:mod:`~drake_pbds.learning.baseline`),
+    with its failed random starts sorted; a figure that is not finite (a
+    rollout that blew up) is None."""
+    field = baseline.GmrField(train, components, seed)
+    rmse, e_dot = velocity_errors(field, test)
+    with np.errstate(all="ignore"):  # an unstable field's rollouts may overflow
+        dtw = reproduction_dtw(field, test)
+        converged, ends = random_start_convergence(field, box, duration, seed)
+        reached = np.linalg.norm(ends - field.attractor, axis=1) <= CONVERGED_FRACTION * \
+            field.scale
+        _, xd = train.stacked()
+        counts = baseline.failures(field.velocity, ends, box,
+                                   float(np.mean(np.linalg.norm(xd, axis=1))), reached)
+    finite = lambda v: float(v) if np.isfinite(v) else None  # noqa: E731
+    return {"velocity_rmse": finite(rmse), "e_dot": finite(e_dot), "dtw": finite(dtw),
+            "converged_fraction": converged, **counts}
 
 
 def benchmark(shapes=None, seed: int = 0, progress=None) -> tuple[list, dict]:
@@ -165,4 +190,15 @@ def summary(rows: list) -> dict:
     out["median_training_time_s"] = float(np.median([r["training_time_s"] for r in rows]))
     out.update(shapes=len(rows), certified=sum(r["certified"] for r in rows),
                all_starts_converged=sum(r["converged_fraction"] == 1.0 for r in rows))
+    gmr = [r["gmr"] for r in rows if "gmr" in r]
+    if gmr:
+        means = {k: [g[k] for g in gmr if g[k] is not None]
+                 for k in ("velocity_rmse", "e_dot", "dtw", "converged_fraction")}
+        out["gmr"] = {f"mean_{k}": float(np.mean(v)) if v else None for k, v in means.items()}
+        out["gmr"].update(
+            all_starts_converged=sum(g["converged_fraction"] == 1.0 for g in gmr),
+            spurious_attractors=sum(g["spurious_attractors"] for g in gmr),
+            diverged=sum(g["diverged"] for g in gmr),
+            still_moving=sum(g["still_moving"] for g in gmr),
+            not_finite={k: sum(g[k] is None for g in gmr) for k in ("velocity_rmse", "dtw")})
     return out
