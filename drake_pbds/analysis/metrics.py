@@ -46,6 +46,7 @@ from drake_pbds.scenario.declared_tree import (
     ORIENTATION_GOAL,
     REGULARIZER,
 )
+from drake_pbds.analysis.camera_clearance import camera_figures, camera_problems
 from drake_pbds.analysis.ds_rollout import DsIntegrationError, ReferenceTrajectory, integrate_node_ds
 
 GOAL_TOLERANCE_M = 5e-3
@@ -63,6 +64,8 @@ def reference_node(sim: Simulation) -> str | None:
     sphere is the same DS), else the tracked node if it is the tool point's
     R^3; None when the tool point tracks no node DS of its own."""
     tree, tracked = sim.pbds.tree, sim.config.qp.tracked_node
+    if any(getattr(t, "waypoints", None) for t in sim.scene.tree_spec.tasks):
+        return None  # its goal moves: no one DS to compare with
     node = tree.node(tracked)
     for child in node.children:
         if isinstance(child.map, SphereRetraction):
@@ -106,12 +109,12 @@ def node_states(tree, workspace, q: np.ndarray, v: np.ndarray):
         yield states
 
 
-def task_value(task, kind: str, state) -> float:
+def task_value(task, kind: str, state, p=None) -> float:
     """The figure of one task (of role ``kind``) at one state: the distance
     to its goal (m, or the angle in rad for an orientation or a direction),
     |y - target| of a held distance, or the smallest of its distances
-    (clearance)."""
-    p = task.defaults
+    (clearance); ``p`` its parameters (default: as declared)."""
+    p = task.defaults if p is None else p
     if isinstance(task, SphereAttractor):  # on S^2: the point's distance, or the angle
         if kind == ORIENTATION_GOAL:
             return angle_between(state.u, p.direction)
@@ -136,7 +139,8 @@ def task_figures(sim: Simulation, logs: dict) -> dict:
     its values over the run, summarised: goals converged / time to goal /
     final distance; constraints their largest deviation; barriers their
     smallest distance. Task parameters as declared (not what a source may
-    have sent to the controller's ``task_parameters`` input)."""
+    have sent to the controller's ``task_parameters`` input), but for a
+    goal with waypoints: its last."""
     n = sim.q0.size
     tree = sim.pbds.tree
     tasks = tree.tasks
@@ -146,10 +150,13 @@ def task_figures(sim: Simulation, logs: dict) -> dict:
     t = logs["t"]
     values = {name: np.empty(len(t)) for name in roles}
     states = node_states(tree, sim.model.workspace(), logs["state"][:, :n], logs["state"][:, n:])
+    # a goal with waypoints is judged against its last one
+    last = {t.name: tasks[t.name].resolve({"goal": t.waypoints[-1].goal})
+            for t in sim.scene.tree_spec.tasks if getattr(t, "waypoints", None)}
     points = {name: [] for name in roles if isinstance(tasks[name], LearnedDs)}
     for i, st in enumerate(states):
         for name, role in roles.items():
-            values[name][i] = task_value(tasks[name], role.kind, st[role.node])
+            values[name][i] = task_value(tasks[name], role.kind, st[role.node], last.get(name))
         for name, p in points.items():  # the learned leaves' map values
             p.append(tasks[name].map.evaluate(st[roles[name].node])[0])
     out = {}
@@ -175,13 +182,16 @@ def whole_body_figures(sim: Simulation, logs: dict) -> dict | None:
     balls (:func:`drake_pbds.analysis.body_clearance.summary`, from the logs'
     ``body_clearance``), or None without such a task."""
     task = sim.scene.whole_body
-    if task is None or "body_ball_centers" not in logs:
+    if task is None:
         return None
-    from drake_pbds.analysis.body_clearance import add_body_clearance, summary
+    from drake_pbds.analysis.body_clearance import add_body_clearance, kind_clearances, summary
     add_body_clearance(sim, logs)
+    avoided = ["ball"] + ["world"] * bool(task.world or task.moving) + \
+        ["self"] * task.self_collision.enabled
     return summary(logs["body_names"], logs["body_clearance"], task.clearance.enabled,
                    task.clearance.d_min, logs["diagnostics"],
-                   {name: i for i, name in enumerate(DIAGNOSTICS)})
+                   {name: i for i, name in enumerate(DIAGNOSTICS)}, kind_clearances(logs),
+                   avoided)
 
 
 def sign_changes_per_second(a: np.ndarray, t: np.ndarray, threshold: float) -> np.ndarray:
@@ -321,6 +331,7 @@ def compute_metrics(sim: Simulation, logs: dict, reference: ReferenceTrajectory 
         "nan_outputs": int(np.count_nonzero(~np.isfinite(tau).all(axis=1))),
         "tasks": figures,
         "whole_body": whole_body,
+        "camera": camera_figures(sim, logs),
     }
 
 
@@ -336,6 +347,7 @@ def verdict(metrics: dict) -> str:
         problems.append(f"{metrics['qp_failures']} QP failures")
     if metrics["invalid_states"]:
         problems.append(f"{metrics['invalid_states']} invalid states")
+    problems += camera_problems(metrics.get("camera"))
     d = metrics["goal_distance_final_m"]
     angle = metrics["orientation_error_final_rad"]
     final = ", ".join(([] if d is None else [f"{d * 1e3:.2f} mm"])

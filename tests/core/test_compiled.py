@@ -34,13 +34,13 @@ from drake_pbds.core import (
     SpringDamper,
 )
 from drake_pbds.core import (barrier, euclidean, joint_limits, learned_ds, linalg, observer,
-                             qp_kernels, robot, sphere, sphere_maps, sphere_tasks, systems,
-                             task_maps)
+                             point_cloud, qp_kernels, robot, sphere, sphere_maps, sphere_tasks,
+                             systems, task_maps)
 from drake_pbds.core.compiled import compiled
 from drake_pbds.core.manifolds import EuclideanState
 
 KERNEL_MODULES = (linalg, sphere, task_maps, barrier, sphere_maps, sphere_tasks, euclidean,
-                  joint_limits, robot, qp_kernels, observer, systems, learned_ds)
+                  joint_limits, robot, qp_kernels, observer, systems, point_cloud, learned_ds)
 
 if not machinery.enabled():
     pytest.skip("numba is off (DRAKE_PBDS_KERNELS=numpy) or missing: nothing is compiled",
@@ -228,6 +228,8 @@ def _cases(rng):
                                       _spd(rng, n), rng.normal(size=n), rng.normal(size=n), 1e3),
         "sum_is_finite": lambda: tuple(rng.normal(size=k) for k in ((14,), (7,), (3,), (3, 7),
                                                                     (3,), (3, 3))),
+        "sphere_distances": lambda: (rng.normal(size=(40, 3)), rng.normal(size=(9, 3)),
+                                     rng.uniform(0.0, 0.2, 9), np.empty(40)),
     }
 
 
