@@ -31,11 +31,13 @@ from drake_pbds.core import SphereRetraction
 from drake_pbds.core import (
     BallObstacles,
     EuclideanAttractor,
+    LearnedDs,
     OrientationAttractor,
     SphereAttractor,
     SpringDamper,
     rotation_error_angle,
 )
+from drake_pbds.analysis.learned_motions import learned_path_figures
 from drake_pbds.scenario.declared_tree import (
     BODY_CLEARANCE,
     CLEARANCE,
@@ -123,6 +125,8 @@ def task_value(task, kind: str, state, p=None) -> float:
         return rotation_error_angle(y.reshape(3, 3, order="F"), p.target.reshape(3, 3, order="F"))
     if isinstance(task, EuclideanAttractor):
         return float(np.linalg.norm(task.map.evaluate(state)[0] - p.goal))
+    if isinstance(task, LearnedDs):  # the distance to the learned field's attractor
+        return task.goal_distance(state)
     if isinstance(task, SpringDamper):
         return float(np.max(np.abs(task.map.evaluate(state)[0] - p.target)))
     if isinstance(task, BallObstacles):
@@ -149,9 +153,12 @@ def task_figures(sim: Simulation, logs: dict) -> dict:
     # a goal with waypoints is judged against its last one
     last = {t.name: tasks[t.name].resolve({"goal": t.waypoints[-1].goal})
             for t in sim.scene.tree_spec.tasks if getattr(t, "waypoints", None)}
+    points = {name: [] for name in roles if isinstance(tasks[name], LearnedDs)}
     for i, st in enumerate(states):
         for name, role in roles.items():
             values[name][i] = task_value(tasks[name], role.kind, st[role.node], last.get(name))
+        for name, p in points.items():  # the learned leaves' map values
+            p.append(tasks[name].map.evaluate(st[roles[name].node])[0])
     out = {}
     for name, role in roles.items():
         x = values[name]
@@ -165,6 +172,8 @@ def task_figures(sim: Simulation, logs: dict) -> dict:
                          "final": float(x[-1])}
         else:
             out[name] = {"kind": role.kind, "min": float(np.min(x))}
+    for name, p in points.items():
+        out[name].update(learned_path_figures(tasks[name], t, np.array(p))[0])
     return out
 
 
