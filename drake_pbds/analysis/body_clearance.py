@@ -21,7 +21,8 @@ from drake_pbds.core import SceneRobotModel
 
 # metrics.json keys of the summary
 FIGURES = ("min_m", "bodies_min_m", "balls_min_m", "hard_constraint", "d_min_m",
-           "steps_below_d_min", "clearance_active_steps", "qp_failures")
+           "steps_below_d_min", "clearance_active_steps", "qp_failures", "relaxed",
+           "clearance_relaxed_steps", "clearance_slack_max_mps2")
 
 
 def body_clearances(model: SceneRobotModel, q: np.ndarray, centers: np.ndarray,
@@ -67,8 +68,12 @@ def summary(names: list[str], d: np.ndarray, hard: bool, d_min: float,
     (``hard``), their margin ``d_min`` (m, the file's even when off) and
     the samples below it; the control steps with a
     clearance row in use and the QP fallbacks (``diagnostics``: the logged
-    DIAGNOSTICS rows, the first the initialization's)."""
+    DIAGNOSTICS rows, the first the initialization's); what the QP relaxed
+    to stay within the robot's limits (``relaxed``: "clearance rows", or
+    None), on how many steps and by how much at most (m/s^2 of d'')."""
     steps = diagnostics[1:]
+    slack = steps[:, columns["clearance_slack"]]
+    relaxed = int(np.count_nonzero(slack > 0))
     return {
         "min_m": float(d.min()),
         "bodies_min_m": {n: float(d[:, k].min()) for k, n in enumerate(names)},
@@ -78,4 +83,7 @@ def summary(names: list[str], d: np.ndarray, hard: bool, d_min: float,
         "steps_below_d_min": int(np.count_nonzero(d.min(axis=(1, 2)) < d_min)),
         "clearance_active_steps": int(np.count_nonzero(steps[:, columns["clearance_rows"]] > 0)),
         "qp_failures": int(diagnostics[-1, columns["failures"]]),
+        "relaxed": "clearance rows" if relaxed else None,
+        "clearance_relaxed_steps": relaxed,
+        "clearance_slack_max_mps2": float(slack.max(initial=0.0)),
     }

@@ -48,8 +48,13 @@ the PBDS block), the second-order control barrier function row
 
     ddd + k1 dd + k2 (d - d_min) >= 0,  i.e.  J_d qdd >= -k1 dd - k2 (d - d_min) - bias_d,
 
-hard: if it cannot be met with the limits, OSQP fails and the fallback
-brakes (counted as a failure). A row can bind only if its bound exceeds
+hard while it can be met. When it cannot (a joint that would move the body
+away is at its velocity bound, a ball closing faster than the arm can
+give way), the limits keep priority and the rows give: a second program
+(:class:`RelaxedClearance`, used only on such steps) adds one slack s >= 0 to
+every row, J_d qdd + s >= lb_d, minimizes s first and the step's cost
+second, and reports s (``QpSolution.clearance_slack``, m/s^2). Braking
+instead (the fallback) would stop the arm in front of the ball. A row can bind only if its bound exceeds
 the least J_d qdd over the acceleration box, sum_j min(J_dj lo_j, J_dj hi_j);
 the others hold for every qdd in the box and are left out, which leaves the
 feasible set as it is. Each step has one row per remaining pair, at most
@@ -87,6 +92,7 @@ from pydrake.solvers import (
 
 from drake_pbds.core.compiled import compiled
 from drake_pbds.core.qp_kernels import acceleration_box, active_limits, qp_recovery, qp_terms
+from drake_pbds.core.qp_relaxed import RelaxedClearance
 
 DEFAULT_OSQP_OPTIONS = {
     # 1e-5: 25 iterations instead of 50; closed-loop metrics move by < 1e-8.
@@ -211,6 +217,7 @@ class QpSolution:
     update_us: float = 0.0       # wall time updating the program
     solve_us: float = 0.0        # wall time of OSQP's Solve (Drake's setup included)
     slack_norm: float = 0.0      # |xi|
+    clearance_slack: float = 0.0  # m/s^2: how far the clearance rows were relaxed (0: hard)
 
 
 class InverseDynamicsQp:
@@ -251,6 +258,7 @@ class InverseDynamicsQp:
             self._ubcbf = np.full(int(clearance.max_pairs), np.inf)
             self._cbf = prog.AddLinearConstraint(np.zeros((1, n)), -self._ubcbf[:1],
                                                  self._ubcbf[:1], self.qdd).evaluator()
+            self._relaxed = RelaxedClearance(n)
         self._solver = OsqpSolver()
         self._options = SolverOptions()
         for key, value in {**DEFAULT_OSQP_OPTIONS, **(osqp_options or {})}.items():
@@ -341,6 +349,11 @@ class InverseDynamicsQp:
             return QpSolution(qdd, tau, xi, True, False, iterations,
                               self._active(qdd, tau, lo, hi, kinds, c), qdd, rows, update_us,
                               solve_us, slack_norm)
+        sol = self._relax(H, g, M, h, lb, ub, lo, hi, J, b, c) if rows else None
+        if sol is not None:
+            sol.iterations += iterations
+            sol.update_us, sol.solve_us = update_us, (time.perf_counter() - t1) * 1e6
+            return sol
         sol = self.fallback(M, h, v, lo, hi, iterations, c)
         sol.clearance_rows = rows
         # even a failed solve's last iterate is the best warm start
@@ -364,6 +377,21 @@ class InverseDynamicsQp:
         only)."""
         return self._recovery_kernel(qdd, M, h, J, b, bounds.tau_max)
 
+    def _relax(self, H, g, M, h, lb, ub, lo, hi, J, b, c) -> "QpSolution | None":
+        """The step with the clearance rows relaxed and the limits kept
+        (:class:`RelaxedClearance`), after the hard program failed; None if
+        that fails too."""
+        found = self._relaxed.solve(H, g, M, lb, ub, lo, hi, *self._rows, self._options)
+        if found is None:
+            return None
+        qdd, slack, iterations = found
+        finite, xi, tau, slack_norm = self.recover(qdd, M, h, J, b, c)
+        if not finite:
+            return None
+        return QpSolution(qdd, tau, xi, True, False, iterations,
+                          self._active(qdd, tau, lo, hi, self._box_scratch[2], c), qdd,
+                          len(self._rows[1]), 0.0, 0.0, slack_norm, slack)
+
     def _update_clearance(self, pairs, lo, hi) -> int:
         """Set the clearance rows to those of ``pairs`` that can bind within
         the acceleration box [lo, hi] (the nearest max_pairs when there are
@@ -380,7 +408,8 @@ class InverseDynamicsQp:
         k = min(len(rows), len(self._ubcbf))
         if len(rows) > k:
             rows = rows[np.argpartition(d[rows], k - 1)[:k]]
-        self._cbf.UpdateCoefficients(np.asfortranarray(J[rows]), lb[rows], self._ubcbf[:k])
+        self._rows = np.asfortranarray(J[rows]), lb[rows]
+        self._cbf.UpdateCoefficients(self._rows[0], self._rows[1], self._ubcbf[:k])
         return k
 
     def fallback(self, M, h, v, lo, hi, iterations=0, bounds=None) -> QpSolution:

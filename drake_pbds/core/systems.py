@@ -67,6 +67,7 @@ DIAGNOSTICS = (
     "qp_update_us",       # wall time updating the QP's bounds and coefficients
     "qp_solve_us",        # wall time of OSQP's Solve (Drake's setup included)
     "clearance_rows",     # QP clearance rows this step (pairs within activation whose row can bind)
+    "clearance_slack",    # m/s^2: how far the clearance rows were relaxed this step (0: held hard)
 )
 _NOT_SOLVED = (0.0, 0.0, 0.0, 0.0)  # success, fallback, iterations, slack_norm
 _NO_MASKS = (0.0,) * len(LIMIT_KINDS)
@@ -382,7 +383,7 @@ class QpInverseDynamicsController(LeafSystem):
             qdd = np.zeros(n)
             ref = None  # the reference port keeps the last valid one
             solved, invalid = _NOT_SOLVED, 1.0
-            masks, qp_us, rows = _NO_MASKS, (0.0, 0.0), 0
+            masks, qp_us, rows, relaxed = _NO_MASKS, (0.0, 0.0), 0, 0.0
         else:
             q, v = x[:n], x[n:]
             ws = self._workspace.Eval(context)
@@ -406,11 +407,11 @@ class QpInverseDynamicsController(LeafSystem):
             solved, invalid = (sol.success, sol.fallback, sol.iterations, sol.slack_norm), 0.0
             # ndarray.dot: @ takes numpy's slower path for a bool by a float array (~1 us)
             masks, qp_us = sol.active.dot(self._bits).tolist(), (sol.update_us, sol.solve_us)
-            rows = sol.clearance_rows
+            rows, relaxed = sol.clearance_rows, sol.clearance_slack
         step_us = (time.perf_counter() - t0) * 1e6
         success, fallback, iterations, slack = solved
         diag = np.array((success, fallback, memory[0], iterations, slack, step_us, *masks,
-                         invalid, memory[1], pbds_us, *qp_us, rows))  # in DIAGNOSTICS order
+                         invalid, memory[1], pbds_us, *qp_us, rows, relaxed))  # DIAGNOSTICS order
         discrete_state.set_value(self._tau, tau)
         discrete_state.set_value(self._qdd, qdd)
         if ref is not None:
@@ -455,13 +456,26 @@ class ObstacleTrajectorySource(LeafSystem):
     centres stacked, e.g. a PiecewisePolynomial), as the
     :class:`~drake_pbds.core.tree.TaskParameters` of the task ``task``:
     centres, velocities and accelerations (the trajectory's first two
-    derivatives) at the Context's time, and the fixed ``radii``. Its output
-    ``task_parameters`` drives the PBDS block's input; ``extra`` (task
-    parameters, e.g. of other tasks or this one's gains) is merged in.
+    derivatives) at the Context's time plus ``lead`` (s), and the fixed
+    ``radii``. Its output ``task_parameters`` drives the PBDS block's input;
+    ``extra`` (task parameters, e.g. of other tasks or this one's gains) is
+    merged in.
+
+    ``lead``: the balls must be where they are at the time of the state the
+    controller is given. Against a discrete MultibodyPlant, the QP block's
+    update stamped t reads the state the plant has computed for t + time_step
+    (see the module docstring), so a simulation passes its plant's time step:
+    without it the clearance rows see every ball one step late, and keep the
+    true clearance d_min - (closing speed) x time_step (0.3 mm at 0.3 m/s).
     """
 
-    def __init__(self, task: str, radii, trajectory, extra: TaskParameters | None = None):
+    def __init__(self, task: str, radii, trajectory, extra: TaskParameters | None = None,
+                 lead: float = 0.0):
         super().__init__()
+        if not (math.isfinite(lead) and lead >= 0):
+            raise ValueError(f"ObstacleTrajectorySource: lead must be a non-negative time, s, "
+                             f"got {lead!r}")
+        self.lead = float(lead)
         self.radii = np.asarray(radii, float).reshape(-1)
         if trajectory.rows() != 3 * self.radii.size or trajectory.cols() != 1:
             raise ValueError(f"ObstacleTrajectorySource: the trajectory needs 3 x "
@@ -480,7 +494,7 @@ class ObstacleTrajectorySource(LeafSystem):
                      for f in (self.trajectory, self._velocity, self._acceleration))
 
     def _calc(self, context, output):
-        c, v, a = self.motion(context.get_time())
+        c, v, a = self.motion(context.get_time() + self.lead)
         values = TaskParameters(self._extra)
         values[self.task] = {**self._extra.get(self.task, {}), "centers": c,
                              "radii": self.radii, "velocities": v, "accelerations": a}

@@ -239,7 +239,7 @@ def _obstacle_paths(builder, scene: Scene, controller) -> ObstacleTrajectorySour
 
     source = builder.AddSystem(ObstacleTrajectorySource(
         task.name, [b.radius for b in task.balls],
-        balls_trajectory(task.balls, scene.config.duration)))
+        balls_trajectory(task.balls, scene.config.duration), lead=scene.config.time_step))
     source.set_name("obstacle_paths")
     builder.Connect(source.get_output_port(), controller.task_parameters_input)
     return source

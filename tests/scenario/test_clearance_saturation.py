@@ -1,0 +1,63 @@
+"""A fast ball meets an arm already at its velocity limit
+(diagrams/iiwa_fast_ball_saturated.yaml): the clearance rows hold with the
+velocity bounds binding and no fallback brake, and when the arm cannot
+outrun the ball the run says that the clearance rows were relaxed (never
+the limits)."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drake_pbds.analysis.metrics import compute_metrics
+from drake_pbds.core import DIAGNOSTICS
+from drake_pbds.scenario.config import load_scenario
+from drake_pbds.scenario.diagram import build, simulate
+
+SCENE = Path(__file__).resolve().parents[2] / "diagrams/iiwa_fast_ball_saturated.yaml"
+
+
+def _run(velocity_scale=None):
+    config = load_scenario(SCENE)
+    if velocity_scale is not None:
+        config.qp.velocity_scale = velocity_scale
+    sim = build(config, file=str(SCENE))
+    _, logs = simulate(sim)
+    return sim, logs, compute_metrics(sim, logs, reference_failure="not needed here")
+
+
+def _velocities_within_limits(sim, logs):
+    v = logs["state"][:, sim.q0.size:]
+    assert np.all(np.abs(v) <= sim.limits.v_max)
+
+
+@pytest.mark.slow
+def test_a_fast_ball_meets_an_arm_at_its_velocity_limit_and_the_clearance_holds():
+    sim, logs, m = _run()
+    wb = m["whole_body"]
+    print(wb)
+    diag = logs["diagnostics"][1:]
+    rows = diag[:, DIAGNOSTICS.index("clearance_rows")] > 0
+    at_velocity_limit = diag[:, DIAGNOSTICS.index("velocity_active")] > 0
+    # the arm is at its velocity bound on many of the steps its rows are in the QP
+    assert np.count_nonzero(rows & at_velocity_limit) > 100
+    assert m["velocity_ratio_max"] > 0.99 * sim.config.qp.velocity_scale
+    _velocities_within_limits(sim, logs)
+    assert wb["min_m"] >= wb["d_min_m"] and wb["steps_below_d_min"] == 0
+    # never the brake; what gave, if anything, is reported (here, for a few
+    # steps, the rows by < 0.1 m/s^2 of d'': they were relaxed, the clearance kept)
+    assert m["qp_failures"] == 0
+    assert (wb["relaxed"] is None) == (wb["clearance_relaxed_steps"] == 0)
+    assert wb["relaxed"] in (None, "clearance rows")
+
+
+@pytest.mark.slow
+def test_an_arm_that_cannot_outrun_the_ball_relaxes_the_clearance_not_the_limits():
+    sim, logs, m = _run(velocity_scale=0.12)
+    wb = m["whole_body"]
+    print(wb)
+    assert wb["relaxed"] == "clearance rows" and wb["clearance_relaxed_steps"] > 0
+    assert wb["clearance_slack_max_mps2"] > 0
+    # no brake (the fallback): the arm keeps giving way at its limits, no contact
+    assert m["qp_failures"] == 0 and wb["min_m"] > 0
+    _velocities_within_limits(sim, logs)
