@@ -21,7 +21,7 @@ endif
 endif
 export MPLBACKEND ?= Agg
 
-.PHONY: test test-fast venv demo bench clean
+.PHONY: test test-fast fuzz venv demo bench clean
 
 venv: $(STAMP)
 
@@ -38,6 +38,12 @@ test: $(STAMP)
 # Everything but the closed-loop runs and end-to-end commands (under 30 s)
 test-fast: $(STAMP)
 	$(VPY) -m pytest -q -m "not slow"
+
+# Fuzzed scenario files (tests/scenario/test_fuzz_scenarios.py), FUZZ_EXAMPLES of them
+# (the suite runs 40): each loads or is refused in one line naming the file and key
+FUZZ_EXAMPLES ?= 10000
+fuzz: $(STAMP)
+	FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(VPY) -m pytest -q tests/scenario/test_fuzz_scenarios.py
 
 # The paper's scenario end to end, everything in out/: the closed loop
 # (metrics.json, logs.npz, plots, meshcat.html), the pure S^2 DS (Fig. 4a)

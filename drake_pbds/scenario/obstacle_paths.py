@@ -49,19 +49,19 @@ def check_path(ball: ts.MovingBall) -> str | None:
     if isinstance(path, ts.Linear):
         if len(path.to) != 3 or not np.all(np.isfinite(path.to)):
             return f"to: must be 3 finite numbers, got {path.to}"
-        if not np.linalg.norm(np.asarray(path.to, float) - c0) > 0:
-            return "to: must differ from the ball's center"
+        if not 0 < np.linalg.norm(np.asarray(path.to, float) - c0) < math.inf:
+            return "to: must differ from the ball's center (by a finite distance)"
         return None
     if len(path.center) != 3 or len(path.axis) != 3 or not np.all(np.isfinite(path.center)) \
-            or not np.all(np.isfinite(path.axis)) or not np.linalg.norm(path.axis) > 0:
+            or not np.all(np.isfinite(path.axis)) or not 0 < np.linalg.norm(path.axis) < math.inf:
         return "center, axis: must be 3 finite numbers each, the axis non-zero"
     n = np.asarray(path.axis, float) / np.linalg.norm(path.axis)
     r = c0 - np.asarray(path.center, float)
     if abs(r @ n) > 1e-6 * max(1.0, np.linalg.norm(r)):
         return (f"center: the ball's center is {r @ n:.4g} m off the circle's plane (through "
                 f"center, normal to axis)")
-    if not np.linalg.norm(r) > 0:
-        return "center: the ball's center is the circle's centre (radius 0)"
+    if not 0 < np.linalg.norm(r) < math.inf:
+        return "center: the ball's center is the circle's centre (radius 0), or infinitely far"
     return None
 
 

@@ -52,7 +52,8 @@ def load_typed(schema, file: str):
     try:
         return yaml_load_typed(schema=schema, filename=file)
     except Exception as err:  # noqa: BLE001 (every failure of the loader is the file's)
-        raise ConfigError(f"{file}: {drake_error(err)}") from None
+        # one line, whatever the loader said (the YAML parser's own messages have several)
+        raise ConfigError(f"{file}: {' '.join(drake_error(err).split())}") from None
 
 
 def drake_error(err: Exception) -> str:
@@ -61,6 +62,10 @@ def drake_error(err: Exception) -> str:
     if not frames:  # the YAML parser's own, or a document that is no mapping
         if "YAML root" in str(err):
             return "the top level must be a mapping of keys"
+        mark = getattr(err, "problem_mark", None)  # the YAML parser's errors point into the file
+        if mark is not None:
+            return f"line {mark.line + 1}, column {mark.column + 1}: not valid YAML: " \
+                   f"{getattr(err, 'problem', None) or err}"
         return f"not valid YAML: {err}"
     path = _key_path(frames)
     inner = frames[-1]

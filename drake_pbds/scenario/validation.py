@@ -72,18 +72,22 @@ class Checks:
 
 # -- the file's values -----------------------------------------------------------
 def validate(c: ScenarioConfig, file: str = "<config>") -> None:
-    """Check the values of a read (or hand-made) scenario; ConfigError."""
+    """Check the values of a read (or hand-made) scenario; ConfigError.
+    Arithmetic on the file's numbers may overflow (1e308 is a number): the
+    checks test what they compute for finiteness, so numpy's warnings
+    (lines on stderr before the one-line error) are silenced."""
     check = Checks(file)
-    _check_required(c, "", check)
-    _check_scene_keys(c, check)
-    _check_timing(c, check)
-    _check_robot(c, check)
-    _check_initial(c, check)
-    if c.tree is None:
-        _check_sphere_scene(c, check)
-    else:
-        _check_tree(c.tree, check)
-    _check_qp(c, check)
+    with np.errstate(all="ignore"):
+        _check_required(c, "", check)
+        _check_scene_keys(c, check)
+        _check_timing(c, check)
+        _check_robot(c, check)
+        _check_initial(c, check)
+        if c.tree is None:
+            _check_sphere_scene(c, check)
+        else:
+            _check_tree(c.tree, check)
+        _check_qp(c, check)
 
 
 def _unset(value, default) -> bool:
@@ -155,8 +159,8 @@ def _check_initial(c: ScenarioConfig, check: Checks) -> None:
         value = getattr(c.initial, key)
         if value is not None:
             check.vector(f"initial.{key}", value, 3)
-    if c.initial.tool_axis is not None and not np.linalg.norm(c.initial.tool_axis) > 0:
-        raise check.fail("initial.tool_axis", "must be a non-zero direction")
+    if c.initial.tool_axis is not None and not 0 < np.linalg.norm(c.initial.tool_axis) < math.inf:
+        raise check.fail("initial.tool_axis", "must be a non-zero direction (of finite length)")
     if c.tree is not None and not c.initial.q and c.initial.tool_position is None:
         raise check.fail("initial", "a file with its own tree needs initial.q or "
                                     "initial.tool_position (where the run starts)")
@@ -169,14 +173,19 @@ def sphere_point(p: ts.SpherePoint, center, radius: float, file: str, where: str
         raise ConfigError(f"{file}: {where}: give exactly one of 'direction' or 'point'")
     if p.direction is not None:
         d = np.asarray(p.direction, float)
-        if d.shape != (3,) or not np.linalg.norm(d) > 0:
-            raise ConfigError(f"{file}: {where}.direction: must be a non-zero 3-vector, "
-                              f"got {p.direction}")
-        return center + radius * d / np.linalg.norm(d)
+        with np.errstate(over="ignore"):  # a norm that overflows is refused below
+            norm = np.linalg.norm(d) if d.shape == (3,) else math.nan
+        if not (math.isfinite(norm) and norm > 0):
+            raise ConfigError(f"{file}: {where}.direction: must be a non-zero 3-vector of "
+                              f"finite numbers, got {p.direction}")
+        return center + radius * d / norm
     x = np.asarray(p.point, float)
-    if x.shape != (3,):
-        raise ConfigError(f"{file}: {where}.point: must be 3 numbers, got {p.point}")
-    off = abs(np.linalg.norm(x - center) - radius)
+    if x.shape != (3,) or not np.all(np.isfinite(x)):
+        raise ConfigError(f"{file}: {where}.point: must be 3 finite numbers, got {p.point}")
+    with np.errstate(over="ignore", invalid="ignore"):
+        off = abs(np.linalg.norm(x - center) - radius)
+    if not math.isfinite(off):
+        off = math.inf
     if off > 1e-6:
         raise ConfigError(f"{file}: {where}.point: {p.point} is {off:.4g} m off the sphere "
                           f"(centre {center.tolist()}, radius {radius:g})")
@@ -246,6 +255,10 @@ def _check_qp(c: ScenarioConfig, check: Checks) -> None:
 # -- the tree's values (its structure: declared_tree) ---------------------------------
 def _check_tree(spec: ts.TreeConfig, check: Checks) -> None:
     spheres = {n.name: n.manifold for n in spec.nodes if isinstance(n.manifold, ts.Sphere)}
+    for k, node in enumerate(spec.nodes):  # before the tasks on them use the spheres
+        if isinstance(node.manifold, ts.Sphere):
+            check.vector(f"tree.nodes[{k}].manifold.center", node.manifold.center, 3)
+            check.positive(f"tree.nodes[{k}].manifold.radius", node.manifold.radius)
     wholes = [i for i, t in enumerate(spec.tasks) if isinstance(t, ts.WholeBodyObstacles)]
     if len(wholes) > 1:  # the QP's clearance rows serve one task
         raise check.fail(f"tree.tasks[{wholes[1]}]", "a second !WholeBodyObstacles task "
