@@ -125,6 +125,8 @@ def run_one(job: dict) -> dict:
     t0 = time.perf_counter()
     out = {"index": job["index"], "seed": job["seed"], "converged": False, "crashed": False,
            "reason": None}
+    if job.get("family") == "whole_body":
+        return _run_family(job, out, t0)
     try:
         config, rejected = draw_scenario(job["base"], job["seed"], Space(**job.get("space", {})),
                                          job.get("duration"))
@@ -139,6 +141,21 @@ def run_one(job: dict) -> dict:
     except Exception as err:
         out["crashed"] = True
         out["reason"] = f"crash: {type(err).__name__}: {err}"
+        out["traceback"] = traceback.format_exc(limit=8)
+    out["wall_s"] = time.perf_counter() - t0
+    return out
+
+
+def _run_family(job: dict, out: dict, t0: float) -> dict:
+    """A run of the whole-body family (:mod:`drake_pbds.analysis.campaign_whole_body`)."""
+    from drake_pbds.analysis.campaign_whole_body import run_whole_body
+
+    try:
+        run_whole_body(job, out)
+    except Exception as err:
+        out["crashed"] = "scenario_yaml" in out  # no draw is not the controller's crash
+        out["draw_failed"] = not out["crashed"]
+        out["reason"] = f"{'crash' if out['crashed'] else 'no scenario'}: {type(err).__name__}: {err}"
         out["traceback"] = traceback.format_exc(limit=8)
     out["wall_s"] = time.perf_counter() - t0
     return out
@@ -160,10 +177,10 @@ def _pool(workers: int) -> ProcessPoolExecutor:
                                mp_context=multiprocessing.get_context("spawn"))
 
 
-def jobs(n, seed, base, duration, space) -> list[dict]:
+def jobs(n, seed, base, duration, space, family="sphere") -> list[dict]:
     """The jobs of runs 0..n-1 of a campaign with seed ``seed``."""
     return [{"index": i, "seed": run_seed(seed, i), "base": str(base), "duration": duration,
-             "space": dict(space or {})} for i in range(n)]
+             "space": dict(space or {}), "family": family} for i in range(n)]
 
 
 def _in_pool(runner, job_list, workers, done) -> list[dict]:
@@ -185,14 +202,14 @@ def _in_pool(runner, job_list, workers, done) -> list[dict]:
 
 def run_campaign(n: int, seed: int, base: str | os.PathLike = DEFAULT_SCENARIO,
                  duration: float | None = None, workers: int = 2, space: dict | None = None,
-                 on_result=None, runner=None) -> list[dict]:
+                 on_result=None, runner=None, family: str = "sphere") -> list[dict]:
     """Results of runs 0..n-1, sorted by index. ``workers=0`` runs them in
     this process. A worker process that dies takes its pool with it: the
     runs it had not finished are run again, each alone in a fresh pool, and
     one that kills that too is reported as a crash. ``runner`` (a picklable
     module-level function of a job, default :func:`run_one`) is for tests."""
     runner = run_one if runner is None else runner
-    job_list = jobs(n, seed, base, duration, space)
+    job_list = jobs(n, seed, base, duration, space, family)
     results: dict[int, dict] = {}
 
     def done(res):
@@ -229,7 +246,7 @@ def _ray_init(ray, address: str | None) -> None:
 def run_campaign_ray(n: int, seed: int, base: str | os.PathLike = DEFAULT_SCENARIO,
                      duration: float | None = None, space: dict | None = None,
                      address: str | None = None, on_result=None, runner=None,
-                     progress: bool = True) -> list[dict]:
+                     progress: bool = True, family: str = "sphere") -> list[dict]:
     """:func:`run_campaign` on a Ray cluster: the same jobs, one Ray task
     each, so the same results for the same seed. ``address`` is an existing
     cluster's (``ray://head:10001`` or ``auto``); None starts a local
@@ -246,8 +263,8 @@ def run_campaign_ray(n: int, seed: int, base: str | os.PathLike = DEFAULT_SCENAR
     if started:
         _ray_init(ray, address)
     try:
-        return _gather_ray(ray, ray.remote(runner), jobs(n, seed, base, duration, space),
-                           on_result, progress)
+        return _gather_ray(ray, ray.remote(runner),
+                           jobs(n, seed, base, duration, space, family), on_result, progress)
     finally:
         if started:
             ray.shutdown()

@@ -58,6 +58,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--min-converged", type=float, default=0.0, metavar="FRACTION",
                         help="exit 1 if the converged fraction is below this [%(default)s]")
     parser.add_argument("--quiet", action="store_true", help="no per-run progress lines")
+    parser.add_argument("--family", choices=("sphere", "whole_body"), default="sphere",
+                        help="what is drawn: the sphere scene's start, goal and caps on the "
+                             "base scenario, or whole-arm scenes among static and moving balls "
+                             "on the iiwa14 and the Panda (the base scenario is not used) "
+                             "[%(default)s]")
+    parser.add_argument("--save", metavar="DIR", default="campaign_runs",
+                        help="with --family whole_body: each failing or outlying run's "
+                             "scenario file goes here (drake-pbds simulate FILE reruns it) "
+                             "[%(default)s]")
 
 
 def _progress(res: dict, k: int, n: int) -> None:
@@ -104,20 +113,46 @@ def _results(args, base: Path, duration: float) -> list[dict]:
     on_result = None if args.quiet else _progress
     if args.replay is not None:
         res = campaign.run_one({"index": 0, "seed": args.replay, "base": str(base),
-                                "duration": duration})
+                                "duration": duration, "family": args.family})
         if on_result:
             on_result(res, 1, 1)
         return [res]
     if args.engine == "ray":
         return campaign.run_campaign_ray(args.n, args.seed, base, duration,
                                          address=args.address, on_result=on_result,
-                                         progress=not args.quiet)
+                                         progress=not args.quiet, family=args.family)
     return campaign.run_campaign(args.n, args.seed, base, duration, args.workers,
-                                 on_result=on_result)
+                                 on_result=on_result, family=args.family)
+
+
+def _saved(args, results: list[dict]) -> list[dict]:
+    """Write each failing or outlying whole-body run's scenario file; their list."""
+    from drake_pbds.analysis.campaign_whole_body import outlying
+
+    saved = []
+    for r in results:
+        why = outlying(r)
+        if why and "scenario_yaml" in r:
+            path = Path(args.save) / f"whole_body_seed_{r['seed']}.yaml"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(f"# {why}: {r.get('reason') or ''}\n" + r["scenario_yaml"])
+            saved.append({"index": r["index"], "seed": r["seed"], "why": why,
+                          "file": str(path)})
+    return saved
 
 
 def _summary(args, base: Path, duration: float, results: list[dict], t0: float) -> dict:
     from drake_pbds.analysis.campaign import summarize
+    from drake_pbds.analysis.campaign_whole_body import summarize_whole_body
+
+    if args.family == "whole_body":
+        return {"command": " ".join(["drake-pbds campaign"] + sys.argv[2:]),
+                "family": "whole_body", "seed": args.seed, "replay": args.replay,
+                "engine": args.engine, **summarize_whole_body(results),
+                "saved": _saved(args, results),
+                "failures": [{"index": r["index"], "seed": r["seed"], "reason": r["reason"]}
+                             for r in results if r.get("reason")],
+                "space": {}, "wall_time_s": time.perf_counter() - t0}
 
     return {
         "command": " ".join([Path(sys.argv[0]).name if sys.argv else "campaign"] + sys.argv[1:]),
@@ -143,6 +178,9 @@ def run(args) -> int:
     base_config, why = _load_base(base)
     if why is not None:
         return _error(why)
+    if args.family == "whole_body" and args.duration is None:
+        from drake_pbds.analysis.campaign_whole_body import DURATION
+        base_config.duration = DURATION
     if args.n < 1 and args.replay is None:
         return _error("--n must be at least 1")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):

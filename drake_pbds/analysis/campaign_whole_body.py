@@ -1,0 +1,318 @@
+"""The whole-arm campaign family (``drake-pbds campaign --family whole_body``):
+random scenes of a whole arm among balls, each a scenario file of its own.
+
+A run's seed draws (:func:`draw_whole_body`):
+
+- the robot: the iiwa14 or the Panda, with their collision spheres;
+- a start: joints uniform within the limits less :data:`JOINT_MARGIN`;
+- a goal: the tool point at uniform random joints (so inverse kinematics
+  reaches it by construction), refused unless every body is at least
+  :data:`GOAL_CLEARANCE` from every static ball there;
+- 1-20 static balls (radius 3-8 cm) in the arm's reach, each at least
+  :data:`START_CLEARANCE` from every body at the start and at the goal
+  (SceneGraph's signed distances: the true geometry);
+- 0-3 moving balls (radius 4-8 cm) at 0.05-0.5 m/s, on lines (back and
+  forth) or circles; half of the lines cross the resting arm (through a
+  point of the start pose's links), the others anywhere in reach; each
+  starts clear of the start pose.
+
+Each draw is a YAML text (:func:`scenario_text`), read like any file, so a
+failing or outlying run is saved as a file that reruns it exactly
+(``drake-pbds simulate FILE``). The run's figures (:func:`whole_body_figures`):
+converged and time to goal, the minimum clearance per pair kind (robot to
+static balls, robot to moving balls) recomputed from the logged states on
+the true geometry (:mod:`drake_pbds.analysis.body_clearance`), limit
+violations, QP fallbacks and relaxed clearance steps, NaN.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+ROBOTS = {
+    "iiwa14": ("package://drake_models/iiwa_description/urdf/iiwa14_spheres_collision.urdf",
+               "base", "iiwa_link_7"),
+    "panda": ("package://drake_models/franka_description/urdf/panda_arm.urdf", "panda_link0",
+              "panda_link8"),
+}
+JOINT_MARGIN = 0.15     # rad: starts and goals this far inside every joint limit
+START_CLEARANCE = 0.05  # m: every ball this far from every body at the start (and goal)
+GOAL_CLEARANCE = 0.05   # m
+D_MIN = 0.02            # m: the clearance rows' margin
+DURATION = 8.0          # s
+MAX_ATTEMPTS = 200
+
+
+def _ball_text(center, radius, path=None) -> str:
+    c = ", ".join(f"{x:.6f}" for x in center)
+    return f"        - {{center: [{c}], radius: {radius:.4f}" + (f", path: {path}}}" if path
+                                                                else "}")
+
+
+def scenario_text(robot: str, q0, goal, static, moving) -> str:
+    """The YAML of one draw: ``static`` [(center, radius)], ``moving``
+    [(center, radius, path YAML)]."""
+    url, base, tool = ROBOTS[robot]
+    balls = [_ball_text(c, r) for c, r in static] + [_ball_text(c, r, p) for c, r, p in moving]
+    q = ", ".join(f"{x:.6f}" for x in q0)
+    g = ", ".join(f"{x:.6f}" for x in goal)
+    return f"""# drake-pbds campaign --family whole_body: one drawn scene ({robot})
+duration: {DURATION}
+robot: {{model_url: {url}, base_frame: {base}, tool_frame: {tool}}}
+initial: {{q: [{q}]}}
+tree:
+  nodes:
+    - {{name: ee, parent: q, manifold: !Euclidean {{dim: 3}}, map: !BodyPoint {{}}}}
+  tasks:
+    - !EuclideanAttractor {{name: reach, node: ee, goal: [{g}], stiffness: 10.0, damping: 6.0,
+                         potential: soft_norm, length_scale: 0.15}}
+    - !WholeBodyObstacles
+      name: balls
+      node: q
+      balls:
+{chr(10).join(balls)}
+      activation: 0.15
+      clearance: {{enabled: true, k1: 20.0, k2: 100.0, d_min: {D_MIN}, max_pairs: 32}}
+    - !JointLimitBarrier {{name: joint_limits, node: q}}
+    - !JointPosture {{name: posture, node: q, stiffness: 1.0, damping: 5.0}}
+qp: {{tracked_node: ee}}
+"""
+
+
+_MODELS: dict = {}
+
+
+def load_text(text: str, name: str = "whole_body_run.yaml"):
+    """A ScenarioConfig from a YAML text (read and validated as a file)."""
+    import tempfile
+    from pathlib import Path
+
+    from drake_pbds.scenario.config import load_scenario
+
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / name
+        path.write_text(text)
+        return load_scenario(path)
+
+
+def _model(robot: str):
+    """(SceneRobotModel, limits) of a robot, once per process."""
+    if robot not in _MODELS:
+        from drake_pbds.scenario.robot import controller_model, scenario_limits
+
+        config = load_text(scenario_text(robot, [0.0] * 7, [0.5, 0.0, 0.5],
+                                         [((5.0, 5.0, 5.0), 0.05)], []))
+        plant, model = controller_model(config, collision=True)
+        _MODELS[robot] = model, scenario_limits(plant, config, scaled=False)
+    return _MODELS[robot]
+
+
+def _on_the_arm(rng, model, q) -> np.ndarray:
+    """The centre of one of the arm's collision spheres at joints q."""
+    from pydrake.multibody.tree import BodyIndex
+
+    plant = model.plant
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, q)
+    geo = model.geometry
+    k = int(rng.integers(len(geo.body)))
+    pose = plant.EvalBodyPoseInWorld(context, plant.get_body(BodyIndex(int(geo.body[k]))))
+    return pose.multiply(geo.X_BG[k].translation())
+
+
+def _clear(model, q, centers, radii, margin) -> bool:
+    from drake_pbds.analysis.body_clearance import body_clearances
+
+    if not len(radii):
+        return True
+    _, d = body_clearances(model, np.asarray(q)[None], np.asarray(centers)[None],
+                           np.asarray(radii))
+    return bool(d.min() >= margin)
+
+
+def _joints(rng, lim):
+    return rng.uniform(lim.q_min + JOINT_MARGIN, lim.q_max - JOINT_MARGIN)
+
+
+def _in_reach(rng, robot):
+    reach = 0.8 if robot == "iiwa14" else 0.75
+    while True:
+        p = rng.uniform([-reach, -reach, 0.05], [reach, reach, reach + 0.3])
+        if 0.25 < np.linalg.norm(p[:2]) < reach:
+            return p
+
+
+def _moving(rng, model, robot, q0):
+    """One moving ball (center, radius, path YAML) clear of the start pose."""
+    r = float(rng.uniform(0.04, 0.08))
+    speed = float(rng.uniform(0.05, 0.5))
+    if rng.uniform() < 0.5:  # a line, half of them through the resting arm
+        through = _on_the_arm(rng, model, q0) if rng.uniform() < 0.5 else _in_reach(rng, robot)
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        half = float(rng.uniform(0.3, 0.6))
+        c0, c1 = through - half * u, through + half * u
+        return c0, r, (f"!Linear {{to: [{', '.join(f'{x:.6f}' for x in c1)}], "
+                       f"speed: {speed:.4f}, start_time: {rng.uniform(0, 2):.3f}}}")
+    o = _in_reach(rng, robot)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    e = np.cross(axis, rng.normal(size=3))
+    e /= np.linalg.norm(e)
+    c0 = o + float(rng.uniform(0.1, 0.3)) * e
+    return c0, r, (f"!Circle {{center: [{', '.join(f'{x:.6f}' for x in o)}], axis: "
+                   f"[{', '.join(f'{x:.6f}' for x in axis)}], speed: {speed:.4f}}}")
+
+
+def draw_whole_body(seed: int):
+    """(YAML text, rejections {why: count}) of a run seed (module docstring)."""
+    rng = np.random.default_rng(seed)
+    rejected: dict[str, int] = {}
+
+    def reject(why):
+        rejected[why] = rejected.get(why, 0) + 1
+
+    robot = str(rng.choice(sorted(ROBOTS)))
+    model, lim = _model(robot)
+    for _ in range(MAX_ATTEMPTS):
+        q0, qg = _joints(rng, lim), _joints(rng, lim)
+        goal = model.tool_trajectory(qg[None], np.zeros((1, qg.size)))[0][0]
+        if goal[2] < 0.05 or np.linalg.norm(goal[:2]) < 0.2:
+            reject("goal below the table or at the base")
+            continue
+        static = []
+        for _ in range(int(rng.integers(1, 21))):
+            for _ in range(50):
+                c, r = _in_reach(rng, robot), float(rng.uniform(0.03, 0.08))
+                if (_clear(model, q0, [c], [r], START_CLEARANCE)
+                        and _clear(model, qg, [c], [r], GOAL_CLEARANCE)):
+                    static.append((c, r))
+                    break
+                reject("static ball on the start or goal pose")
+        moving = []
+        for _ in range(int(rng.integers(0, 4))):
+            for _ in range(50):
+                c, r, path = _moving(rng, model, robot, q0)
+                if _clear(model, q0, [c], [r], START_CLEARANCE):
+                    moving.append((c, r, path))
+                    break
+                reject("moving ball on the start pose")
+        return scenario_text(robot, q0, goal, static, moving), rejected
+    raise RuntimeError(f"run seed {seed}: no acceptable draw in {MAX_ATTEMPTS} attempts "
+                       f"(rejections: {rejected})")
+
+
+def whole_body_figures(sim, logs, metrics: dict) -> dict:
+    """The run's clearances per pair kind (static, moving balls), from the
+    logged states on the true geometry, and what the QP relaxed."""
+    from drake_pbds.scenario import tree_schema as ts
+
+    wb = metrics["whole_body"]
+    d = logs["body_clearance"]  # (T, bodies, balls), SceneGraph's at the logged states
+    task = sim.scene.whole_body
+    moving = np.array([not isinstance(b.path, ts.Static) for b in task.balls])
+    per_kind = {kind: (float(d[:, :, mask].min()) if mask.any() else None)
+                for kind, mask in (("static", ~moving), ("moving", moving))}
+    return {"clearance_min_m": per_kind, "contact": bool(d.min() < 0),
+            "below_d_min_by_more_than_1mm": bool(d.min() < D_MIN - 1e-3),
+            "steps_below_d_min": wb["steps_below_d_min"], "relaxed": wb["relaxed"],
+            "clearance_relaxed_steps": wb["clearance_relaxed_steps"],
+            "clearance_slack_max_mps2": wb["clearance_slack_max_mps2"],
+            "balls": {"static": int((~moving).sum()), "moving": int(moving.sum())},
+            "robot": "panda" if "panda" in sim.config.robot.model_url else "iiwa14"}
+
+
+BLOCKED_M = 0.1  # m: a goal this close to a ball's surface at the end is blocked
+
+
+def blocked_at_end(sim, logs) -> bool:
+    """Whether a ball sits on the goal at the end (the goal is then not
+    reachable without contact: such runs do not count against convergence)."""
+    goal = np.asarray(_reach_goal(sim), float)
+    c, r = logs["body_ball_centers"][-1], logs["body_ball_radii"]
+    return bool(np.any(np.linalg.norm(c - goal, axis=1) - r < BLOCKED_M))
+
+
+def _reach_goal(sim):
+    return next(t.goal for t in sim.config.tree.tasks if getattr(t, "name", "") == "reach")
+
+
+def run_whole_body(job: dict, out: dict) -> None:
+    """Draw, build and simulate one whole-body run into ``out`` (the
+    campaign's run_one catches what this raises)."""
+    from drake_pbds.analysis.campaign import safety
+    from drake_pbds.analysis.metrics import compute_metrics
+    from drake_pbds.scenario.diagram import build, simulate
+
+    text, rejected = draw_whole_body(job["seed"])
+    if job.get("duration") is not None:  # in the text: the saved file reruns what ran
+        text = text.replace(f"duration: {DURATION}\n", f"duration: {float(job['duration'])}\n", 1)
+    out.update(rejected_draws=rejected, scenario_yaml=text)
+    config = load_text(text)
+    sim = build(config, file=f"<run seed {job['seed']}>")
+    _, logs = simulate(sim)
+    metrics = compute_metrics(sim, logs, reference_failure="not computed in whole-body campaigns")
+    out.update(metrics=metrics, **safety(sim, logs, metrics), converged=metrics["converged"],
+               whole_body=whole_body_figures(sim, logs, metrics),
+               blocked=blocked_at_end(sim, logs))
+    if not out["converged"]:
+        m = metrics
+        out["reason"] = (f"not converged: goal {m['goal_distance_final_m'] * 1e3:.1f} mm at the "
+                         f"end{' (blocked by a ball)' if out['blocked'] else ''}"
+                         f"{', stalled' if m['stalled'] else ''}"
+                         f"{', chattering' if m['chattering'] else ''}")
+
+
+def summarize_whole_body(results: list[dict]) -> dict:
+    """The whole-body campaign's table (see the issue's targets)."""
+    ran = [r for r in results if "whole_body" in r]
+    wb = [r["whole_body"] for r in ran]
+    open_goal = [r for r in ran if not r["blocked"]]
+
+    def worst(kind):
+        vals = [w["clearance_min_m"][kind] for w in wb if w["clearance_min_m"][kind] is not None]
+        return min(vals) if vals else None
+
+    return {
+        "runs": len(results), "ran": len(ran),
+        "robots": {k: sum(1 for w in wb if w["robot"] == k) for k in ROBOTS},
+        "converged": sum(1 for r in ran if r["converged"]),
+        "goals_blocked_at_end": len(ran) - len(open_goal),
+        "converged_fraction_open_goals": (sum(1 for r in open_goal if r["converged"])
+                                          / len(open_goal) if open_goal else None),
+        "time_to_goal_s_median": (float(np.median([r["metrics"]["time_to_goal_s"] for r in ran
+                                                   if r["converged"]]))
+                                  if any(r["converged"] for r in ran) else None),
+        "clearance_min_m": {"static": worst("static"), "moving": worst("moving")},
+        "runs_with_contact": sum(1 for w in wb if w["contact"]),
+        # the names campaign.failed reads
+        "obstacle_penetrations": sum(1 for w in wb if w["contact"]),
+        "converged_fraction": (sum(1 for r in open_goal if r["converged"]) / len(open_goal)
+                               if open_goal else 0.0),
+        "runs_below_d_min_minus_1mm": sum(1 for w in wb if w["below_d_min_by_more_than_1mm"]),
+        "runs_relaxing_clearance": sum(1 for w in wb if w["relaxed"]),
+        "limit_violations": sum(1 for r in ran if any(r["limit_violation_steps"].values())),
+        "qp_fallbacks": int(sum(r["metrics"]["qp_failures"] for r in ran)),
+        "nan_outputs": int(sum(r["metrics"]["nan_outputs"] for r in ran)),
+        "nonfinite_state_steps": int(sum(r["nonfinite_state_steps"] for r in ran)),
+        "crashes": sum(1 for r in results if r.get("crashed")),
+        "draw_failures": sum(1 for r in results if r.get("draw_failed")),
+    }
+
+
+def outlying(r: dict) -> str | None:
+    """Why a run is worth a file of its own (a failure or an outlier), or None."""
+    if r.get("crashed"):
+        return "crash"
+    if "whole_body" not in r:
+        return None
+    w = r["whole_body"]
+    for why, bad in (("contact", w["contact"]), ("below d_min - 1 mm", w["below_d_min_by_more_than_1mm"]),
+                     ("limit violation", any(r["limit_violation_steps"].values())),
+                     ("QP fallback", r["metrics"]["qp_failures"] > 0),
+                     ("NaN", r["metrics"]["nan_outputs"] or r["nonfinite_state_steps"]),
+                     ("not converged", not r["converged"] and not r["blocked"]),
+                     ("clearance relaxed", bool(w["relaxed"]))):
+        if bad:
+            return why
+    return None
