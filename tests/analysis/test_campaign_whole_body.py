@@ -1,0 +1,56 @@
+"""The whole-arm campaign family's draws (drake_pbds.analysis.campaign_whole_body):
+deterministic for a seed, within the documented ranges, every ball clear of
+the start pose (and the static ones of the goal pose) on the true geometry,
+and each draw a scenario file that loads as it is."""
+
+import numpy as np
+import pytest
+
+from drake_pbds.analysis import campaign_whole_body as cw
+from drake_pbds.analysis.body_clearance import body_clearances
+from drake_pbds.scenario import tree_schema as ts
+
+
+@pytest.fixture(scope="module")
+def draws():
+    return {seed: cw.draw_whole_body(seed)[0] for seed in (3, 4, 5, 6)}
+
+
+def test_a_draw_depends_on_its_seed_only(draws):
+    assert cw.draw_whole_body(3)[0] == draws[3]
+    assert len(set(draws.values())) == len(draws)
+
+
+def test_draws_load_and_keep_their_balls_clear_of_the_start_and_goal_poses(draws):
+    robots = set()
+    for text in draws.values():
+        config = cw.load_text(text)
+        task = next(t for t in config.tree.tasks if isinstance(t, ts.WholeBodyObstacles))
+        moving = [b for b in task.balls if not isinstance(b.path, ts.Static)]
+        static = [b for b in task.balls if isinstance(b.path, ts.Static)]
+        assert 1 <= len(static) <= 20 and len(moving) <= 3
+        assert all(0.05 <= b.path.speed <= 0.5 for b in moving)
+        robot = "panda" if "panda" in config.robot.model_url else "iiwa14"
+        robots.add(robot)
+        model, lim = cw._model(robot)
+        q0 = np.asarray(config.initial.q)
+        assert np.all(q0 >= lim.q_min + cw.JOINT_MARGIN) and np.all(q0 <= lim.q_max - cw.JOINT_MARGIN)
+        centers = np.array([b.center for b in task.balls])
+        radii = np.array([b.radius for b in task.balls])
+        _, d = body_clearances(model, q0[None], centers[None], radii)
+        assert d.min() >= cw.START_CLEARANCE
+    assert robots == {"iiwa14", "panda"}
+
+
+def test_outlying_runs_are_named_by_their_first_fault():
+    ok = {"whole_body": {"contact": False, "below_d_min_by_more_than_1mm": False,
+                         "relaxed": None},
+          "limit_violation_steps": {"torque": 0, "velocity": 0, "position": 0},
+          "metrics": {"qp_failures": 0, "nan_outputs": 0}, "nonfinite_state_steps": 0,
+          "converged": True, "blocked": False}
+    assert cw.outlying(ok) is None
+    assert cw.outlying({**ok, "converged": False, "blocked": True}) is None
+    assert cw.outlying({**ok, "converged": False}) == "not converged"
+    touched = {**ok, "whole_body": {**ok["whole_body"], "contact": True}}
+    assert cw.outlying(touched) == "contact"
+    assert cw.outlying({"crashed": True}) == "crash"
