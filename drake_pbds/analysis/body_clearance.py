@@ -28,7 +28,8 @@ from drake_pbds.core import SceneRobotModel
 
 # metrics.json keys of the summary
 FIGURES = ("min_m", "bodies_min_m", "balls_min_m", "hard_constraint", "d_min_m",
-           "steps_below_d_min", "clearance_active_steps", "qp_failures", "kinds")
+           "steps_below_d_min", "clearance_active_steps", "qp_failures", "kinds",
+           "relaxed", "clearance_relaxed_steps", "clearance_slack_max_mps2")
 FAR = 1.0  # m: clearances to the world and to the robot's own links are capped here
 
 
@@ -151,8 +152,12 @@ def summary(names: list[str], d: np.ndarray, hard: bool, d_min: float,
     control steps with a clearance row in use and the QP fallbacks
     (``diagnostics``: the logged DIAGNOSTICS rows, the first the
     initialization's); ``kinds``: per kind of :func:`kind_clearances`, its
-    minimum, each body's and whether the run avoided it."""
+    minimum, each body's and whether the run avoided it; what the QP
+    relaxed to stay within the robot's limits (``relaxed``: "clearance
+    rows", or None), on how many steps and by how much at most (m/s^2 of d'')."""
     steps = diagnostics[1:]
+    slack = steps[:, columns["clearance_slack"]]
+    relaxed = int(np.count_nonzero(slack > 0))
     kinds = {"ball": d.min(axis=2)} if kinds is None else kinds
     guarded = [kinds[k] for k in avoided if k in kinds] or [np.full((len(d), len(names)), FAR)]
     nearest = np.minimum.reduce(guarded)
@@ -168,4 +173,7 @@ def summary(names: list[str], d: np.ndarray, hard: bool, d_min: float,
         "kinds": {kind: {"min_m": float(x.min()), "avoided": kind in avoided,
                          "bodies_min_m": {n: float(x[:, k].min()) for k, n in enumerate(names)}}
                   for kind, x in kinds.items()},
+        "relaxed": "clearance rows" if relaxed else None,
+        "clearance_relaxed_steps": relaxed,
+        "clearance_slack_max_mps2": float(slack.max(initial=0.0)),
     }

@@ -6,6 +6,8 @@ waypoints)."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
@@ -50,17 +52,29 @@ class ObstacleTrajectorySource(LeafSystem):
     centres stacked, e.g. a PiecewisePolynomial), as the
     :class:`~drake_pbds.core.tree.TaskParameters` of the task ``task``:
     centres, velocities and accelerations (the trajectory's first two
-    derivatives) at the Context's time, and the fixed ``radii``. With
+    derivatives) at the Context's time plus ``lead`` (s), and the fixed
+    ``radii``. With
     ``movers`` = M, 3M more rows are the origins of the task's moved world
     frames (``mover_positions``, ``mover_velocities``,
     ``mover_accelerations``). Its output ``task_parameters`` drives the
     PBDS block's input; ``extra`` (task parameters, e.g. of other tasks or
     this one's gains) is merged in.
+
+    ``lead``: the balls must be where they are at the time of the state the
+    controller is given. Against a discrete MultibodyPlant, the QP block's
+    update stamped t reads the state the plant has computed for t + time_step,
+    so a simulation passes its plant's time step: without it the clearance
+    rows see every ball one step late, and keep the true clearance
+    d_min - (closing speed) x time_step (0.3 mm at 0.3 m/s).
     """
 
     def __init__(self, task: str, radii, trajectory, extra: TaskParameters | None = None,
-                 movers: int = 0):
+                 movers: int = 0, lead: float = 0.0):
         super().__init__()
+        if not (math.isfinite(lead) and lead >= 0):
+            raise ValueError(f"ObstacleTrajectorySource: lead must be a non-negative time, s, "
+                             f"got {lead!r}")
+        self.lead = float(lead)
         self.radii = np.asarray(radii, float).reshape(-1)
         self.movers = int(movers)
         rows = 3 * (self.radii.size + self.movers)
@@ -88,7 +102,7 @@ class ObstacleTrajectorySource(LeafSystem):
                      for f in (self.trajectory, self._velocity, self._acceleration))
 
     def _calc(self, context, output):
-        x, v, a = self._rows(context.get_time())
+        x, v, a = self._rows(context.get_time() + self.lead)
         N = self.radii.size
         values = TaskParameters(self._extra)
         values[self.task] = {**self._extra.get(self.task, {}), "centers": x[:N],

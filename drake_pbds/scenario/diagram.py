@@ -295,7 +295,8 @@ def _obstacle_paths(builder, scene: Scene) -> ObstacleTrajectorySource | None:
     task = scene.whole_body
     source = builder.AddSystem(ObstacleTrajectorySource(
         task.name, [b.radius for b in task.balls],
-        balls_trajectory(moving, scene.config.duration), movers=len(scene.movers or [])))
+        balls_trajectory(moving, scene.config.duration), movers=len(scene.movers or []),
+        lead=scene.config.time_step))
     source.set_name("obstacle_paths")
     return source
 
