@@ -292,6 +292,8 @@ class _Look:
 
 
 def _goal_of(live, root, targets):
+    """The goal sliders' pose now (None without a goal or orientation task);
+    the port's object, valid until the next read."""
     if live is None or (targets.goal_task is None and targets.orientation_task is None):
         return None
     return live.GetInputPort("goal_pose").Eval(live.GetMyContextFromRoot(root))
@@ -322,7 +324,11 @@ def run_session(sim, meshcat, hook, duration: float, clock=time.perf_counter) ->
     look.close()
     goals = np.array([g if g is not None else np.full(3, np.nan) for g in look.goals])
     return SessionResult(t, ended, np.array(look.t), goals, np.array(look.centers),
-                         _goal_of(live, root, targets), look.demos, sim.logs(simulator))
+                         _final(_goal_of(live, root, targets)), look.demos, sim.logs(simulator))
+
+
+def _final(pose):
+    return None if pose is None else RigidTransform(pose)
 
 
 def _loop(sim, simulator, look, live, targets, duration, wall0, clock) -> float:
@@ -342,7 +348,8 @@ def _loop(sim, simulator, look, live, targets, duration, wall0, clock) -> float:
         v = sim.plant.GetVelocities(plant_ctx, sim.robot)
         tool = sim.model.tool_trajectory(q[None], v[None])[0][0]
         centers = live.ball_centers(live.GetMyContextFromRoot(root))
-        look.sample(t, None if goal is None else goal.translation(), centers, tool)
+        # a copy: the port's value is one object, updated in place at each read
+        look.sample(t, None if goal is None else np.array(goal.translation()), centers, tool)
         look.move_markers(goal, centers, targets)
     return t
 

@@ -3,6 +3,7 @@ parameters (goal as read, balls with held velocities), the scenario a
 session leaves, and the command's bad input. The browser drives a whole
 session in tests/analysis/test_browser.py."""
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -117,3 +118,50 @@ def test_interactive_with_metrics_options_is_one_line(capsys, tmp_path):
         code = main(["simulate", str(MOVING), "--interactive", "--out", str(tmp_path), *extra])
         err = capsys.readouterr().err
         assert code == 2 and err.startswith("error: --interactive") and err.count("\n") == 1
+
+
+@pytest.mark.slow
+def test_a_slider_moved_during_a_session_moves_the_goal_and_the_robot_follows(tmp_path):
+    """A live session paced to real time; the goal's slider is set through
+    Meshcat (as the page does when a person drags it) a second in: the
+    goal changes while it runs, the tool point reaches the new goal, and
+    the session's scenario holds it."""
+    from pydrake.geometry import Meshcat
+
+    from drake_pbds.analysis.interactive import GOAL_PREFIX, live_controls, run_session
+    from drake_pbds.analysis.visualization import meshcat_drawing
+    from drake_pbds.scenario.diagram import build
+
+    config = load_scenario(MOVING)
+    meshcat = Meshcat()
+    targets = live_targets(config, str(MOVING))
+    hook = live_controls(meshcat, targets)
+    sim = build(config, meshcat_drawing(meshcat), file=str(MOVING), task_parameters=hook)
+    target = targets.goal + [0.0, -0.15, 0.0]
+
+    class Hand:
+        """The page's user, on Meshcat's own thread (it allows no other):
+        one second into the session, the goal's y slider goes to target."""
+
+        wall0, moved = None, False  # the session's first look at the page; done
+
+        def __getattr__(self, name):
+            return getattr(meshcat, name)
+
+        def GetButtonClicks(self, name):
+            now = time.perf_counter()
+            self.wall0 = now if self.wall0 is None else self.wall0
+            if not self.moved and now - self.wall0 > 1.0:
+                meshcat.SetSliderValue(f"{GOAL_PREFIX}_y", target[1])
+                self.moved = True
+            return meshcat.GetButtonClicks(name)
+
+    result = run_session(sim, Hand(), hook, 7.0)
+    assert result.ended_by == "duration" and result.duration == pytest.approx(7.0)
+    assert np.allclose(result.goal_pose.translation(), target, atol=1e-9)
+    assert np.linalg.norm(result.logs["ee_p"][-1] - target) < 5e-3
+    moved = np.flatnonzero(np.abs(result.goals[:, 1] - target[1]) < 1e-9)
+    assert len(moved) and result.t[moved[0]] > 0.1  # the goal changed while it ran
+    saved = session_scenario(config, targets, result.goal_pose, result.centers[-1])
+    again = live_targets(saved)
+    assert np.allclose(again.goal, target)

@@ -26,6 +26,11 @@ def env() -> dict:
     return e
 
 
+# the arguments a script cannot run without
+REQUIRED = {"cell_off_runs.py": (str(ROOT / "diagrams" / "iiwa_moving_box.yaml"), "--off", "world",
+                                 "--only-off")}
+
+
 def run_script(name: str, *args) -> subprocess.CompletedProcess:
     res = subprocess.run([sys.executable, str(ROOT / "scripts" / name), *args],
                          capture_output=True, text=True, env=env(), timeout=120)
@@ -36,8 +41,8 @@ def run_script(name: str, *args) -> subprocess.CompletedProcess:
 @pytest.mark.slow
 @pytest.mark.parametrize("script", sorted(p.name for p in (ROOT / "scripts").glob("*.py")))
 def test_every_script_runs_and_documents_itself(script):
-    """Every example takes --duration and runs."""
-    run_script(script, "--duration", "0.2")
+    """Every example takes --duration and runs (with its required arguments)."""
+    run_script(script, *REQUIRED.get(script, ()), "--duration", "0.2")
     assert "--duration" in run_script(script, "--help").stdout
 
 
@@ -132,7 +137,7 @@ def test_readme_quickstart_and_makefile_demo():
 def test_readme_pictures_exist():
     """Every picture the README links to is in the repository."""
     readme = (ROOT / "README.md").read_text()
-    pictures = re.findall(r"\]\((docs/[^)]+)\)", readme)
+    pictures = [link.split("#")[0] for link in re.findall(r"\]\((docs/[^)]+)\)", readme)]
     assert pictures
     for picture in pictures:
         assert (ROOT / picture).is_file(), picture
