@@ -21,7 +21,7 @@ endif
 endif
 export MPLBACKEND ?= Agg
 
-.PHONY: test test-fast fuzz venv demo bench clean
+.PHONY: test test-heavy test-fast fuzz venv demo bench clean
 
 venv: $(STAMP)
 
@@ -35,6 +35,10 @@ $(STAMP): pyproject.toml
 # Both cores, one test file per worker at a time (a file's module fixtures are built once)
 JOBS ?= 2
 test: $(STAMP)
+	$(VPY) -m pytest -q -n $(JOBS) --dist loadfile -m "not heavy"
+
+# Everything, the heavy checks too (benchmark --compare, Ray campaigns, every variant)
+test-heavy: $(STAMP)
 	$(VPY) -m pytest -q -n $(JOBS) --dist loadfile
 
 # Everything but the closed-loop runs and end-to-end commands (under 30 s)

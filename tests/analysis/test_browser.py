@@ -497,7 +497,9 @@ BROKEN = {  # variant: (edit of the HTML, the check that must fail)
 
 @pytest.mark.slow
 @needs_browser
-@pytest.mark.parametrize("variant", BROKEN)
+@pytest.mark.parametrize("variant", [  # two in make test, all in make test-heavy
+    v if v in ("robot_hidden", "script_error")
+    else pytest.param(v, marks=pytest.mark.heavy) for v in BROKEN])
 def test_broken_recording_is_rejected(browser, recording, tmp_path, variant):
     out, expected = recording
     edit, check = BROKEN[variant]

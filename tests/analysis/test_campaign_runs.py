@@ -113,6 +113,7 @@ def die_on_odd(job):
 
 
 @pytest.mark.slow
+@pytest.mark.heavy
 def test_a_dying_worker_is_a_crash_of_its_run_only():
     results = campaign.run_campaign(3, 2, BASE, 0.05, workers=2, runner=die_on_odd)
     assert [r["crashed"] for r in results] == [False, True, False]
@@ -136,6 +137,7 @@ def test_a_base_with_fixed_joints_still_starts_each_run_at_its_drawn_start(tmp_p
 
 
 @pytest.mark.slow
+@pytest.mark.heavy
 def test_the_ray_engine_gives_the_local_engine_s_runs():
     """The same seed on a local Ray instance (2 CPUs, nothing beyond this
     machine) and in this process: identical per-run results."""

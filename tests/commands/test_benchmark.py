@@ -46,6 +46,7 @@ def test_benchmark_writes_all_figures(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.heavy
 def test_compare_interleaves_versions_and_counts_the_same_calls_for_the_same_code(tmp_path):
     out = tmp_path / "compare.json"
     res = subprocess.run([sys.executable, "-m", "drake_pbds.commands.cli", "benchmark", "--compare",

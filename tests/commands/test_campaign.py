@@ -37,6 +37,7 @@ def _comparable(res: dict) -> dict:
 
 
 @pytest.mark.slow
+@pytest.mark.heavy
 def test_small_campaign_in_workers_is_deterministic_and_reported(tmp_path):
     out = tmp_path / "c.json"
     code = campaign.run(parse("--n", "3", "--seed", "5", "--duration", "0.3", "--workers", "2",
@@ -108,6 +109,7 @@ def test_bad_arguments(tmp_path, capsys):
 
 
 @pytest.mark.slow
+@pytest.mark.heavy
 def test_sigterm_stops_the_campaign_cleanly():
     proc = subprocess.Popen([sys.executable, "-m", "drake_pbds.commands.campaign", "--n", "8", "--seed",
                              "1", "--duration", "1.0", "--workers", "2"],

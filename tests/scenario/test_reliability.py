@@ -413,7 +413,8 @@ PUSH_DIRECTIONS = {"+x": [1, 0, 0], "-x": [-1, 0, 0], "+y": [0, 1, 0], "-y": [0,
 # would compensate most of a push within ~20 ms) is off; see
 # test_observer_rejects_a_push for what it adds.
 @pytest.mark.slow
-@pytest.mark.parametrize("direction", list(PUSH_DIRECTIONS))
+@pytest.mark.parametrize("direction", [  # two in make test, all six in make test-heavy
+    d if d in ("+x", "-z") else pytest.param(d, marks=pytest.mark.heavy) for d in PUSH_DIRECTIONS])
 def test_push_mid_run(direction):
     t0, width, force = 0.5, 0.2, 40.0
     config = scenario(qp__disturbance_time_constant=0.0)
@@ -486,7 +487,7 @@ def test_observer_rejects_a_push():
 
 # -- 5. model error ---------------------------------------------------------------
 @pytest.mark.slow
-@pytest.mark.parametrize("mass_scale", [0.8, 1.2])
+@pytest.mark.parametrize("mass_scale", [pytest.param(0.8, marks=pytest.mark.heavy), 1.2])
 def test_controller_mass_error(mass_scale):
     # with the disturbance observer the goal is reached (without it the
     # steady-state error was ~70-90 mm)

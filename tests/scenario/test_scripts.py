@@ -38,8 +38,14 @@ def run_script(name: str, *args) -> subprocess.CompletedProcess:
     return res
 
 
+# the scripts with a test of their own below run here in make test-heavy only
+OWN_TEST = ("paper_in_python.py", "hand_wired_loop.py", "moving_goal.py")
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("script", sorted(p.name for p in (ROOT / "scripts").glob("*.py")))
+@pytest.mark.parametrize("script", [
+    pytest.param(n, marks=pytest.mark.heavy) if n in OWN_TEST else n
+    for n in sorted(p.name for p in (ROOT / "scripts").glob("*.py"))])
 def test_every_script_runs_and_documents_itself(script):
     """Every example takes --duration and runs (with its required arguments)."""
     run_script(script, *REQUIRED.get(script, ()), "--duration", "0.2")

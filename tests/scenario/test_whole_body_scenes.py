@@ -52,7 +52,8 @@ def _bars(m):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("scene", sorted(SCENES))
+@pytest.mark.parametrize("scene", [  # the static scene's rows never bind: make test-heavy
+    "moving", pytest.param("static", marks=pytest.mark.heavy)])
 def test_scene_meets_the_bars_with_the_hard_clearance(runs, scene):
     _, _, m = runs(scene, True)
     wb = _bars(m)
@@ -64,6 +65,7 @@ def test_scene_meets_the_bars_with_the_hard_clearance(runs, scene):
 
 
 @pytest.mark.slow
+@pytest.mark.heavy
 @pytest.mark.parametrize("scene", sorted(SCENES))
 def test_scene_without_the_hard_clearance_runs_and_reports(runs, scene):
     _, _, off = runs(scene, False)
