@@ -348,7 +348,10 @@ def main(argv: list[str] | None = None) -> int:
         args = make_parser().parse_args(argv)
         return args.handler(args)
     except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (see _terminate_as_interrupt)
-        print("error: interrupted: nothing written", file=sys.stderr)
+        # a signal in the middle of drawing the progress bar leaves its line
+        # open: back to the line's start (and clear it on a terminal)
+        start = "\r\033[K" if sys.stderr.isatty() else "\r"
+        print(f"{start}error: interrupted: nothing written", file=sys.stderr)
         return EXIT_ERROR
     except Exception as err:
         if not _is_user_error(err):
