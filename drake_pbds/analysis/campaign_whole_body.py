@@ -7,7 +7,10 @@ A run's seed draws (:func:`draw_whole_body`):
 - a start: joints uniform within the limits less :data:`JOINT_MARGIN`;
 - a goal: the tool point at uniform random joints (so inverse kinematics
   reaches it by construction), refused unless every body is at least
-  :data:`GOAL_CLEARANCE` from every static ball there;
+  :data:`GOAL_CLEARANCE` from every static ball there; at the start and
+  the goal the arm's own non-adjacent links are at least
+  :data:`SELF_CLEARANCE` apart (the controller avoids them too:
+  ``self_collision`` is on);
 - 1-20 static balls (radius 3-8 cm) in the arm's reach, each at least
   :data:`START_CLEARANCE` from every body at the start and at the goal
   (SceneGraph's signed distances: the true geometry);
@@ -18,18 +21,24 @@ A run's seed draws (:func:`draw_whole_body`):
   (:data:`SHOULDER_RADIUS` around the base's axis, below
   :data:`SHOULDER_TOP`), where the first links cannot give way;
 - a draw is kept only if the scenario passes every check a file gets (the
-  goal's inverse kinematics from the start among them).
+  goal's inverse kinematics from the start among them);
+- its duration (:func:`run_duration`): long enough for the tool to cover
+  the straight path at its cruising speed 1.5 times over, and settle; at
+  least :data:`DURATION`.
 
 Each draw is a YAML text (:func:`scenario_text`), read like any file, so a
 failing or outlying run is saved as a file that reruns it exactly
 (``drake-pbds simulate FILE``). The run's figures (:func:`whole_body_figures`):
 converged and time to goal, the minimum clearance per pair kind (robot to
-static balls, robot to moving balls) recomputed from the logged states on
-the true geometry (:mod:`drake_pbds.analysis.body_clearance`), limit
-violations, QP fallbacks and relaxed clearance steps, NaN.
+static balls, robot to moving balls, link to link) recomputed from the
+logged states on the true geometry
+(:mod:`drake_pbds.analysis.body_clearance`), limit violations, QP
+fallbacks, the steps whose box or clearance rows were relaxed, NaN.
 """
 
 from __future__ import annotations
+
+import re
 
 import numpy as np
 
@@ -42,11 +51,19 @@ ROBOTS = {
 JOINT_MARGIN = 0.15     # rad: starts and goals this far inside every joint limit
 START_CLEARANCE = 0.05  # m: every ball this far from every body at the start (and goal)
 GOAL_CLEARANCE = 0.05   # m
+SELF_CLEARANCE = 0.03   # m: the arm's own non-adjacent links this far apart at the start and goal
 D_MIN = 0.02            # m: the clearance rows' margin
 # m: around the base's vertical axis, up to above the shoulder, the first links
 # (base, links 1-2) can hardly move: a moving ball through there cannot be avoided
 SHOULDER_RADIUS, SHOULDER_TOP = 0.15, 0.5
-DURATION = 8.0          # s
+DURATION = 8.0          # s: the shortest run
+# the tool's attractor (soft_norm): its pull saturates at STIFFNESS x
+# LENGTH_SCALE, so the tool cruises at TOOL_SPEED (m/s); a run lasts long
+# enough to cover the straight path at that speed RUN_TIME_FACTOR times
+# over, and to settle (RUN_TIME_BASE, s)
+STIFFNESS, DAMPING, LENGTH_SCALE = 10.0, 6.0, 0.15
+TOOL_SPEED = STIFFNESS * LENGTH_SCALE / DAMPING
+RUN_TIME_FACTOR, RUN_TIME_BASE = 1.5, 4.0
 MAX_ATTEMPTS = 200
 
 
@@ -56,7 +73,7 @@ def _ball_text(center, radius, path=None) -> str:
                                                                 else "}")
 
 
-def scenario_text(robot: str, q0, goal, static, moving) -> str:
+def scenario_text(robot: str, q0, goal, static, moving, duration: float = DURATION) -> str:
     """The YAML of one draw: ``static`` [(center, radius)], ``moving``
     [(center, radius, path YAML)]."""
     url, base, tool = ROBOTS[robot]
@@ -64,21 +81,22 @@ def scenario_text(robot: str, q0, goal, static, moving) -> str:
     q = ", ".join(f"{x:.6f}" for x in q0)
     g = ", ".join(f"{x:.6f}" for x in goal)
     return f"""# drake-pbds campaign --family whole_body: one drawn scene ({robot})
-duration: {DURATION}
+duration: {duration:.1f}
 robot: {{model_url: {url}, base_frame: {base}, tool_frame: {tool}}}
 initial: {{q: [{q}]}}
 tree:
   nodes:
     - {{name: ee, parent: q, manifold: !Euclidean {{dim: 3}}, map: !BodyPoint {{}}}}
   tasks:
-    - !EuclideanAttractor {{name: reach, node: ee, goal: [{g}], stiffness: 10.0, damping: 6.0,
-                         potential: soft_norm, length_scale: 0.15}}
+    - !EuclideanAttractor {{name: reach, node: ee, goal: [{g}], stiffness: {STIFFNESS},
+                         damping: {DAMPING}, potential: soft_norm, length_scale: {LENGTH_SCALE}}}
     - !WholeBodyObstacles
       name: balls
       node: q
       balls:
 {chr(10).join(balls)}
       activation: 0.15
+      self_collision: {{enabled: true}}
       clearance: {{enabled: true, k1: 20.0, k2: 100.0, d_min: {D_MIN}, max_pairs: 32}}
     - !JointLimitBarrier {{name: joint_limits, node: q}}
     - !JointPosture {{name: posture, node: q, stiffness: 1.0, damping: 5.0}}
@@ -109,7 +127,8 @@ def _model(robot: str):
 
         config = load_text(scenario_text(robot, [0.0] * 7, [0.5, 0.0, 0.5],
                                          [((5.0, 5.0, 5.0), 0.05)], []))
-        plant, model = controller_model(config, collision=True)
+        task = next(t for t in config.tree.tasks if type(t).__name__ == "WholeBodyObstacles")
+        plant, model = controller_model(config, collision=True, whole_body=task)
         _MODELS[robot] = model, scenario_limits(plant, config, scaled=False)
     return _MODELS[robot]
 
@@ -135,6 +154,22 @@ def _clear(model, q, centers, radii, margin) -> bool:
     _, d = body_clearances(model, np.asarray(q)[None], np.asarray(centers)[None],
                            np.asarray(radii))
     return bool(d.min() >= margin)
+
+
+def _self_clear(model, q, margin) -> bool:
+    """Whether every pair of the arm's own non-adjacent links is at least
+    ``margin`` apart at joints q."""
+    from drake_pbds.analysis.body_clearance import scene_clearances
+
+    return bool(scene_clearances(model, np.asarray(q)[None])["self"].min() >= margin)
+
+
+def run_duration(model, q0, goal) -> float:
+    """s: long enough for the tool to cover the straight path from the start
+    at its cruising speed RUN_TIME_FACTOR times over, and settle."""
+    start = model.tool_trajectory(np.asarray(q0)[None], np.zeros((1, len(q0))))[0][0]
+    path = float(np.linalg.norm(np.asarray(goal) - start))
+    return max(DURATION, RUN_TIME_BASE + RUN_TIME_FACTOR * path / TOOL_SPEED)
 
 
 def _joints(rng, lim):
@@ -199,6 +234,9 @@ def draw_whole_body(seed: int):
         if goal[2] < 0.05 or np.linalg.norm(goal[:2]) < 0.2:
             reject("goal below the table or at the base")
             continue
+        if not (_self_clear(model, q0, SELF_CLEARANCE) and _self_clear(model, qg, SELF_CLEARANCE)):
+            reject("the arm's own links near each other at the start or goal")
+            continue
         static = []
         for _ in range(int(rng.integers(1, 21))):
             for _ in range(50):
@@ -219,7 +257,7 @@ def draw_whole_body(seed: int):
                 else:
                     moving.append((c, r, path))
                     break
-        text = scenario_text(robot, q0, goal, static, moving)
+        text = scenario_text(robot, q0, goal, static, moving, run_duration(model, q0, goal))
         if _resolves(text):
             return text, rejected
         reject("goal that inverse kinematics from the start does not reach")
@@ -241,8 +279,9 @@ def _resolves(text: str) -> bool:
 
 
 def whole_body_figures(sim, logs, metrics: dict) -> dict:
-    """The run's clearances per pair kind (static, moving balls), from the
-    logged states on the true geometry, and what the QP relaxed."""
+    """The run's clearances per pair kind (robot to static balls, to moving
+    balls, and its own non-adjacent links to each other), from the logged
+    states on the true geometry, and what the QP relaxed."""
     from drake_pbds.scenario import tree_schema as ts
 
     wb = metrics["whole_body"]
@@ -251,11 +290,15 @@ def whole_body_figures(sim, logs, metrics: dict) -> dict:
     moving = np.array([not isinstance(b.path, ts.Static) for b in task.balls])
     per_kind = {kind: (float(d[:, :, mask].min()) if mask.any() else None)
                 for kind, mask in (("static", ~moving), ("moving", moving))}
-    return {"clearance_min_m": per_kind, "contact": bool(d.min() < 0),
-            "below_d_min_by_more_than_1mm": bool(d.min() < D_MIN - 1e-3),
+    per_kind["self"] = float(logs["scene_clearance_self"].min())
+    worst = min(v for v in per_kind.values() if v is not None)
+    return {"clearance_min_m": per_kind, "contact": bool(worst < 0),
+            "below_d_min_by_more_than_1mm": bool(worst < D_MIN - 1e-3),
             "steps_below_d_min": wb["steps_below_d_min"], "relaxed": wb["relaxed"],
             "clearance_relaxed_steps": wb["clearance_relaxed_steps"],
             "clearance_slack_max_mps2": wb["clearance_slack_max_mps2"],
+            "box_relaxed_steps": metrics["qp"]["box_relaxed_steps"],
+            "box_slack_max_radps2": metrics["qp"]["box_slack_max_radps2"],
             "balls": {"static": int((~moving).sum()), "moving": int(moving.sum())},
             "robot": "panda" if "panda" in sim.config.robot.model_url else "iiwa14"}
 
@@ -284,7 +327,8 @@ def run_whole_body(job: dict, out: dict) -> None:
 
     text, rejected = draw_whole_body(job["seed"])
     if job.get("duration") is not None:  # in the text: the saved file reruns what ran
-        text = text.replace(f"duration: {DURATION}\n", f"duration: {float(job['duration'])}\n", 1)
+        text = re.sub(r"^duration: .*$", f"duration: {float(job['duration'])}", text, count=1,
+                      flags=re.MULTILINE)
     out.update(rejected_draws=rejected, scenario_yaml=text)
     config = load_text(text)
     sim = build(config, file=f"<run seed {job['seed']}>")
@@ -308,7 +352,8 @@ def summarize_whole_body(results: list[dict]) -> dict:
     open_goal = [r for r in ran if not r["blocked"]]
 
     def worst(kind):
-        vals = [w["clearance_min_m"][kind] for w in wb if w["clearance_min_m"][kind] is not None]
+        vals = [w["clearance_min_m"].get(kind) for w in wb]
+        vals = [v for v in vals if v is not None]
         return min(vals) if vals else None
 
     return {
@@ -321,7 +366,7 @@ def summarize_whole_body(results: list[dict]) -> dict:
         "time_to_goal_s_median": (float(np.median([r["metrics"]["time_to_goal_s"] for r in ran
                                                    if r["converged"]]))
                                   if any(r["converged"] for r in ran) else None),
-        "clearance_min_m": {"static": worst("static"), "moving": worst("moving")},
+        "clearance_min_m": {kind: worst(kind) for kind in ("static", "moving", "self")},
         "runs_with_contact": sum(1 for w in wb if w["contact"]),
         # the names campaign.failed reads
         "obstacle_penetrations": sum(1 for w in wb if w["contact"]),
@@ -329,6 +374,7 @@ def summarize_whole_body(results: list[dict]) -> dict:
                                if open_goal else 0.0),
         "runs_below_d_min_minus_1mm": sum(1 for w in wb if w["below_d_min_by_more_than_1mm"]),
         "runs_relaxing_clearance": sum(1 for w in wb if w["relaxed"]),
+        "runs_widening_the_box": sum(1 for w in wb if w.get("box_relaxed_steps")),
         "limit_violations": sum(1 for r in ran if any(r["limit_violation_steps"].values())),
         "qp_fallbacks": int(sum(r["metrics"]["qp_failures"] for r in ran)),
         "nan_outputs": int(sum(r["metrics"]["nan_outputs"] for r in ran)),
@@ -354,8 +400,11 @@ def outlying(r: dict) -> str | None:
     if "whole_body" not in r:
         return None
     w = r["whole_body"]
-    moving_contact = (w["clearance_min_m"]["moving"] or 0.0) < 0.0
+    kinds = w["clearance_min_m"]
+    moving_contact = (kinds["moving"] or 0.0) < 0.0
+    self_contact = (kinds.get("self") or 0.0) < 0.0
     for why, bad in (("contact with a moving ball", w["contact"] and moving_contact),
+                     ("contact between the arm's own links", w["contact"] and self_contact),
                      ("contact with a static ball", w["contact"]), ("below d_min - 1 mm", w["below_d_min_by_more_than_1mm"]),
                      ("limit violation", any(r["limit_violation_steps"].values())),
                      ("QP fallback", r["metrics"]["qp_failures"] > 0),

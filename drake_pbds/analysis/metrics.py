@@ -278,17 +278,22 @@ def _tracking_figures(sim: Simulation, logs: dict, reference: ReferenceTrajector
 
 
 def _qp_figures(logs: dict) -> dict:
-    """The QP's iterations, how often each limit was active and its
-    largest slack, over the control steps."""
+    """The QP's iterations, how often each limit was active, its largest
+    slack and the steps whose acceleration box the torque limits could not
+    meet (widened by the least slack: :mod:`drake_pbds.core.qp_relaxed`),
+    over the control steps."""
     diag = logs["diagnostics"][1:]  # the initialization update is not a control step
     col = {name: i for i, name in enumerate(DIAGNOSTICS)}
     iterations = diag[:, col["iterations"]]
+    widened = diag[:, col["box_slack"]]
     return {"iterations": {"median": float(np.median(iterations)),
                            "p99": float(np.percentile(iterations, 99)),
                            "max": float(np.max(iterations))},
             "limit_active_fraction": {kind: float(np.mean(diag[:, col[f"{kind}_active"]] != 0))
                                       for kind in LIMIT_KINDS},
-            "slack_max": float(np.max(diag[:, col["slack_norm"]]))}
+            "slack_max": float(np.max(diag[:, col["slack_norm"]])),
+            "box_relaxed_steps": int(np.count_nonzero(widened > 0)),
+            "box_slack_max_radps2": float(widened.max(initial=0.0))}
 
 
 def compute_metrics(sim: Simulation, logs: dict, reference: ReferenceTrajectory | None = None,

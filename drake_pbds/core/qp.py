@@ -48,17 +48,22 @@ the PBDS block), the second-order control barrier function row
 
     ddd + k1 dd + k2 (d - d_min) >= 0,  i.e.  J_d qdd >= -k1 dd - k2 (d - d_min) - bias_d,
 
-hard while it can be met. When it cannot (a joint that would move the body
-away is at its velocity bound, a ball closing faster than the arm can
-give way), the limits keep priority and the rows give: a second program
-(:class:`RelaxedClearance`, used only on such steps) adds one slack s >= 0 to
-every row, J_d qdd + s >= lb_d, minimizes s first and the step's cost
-second, and reports s (``QpSolution.clearance_slack``, m/s^2). Braking
-instead (the fallback) would stop the arm in front of the ball. A row can bind only if its bound exceeds
+hard while it can be met. A row can bind only if its bound exceeds
 the least J_d qdd over the acceleration box, sum_j min(J_dj lo_j, J_dj hi_j);
 the others hold for every qdd in the box and are left out, which leaves the
 feasible set as it is. Each step has one row per remaining pair, at most
 ``max_pairs`` (the nearest ones); with none, no row.
+
+Priority (:mod:`~drake_pbds.core.qp_relaxed`). When the hard program
+fails, the step is solved again with the constraints relaxed in a fixed
+order, each by its least amount and reported: the torque rows never give;
+the acceleration box gives first where the torques cannot meet it (a fast
+arm's bias torques can leave no torque that holds a joint at its velocity
+bound: :class:`LeastBoxSlack`, ``QpSolution.box_slack``, rad/s^2); then,
+within that box, the clearance rows, all by one slack s >= 0
+(:class:`RelaxedClearance`, ``QpSolution.clearance_slack``, m/s^2). Braking
+instead stops the arm in front of a ball that is closing on it, and its
+clipped torques let a joint run past its velocity bound.
 
 S is the tracked node's metric (its A in the PBDS tree) or the paper's I;
 H is positive definite (Q is) even where S is singular: a task direction
@@ -68,9 +73,10 @@ rows, the acceleration bounds and the clearance rows, and OSQP is
 warm-started from the previous solution. The object keeps no run state:
 the warm start comes in with each solve and the solution goes out with it
 (the QP block keeps it in its Context), and the limits come in as
-:class:`LimitBounds` (computed once per set of limits). If OSQP fails, or returns
-non-finite numbers, the fallback torque is the inverse dynamics of a brake
-qdd = clip(-v / dt, acceleration box), clipped to the torque limits.
+:class:`LimitBounds` (computed once per set of limits). If OSQP fails on the relaxed programs
+too, or returns non-finite numbers, the fallback torque is the inverse
+dynamics of a brake qdd = clip(-v / dt, acceleration box), clipped to the
+torque limits.
 """
 
 from __future__ import annotations
@@ -93,7 +99,7 @@ from pydrake.solvers import (
 from drake_pbds.core.compiled import compiled
 from drake_pbds.core.qp_kernels import (acceleration_box, active_limits, clearance_bounds,
                                         qp_recovery, qp_terms)
-from drake_pbds.core.qp_relaxed import RelaxedClearance
+from drake_pbds.core.qp_relaxed import LeastBoxSlack, RelaxedClearance
 
 DEFAULT_OSQP_OPTIONS = {
     # 1e-5: 25 iterations instead of 50; closed-loop metrics move by < 1e-8.
@@ -109,9 +115,11 @@ DEFAULT_OSQP_OPTIONS = {
     # ~2/5, Drake's own parsing and result ~1/3 (OsqpSolverDetails' times)
     "eps_abs": 1e-5,
     "eps_rel": 1e-5,
-    # infeasible demands (tight limits) start from a stale active set and can
-    # take ~8000 iterations; nominal steps take 25 (set time_limit on hardware)
-    "max_iter": 20000,
+    # nominal steps take 25; a hard step (tight limits, a stale active set)
+    # can take thousands. Past 2000, the relaxed programs (Clarabel, ~10-20
+    # interior-point iterations, qp_relaxed) solve the step exactly, at a
+    # fraction of the time OSQP would spend (set time_limit on hardware too)
+    "max_iter": 2000,
     "polishing": 0,  # OSQP prints a line per solve when polishing is on
     # no Ruiz equilibration: Drake sets OSQP up at every Solve, so its 10
     # passes cost ~6 us per step; with tau eliminated it changed neither the
@@ -197,6 +205,10 @@ def _c_stdout_silenced():
 # solver's error never takes a joint past its velocity limit.
 VELOCITY_MARGIN = 1e-3
 
+# rad/s^2: a box widened by LeastBoxSlack is widened this much more, so that
+# OSQP's tolerance on the least slack (~1e-3 at eps 1e-5) leaves it feasible.
+BOX_WIDENING = 1e-3
+
 # Relative tolerance of "at a limit" in QpSolution.active.
 _ACTIVE_TOL = 1e-6
 
@@ -219,6 +231,7 @@ class QpSolution:
     solve_us: float = 0.0        # wall time of OSQP's Solve (Drake's setup included)
     slack_norm: float = 0.0      # |xi|
     clearance_slack: float = 0.0  # m/s^2: how far the clearance rows were relaxed (0: hard)
+    box_slack: float = 0.0        # rad/s^2: how far the acceleration box was widened (0: hard)
 
 
 class InverseDynamicsQp:
@@ -260,6 +273,7 @@ class InverseDynamicsQp:
             self._cbf = prog.AddLinearConstraint(np.zeros((1, n)), -self._ubcbf[:1],
                                                  self._ubcbf[:1], self.qdd).evaluator()
             self._relaxed = RelaxedClearance(n)
+        self._least_box = LeastBoxSlack(n)
         self._solver = OsqpSolver()
         self._options = SolverOptions()
         for key, value in {**DEFAULT_OSQP_OPTIONS, **(osqp_options or {})}.items():
@@ -351,7 +365,7 @@ class InverseDynamicsQp:
             return QpSolution(qdd, tau, xi, True, False, iterations,
                               self._active(qdd, tau, lo, hi, kinds, c), qdd, rows, update_us,
                               solve_us, slack_norm)
-        sol = self._relax(H, g, M, h, lb, ub, lo, hi, J, b, c) if rows else None
+        sol = self._relax(H, g, M, h, lb, ub, lo, hi, kinds, J, b, c, rows)
         if sol is not None:
             sol.iterations += iterations
             sol.update_us, sol.solve_us = update_us, (time.perf_counter() - t1) * 1e6
@@ -379,20 +393,29 @@ class InverseDynamicsQp:
         only)."""
         return self._recovery_kernel(qdd, M, h, J, b, bounds.tau_max)
 
-    def _relax(self, H, g, M, h, lb, ub, lo, hi, J, b, c) -> "QpSolution | None":
-        """The step with the clearance rows relaxed and the limits kept
-        (:class:`RelaxedClearance`), after the hard program failed; None if
-        that fails too."""
-        found = self._relaxed.solve(H, g, M, lb, ub, lo, hi, *self._rows, self._options)
+    def _relax(self, H, g, M, h, lb, ub, lo, hi, kinds, J, b, c, rows) -> "QpSolution | None":
+        """The step relaxed in priority order (:mod:`~drake_pbds.core.qp_relaxed`),
+        after the hard program failed: the box by its least slack within the
+        torque limits, then, if there are clearance rows, the rows by theirs
+        within that box; None if a program fails."""
+        found = self._least_box.solve(H, g, M, lb, ub, lo, hi)
         if found is None:
             return None
-        qdd, slack, iterations = found
+        qdd, e, iterations = found
+        box_slack = float(e.max(initial=0.0))
+        if rows:
+            widened = e + np.where(e > 0.0, BOX_WIDENING, 0.0)
+            found = self._relaxed.solve(H, g, M, lb, ub, lo - widened, hi + widened, *self._rows)
+            if found is None:
+                return None
+            qdd, slack, more = found
+            iterations += more
         finite, xi, tau, slack_norm = self.recover(qdd, M, h, J, b, c)
         if not finite:
             return None
         return QpSolution(qdd, tau, xi, True, False, iterations,
-                          self._active(qdd, tau, lo, hi, self._box_scratch[2], c), qdd,
-                          len(self._rows[1]), 0.0, 0.0, slack_norm, slack)
+                          self._active(qdd, tau, lo, hi, kinds, c), qdd,
+                          rows, 0.0, 0.0, slack_norm, slack if rows else 0.0, box_slack)
 
     def _update_clearance(self, pairs, lo, hi) -> int:
         """Set the clearance rows to those of ``pairs`` that can bind within

@@ -1,11 +1,28 @@
-"""The inverse-dynamics QP with its clearance rows relaxed: the program
+"""The inverse-dynamics QP relaxed in priority order: the programs
 :class:`~drake_pbds.core.qp.InverseDynamicsQp` solves on the steps where the
-hard one fails (:mod:`drake_pbds.core.qp`, "Clearance").
+hard one fails (:mod:`drake_pbds.core.qp`, "Priority").
 
-Priority. The torque rows and the acceleration box (acceleration limits,
-velocity limits one step ahead, viable position bounds) are the robot's
-limits and stay hard; the clearance rows J_d qdd >= lb_d give, all by one
-slack s >= 0 (m/s^2, the clearance's second derivative):
+Priority: the torque rows (what the motors can give) are never relaxed;
+then the acceleration box (acceleration limits, velocity limits one step
+ahead, viable position bounds); then the clearance rows; then the task.
+
+The box. It is built from the joints' own limits, so it can ask for more
+than the torques can give: a fast arm's bias torques can leave no torque
+within the limits that holds a joint at its velocity bound. Then
+(:class:`LeastBoxSlack`) the box gives by the least amount, one slack
+per joint, e_j >= 0 (rad/s^2):
+
+    min  1/2 |e|^2 + eps (1/2 qdd^T H qdd + g^T qdd)
+    s.t. -tau_max - h <= M qdd <= tau_max - h,   qdd_lo - e <= qdd <= qdd_hi + e
+
+(always feasible: the torque rows alone are, M being invertible), and the
+step goes on with the box widened by e. Braking instead (the old fallback,
+its torques clipped to the limits) lets the velocity run further past its
+bound than any torque-feasible acceleration must.
+
+The clearance rows. With the box met (or widened), the clearance rows
+J_d qdd >= lb_d give, all by one slack s >= 0 (m/s^2, the clearance's
+second derivative) (:class:`RelaxedClearance`):
 
     min  1/2 s^2 + eps (1/2 qdd^T H qdd + g^T qdd)
     s.t. -tau_max - h <= M qdd <= tau_max - h,   qdd_lo <= qdd <= qdd_hi
@@ -18,21 +35,81 @@ that reach it, the task's. Always feasible when the box is (s large enough).
 The alternative, braking (the QP's fallback), stops the arm in front of a
 ball that is closing on it.
 
-The program is built once and set up only on the steps that need it (a
+The programs are built once and set up only on the steps that need them (a
 failure of the hard program is rare and already costs OSQP's iterations),
-so nominal steps pay nothing for it.
+so nominal steps pay nothing for them. Clarabel (interior point) solves
+them: OSQP, fast on the hard program from a warm start, takes its 20,000
+iterations on these (a thin torque-feasible set, a cost scaled by eps)
+without meeting its tolerance, where Clarabel takes ~10-20.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from pydrake.solvers import MathematicalProgram, MathematicalProgramResult, OsqpSolver
+from pydrake.solvers import ClarabelSolver, MathematicalProgram, MathematicalProgramResult
 
 EPS_COST = 1e-3
 """m/s^2: how much the step's cost may move the slack from its least value."""
 
 SLACK_TOL = 1e-4
 """m/s^2: a slack below this is the solver's tolerance, not a relaxation."""
+
+
+def _solved(solver, prog, result):
+    """The solution of ``prog`` by ``solver`` into ``result``, or None if it
+    failed or is not finite."""
+    solver.Solve(prog, None, None, result)
+    y = result.get_x_val()
+    return y if result.is_success() and np.all(np.isfinite(y)) else None
+
+
+def cost_weight(H, g) -> float:
+    """eps of the programs above: the step's cost moves the least slack by
+    ~EPS_COST at most."""
+    return EPS_COST / max(1.0, float(np.abs(H).max()), float(np.abs(g).max()))
+
+
+class LeastBoxSlack:
+    """The box's least relaxation within the torque limits, over
+    y = [qdd (n), e (n)] (module docstring, "The box")."""
+
+    def __init__(self, n: int):
+        self.n = n
+        self.prog = prog = MathematicalProgram()
+        self.y = prog.NewContinuousVariables(2 * n, "qdd_e")
+        eye = np.eye(n)
+        self._cost = prog.AddQuadraticCost(np.eye(2 * n), np.zeros(2 * n), self.y,
+                                           is_convex=True).evaluator()
+        self._torque = prog.AddLinearConstraint(np.zeros((n, 2 * n)), -np.ones(n), np.ones(n),
+                                                self.y).evaluator()
+        # qdd + e >= lo and qdd - e <= hi, e >= 0
+        self._lower = prog.AddLinearConstraint(np.hstack([eye, eye]), np.zeros(n),
+                                               np.full(n, np.inf), self.y).evaluator()
+        self._upper = prog.AddLinearConstraint(np.hstack([eye, -eye]), np.full(n, -np.inf),
+                                               np.zeros(n), self.y).evaluator()
+        prog.AddBoundingBoxConstraint(np.append(np.full(n, -np.inf), np.zeros(n)),
+                                      np.full(2 * n, np.inf), self.y)
+        self._solver = ClarabelSolver()
+        self._result = MathematicalProgramResult()
+
+    def solve(self, H, g, M, lb, ub, lo, hi):
+        """(qdd, e, iterations) of the box's least relaxation, or None if
+        the solver fails: H, g the hard program's cost, lb <= M qdd <= ub its
+        torque rows, [lo, hi] its box. e is zero (below SLACK_TOL) where the
+        box is met."""
+        n = self.n
+        eps = cost_weight(H, g)
+        Hy = np.eye(2 * n)
+        Hy[:n, :n] = eps * H
+        self._cost.UpdateCoefficients(Hy, np.append(eps * g, np.zeros(n)), 0.0, True)
+        self._torque.UpdateCoefficients(np.hstack([M, np.zeros((n, n))]), lb, ub)
+        self._lower.set_bounds(lo, np.full(n, np.inf))
+        self._upper.set_bounds(np.full(n, -np.inf), hi)
+        y = _solved(self._solver, self.prog, self._result)
+        if y is None:
+            return None
+        e = np.where(y[n:] > SLACK_TOL, y[n:], 0.0)
+        return y[:n], e, self._result.get_solver_details().iterations
 
 
 class RelaxedClearance:
@@ -50,15 +127,15 @@ class RelaxedClearance:
                                                   self.y).evaluator()
         self._rows = prog.AddLinearConstraint(np.zeros((1, n + 1)), np.zeros(1),
                                               np.full(1, np.inf), self.y).evaluator()
-        self._solver = OsqpSolver()
+        self._solver = ClarabelSolver()
         self._result = MathematicalProgramResult()
 
-    def solve(self, H, g, M, lb, ub, lo, hi, J_rows, lb_rows, options):
-        """(qdd, s, iterations) of the relaxed step, or None if OSQP fails:
+    def solve(self, H, g, M, lb, ub, lo, hi, J_rows, lb_rows):
+        """(qdd, s, iterations) of the relaxed step, or None if the solver fails:
         H, g the hard program's cost, lb <= M qdd <= ub its torque rows,
         [lo, hi] its box, J_rows qdd >= lb_rows its clearance rows."""
         n = self.n
-        eps = EPS_COST / max(1.0, float(np.abs(H).max()), float(np.abs(g).max()))
+        eps = cost_weight(H, g)
         Hy = np.zeros((n + 1, n + 1))
         Hy[:n, :n] = eps * H
         Hy[n, n] = 1.0
@@ -68,13 +145,9 @@ class RelaxedClearance:
         k = len(lb_rows)
         self._rows.UpdateCoefficients(np.hstack([J_rows, np.ones((k, 1))]), lb_rows,
                                       np.full(k, np.inf))
-        # a feasible start: qdd = 0 clipped into the box, s its rows' worst shortfall
-        qdd0 = np.clip(np.zeros(n), lo, hi)
-        guess = np.append(qdd0, max(0.0, float(np.max(lb_rows - J_rows @ qdd0))))
-        self._solver.Solve(self.prog, guess, options, self._result)
-        y = self._result.get_x_val()
-        if not self._result.is_success() or not np.all(np.isfinite(y)):
+        y = _solved(self._solver, self.prog, self._result)
+        if y is None:
             return None
         slack = float(y[n])
         return y[:n], (slack if slack > SLACK_TOL else 0.0), \
-            self._result.get_solver_details().iter
+            self._result.get_solver_details().iterations

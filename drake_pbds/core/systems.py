@@ -67,6 +67,7 @@ DIAGNOSTICS = (
     "qp_solve_us",        # wall time of OSQP's Solve (Drake's setup included)
     "clearance_rows",     # QP clearance rows this step (pairs within activation whose row can bind)
     "clearance_slack",    # m/s^2: how far the clearance rows were relaxed this step (0: held hard)
+    "box_slack",          # rad/s^2: how far the acceleration box was widened this step (0: held hard)
 )
 _NOT_SOLVED = (0.0, 0.0, 0.0, 0.0)  # success, fallback, iterations, slack_norm
 _NO_MASKS = (0.0,) * len(LIMIT_KINDS)
@@ -393,7 +394,7 @@ class QpInverseDynamicsController(LeafSystem):
             qdd = np.zeros(n)
             ref = None  # the reference port keeps the last valid one
             solved, invalid = _NOT_SOLVED, 1.0
-            masks, qp_us, rows, relaxed = _NO_MASKS, (0.0, 0.0), 0, 0.0
+            masks, qp_us, rows, relaxed, widened = _NO_MASKS, (0.0, 0.0), 0, 0.0, 0.0
         else:
             q, v = x[:n], x[n:]
             ws = self._workspace.Eval(context)
@@ -417,11 +418,11 @@ class QpInverseDynamicsController(LeafSystem):
             solved, invalid = (sol.success, sol.fallback, sol.iterations, sol.slack_norm), 0.0
             # ndarray.dot: @ takes numpy's slower path for a bool by a float array (~1 us)
             masks, qp_us = sol.active.dot(self._bits).tolist(), (sol.update_us, sol.solve_us)
-            rows, relaxed = sol.clearance_rows, sol.clearance_slack
+            rows, relaxed, widened = sol.clearance_rows, sol.clearance_slack, sol.box_slack
         step_us = (time.perf_counter() - t0) * 1e6
         success, fallback, iterations, slack = solved
         diag = np.array((success, fallback, memory[0], iterations, slack, step_us, *masks,
-                         invalid, memory[1], pbds_us, *qp_us, rows, relaxed))  # DIAGNOSTICS order
+                         invalid, memory[1], pbds_us, *qp_us, rows, relaxed, widened))  # DIAGNOSTICS order
         discrete_state.set_value(self._tau, tau)
         discrete_state.set_value(self._qdd, qdd)
         if ref is not None:

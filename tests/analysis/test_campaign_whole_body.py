@@ -59,7 +59,40 @@ def test_outlying_runs_are_named_by_their_first_fault():
     hit = {**ok, "whole_body": {**ok["whole_body"], "contact": True,
                                 "clearance_min_m": {"static": 0.1, "moving": -0.01}}}
     assert cw.outlying(hit) == "contact with a moving ball"
+    folded = {**ok, "whole_body": {**ok["whole_body"], "contact": True, "clearance_min_m": {
+        "static": 0.1, "moving": 0.1, "self": -0.0002}}}
+    assert cw.outlying(folded) == "contact between the arm's own links"
     assert cw.outlying({"crashed": True}) == "crash"
+
+
+def test_draws_keep_the_arms_own_links_apart_at_the_start_and_goal_and_avoid_them(draws):
+    from drake_pbds.analysis.body_clearance import scene_clearances
+
+    for text in draws.values():
+        config = cw.load_text(text)
+        task = next(t for t in config.tree.tasks if isinstance(t, ts.WholeBodyObstacles))
+        assert task.self_collision.enabled
+        robot = "panda" if "panda" in config.robot.model_url else "iiwa14"
+        model, _ = cw._model(robot)
+        q0 = np.asarray(config.initial.q)
+        assert scene_clearances(model, q0[None])["self"].min() >= cw.SELF_CLEARANCE
+
+
+def test_a_run_lasts_long_enough_to_cover_its_path_at_the_tools_cruising_speed(draws):
+    model, _ = cw._model("iiwa14")
+    q0 = np.zeros(7)
+    start = model.tool_trajectory(q0[None], np.zeros((1, 7)))[0][0]
+    near, far = start + [0.05, 0.0, 0.0], start + [0.0, 1.2, 0.0]
+    assert cw.run_duration(model, q0, near) == cw.DURATION
+    # 1.2 m at 0.25 m/s, 1.5 times over, and 4 s to settle
+    assert cw.TOOL_SPEED == pytest.approx(0.25)
+    assert cw.run_duration(model, q0, far) == pytest.approx(4.0 + 1.5 * 1.2 / 0.25)
+    for text in draws.values():  # each draw's file says its own
+        config = cw.load_text(text)
+        goal = next(t.goal for t in config.tree.tasks if getattr(t, "name", "") == "reach")
+        robot = "panda" if "panda" in config.robot.model_url else "iiwa14"
+        expected = cw.run_duration(cw._model(robot)[0], config.initial.q, goal)
+        assert config.duration == pytest.approx(expected, abs=0.05)
 
 
 def test_no_moving_ball_passes_through_the_shoulder():

@@ -27,6 +27,7 @@ from drake_pbds.scenario.diagram import build, simulate
 from drake_pbds.scenario.disturbances import EndEffectorPush, Push, StateCorruption
 from drake_pbds.analysis.metrics import compute_metrics
 from drake_pbds.core import InverseDynamicsQp
+from drake_pbds.core.qp_relaxed import LeastBoxSlack
 from drake_pbds.core import DIAGNOSTICS
 
 DIAGRAMS = Path(__file__).resolve().parents[2] / "diagrams"
@@ -133,26 +134,30 @@ def test_effort_limits_cut_to_20_percent():
 
 
 @pytest.mark.slow
-def test_effort_limits_barely_above_gravity_fall_back_and_recover():
+def test_effort_limits_barely_above_gravity_widen_the_box_and_recover():
     # gravity alone needs 13.2 % of joint 4's limit at the start: at 14 % the
-    # QP is infeasible for a few steps (braking joint 4 needs more torque)
-    # and its fallback acts; every step stays within the limits
+    # torques cannot meet the acceleration box for a few steps (braking joint
+    # 4 needs more torque). The box gives by its least slack, reported, the
+    # torques hold, and no step brakes (the fallback)
     sim, logs, m = run(scenario(qp__torque_scale=0.14), 6.0)
     assert_safe(sim, logs, m)
     assert m["torque_ratio_max"] <= 0.14
     diag = logs["diagnostics"]
-    fb = diag[:-1, COL["fallback"]] > 0.5
-    assert np.any(fb), "the limit was meant to make the QP infeasible for a while"
-    assert np.all(diag[:-1][fb, COL["success"]] == 0)
-    assert diag[-1, COL["failures"]] == np.count_nonzero(fb)
+    widened = diag[:-1, COL["box_slack"]] > 0
+    assert np.any(widened), "the limit was meant to make the box infeasible for a while"
+    assert m["qp"]["box_relaxed_steps"] == np.count_nonzero(widened[1:])
+    assert m["qp"]["box_slack_max_radps2"] > 0
+    assert np.all(diag[:-1][widened, COL["success"]] == 1)
+    assert m["qp_failures"] == 0 and not np.any(diag[:, COL["fallback"]] > 0.5)
     assert m["goal_distance_final_m"] < CONVERGED_M
 
 
 @pytest.mark.slow
 def test_qp_that_always_fails_brakes_and_holds_the_arm(monkeypatch):
     # OSQP stopped after one iteration, short of a tolerance it cannot meet in
-    # one (from a good warm start, one iteration can meet 1e-5): every step is
-    # a fallback (a brake)
+    # one (from a good warm start, one iteration can meet 1e-5), and the
+    # relaxed programs failing too: every step is a fallback (a brake)
+    monkeypatch.setattr(LeastBoxSlack, "solve", lambda self, *args: None)
     solves = []
     solve = InverseDynamicsQp.solve
 
