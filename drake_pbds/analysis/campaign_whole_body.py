@@ -10,7 +10,10 @@ A run's seed draws (:func:`draw_whole_body`):
   :data:`GOAL_CLEARANCE` from every static ball there; at the start and
   the goal the arm's own non-adjacent links are at least
   :data:`SELF_CLEARANCE` apart (the controller avoids them too:
-  ``self_collision`` is on);
+  ``self_collision`` is on); and the base joint can turn the tool the
+  short way round to the goal's bearing within its limits (a reactive
+  policy follows its pull: it cannot go the long way round a base joint
+  stopped at its limit, and a goal that needs it is a planner's);
 - 1-20 static balls (radius 3-8 cm) in the arm's reach, each at least
   :data:`START_CLEARANCE` from every body at the start and at the goal
   (SceneGraph's signed distances: the true geometry);
@@ -164,6 +167,16 @@ def _self_clear(model, q, margin) -> bool:
     return bool(scene_clearances(model, np.asarray(q)[None])["self"].min() >= margin)
 
 
+def _base_turns_the_short_way(model, lim, q0, goal) -> bool:
+    """Whether the base joint can turn the tool the short way round to the
+    goal's bearing within its limits: a reactive policy follows its pull,
+    and cannot go the long way round a base joint stopped at its limit."""
+    start = model.tool_trajectory(np.asarray(q0)[None], np.zeros((1, len(q0))))[0][0]
+    turn = np.angle(complex(*goal[:2]) / complex(*start[:2]))  # (-pi, pi]
+    q1 = q0[0] + turn
+    return bool(lim.q_min[0] + JOINT_MARGIN <= q1 <= lim.q_max[0] - JOINT_MARGIN)
+
+
 def run_duration(model, q0, goal) -> float:
     """s: long enough for the tool to cover the straight path from the start
     at its cruising speed RUN_TIME_FACTOR times over, and settle."""
@@ -233,6 +246,9 @@ def draw_whole_body(seed: int):
         goal = model.tool_trajectory(qg[None], np.zeros((1, qg.size)))[0][0]
         if goal[2] < 0.05 or np.linalg.norm(goal[:2]) < 0.2:
             reject("goal below the table or at the base")
+            continue
+        if not _base_turns_the_short_way(model, lim, q0, goal):
+            reject("goal the base joint would turn to the short way round past its limit")
             continue
         if not (_self_clear(model, q0, SELF_CLEARANCE) and _self_clear(model, qg, SELF_CLEARANCE)):
             reject("the arm's own links near each other at the start or goal")

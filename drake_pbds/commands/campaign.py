@@ -178,14 +178,13 @@ def run(args) -> int:
     base_config, why = _load_base(base)
     if why is not None:
         return _error(why)
-    if args.family == "whole_body" and args.duration is None:
-        from drake_pbds.analysis.campaign_whole_body import DURATION
-        base_config.duration = DURATION
     if args.n < 1 and args.replay is None:
         return _error("--n must be at least 1")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         return _error("--duration must be positive")
     duration = base_config.duration if args.duration is None else args.duration
+    if args.family == "whole_body" and args.duration is None:
+        duration = None  # each drawn scene lasts as long as its path needs
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _terminate)
     t0 = time.perf_counter()

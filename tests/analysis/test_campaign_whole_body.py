@@ -108,3 +108,19 @@ def test_draws_refuse_goals_their_start_cannot_reach_by_inverse_kinematics(draws
     head, tail = draws[3].split("goal: [", 1)
     far = head + "goal: [3.0, 3.0, 3.0], " + tail.split("], ", 1)[1]  # 4 m from the base
     assert not cw._resolves(far)
+
+
+def test_draws_refuse_goals_the_base_would_turn_to_past_its_limit(draws):
+    model, lim = cw._model("iiwa14")
+    # a drawn start leaning back with the base near its upper limit, the goal
+    # to its left: the tool's pull turns the base on, into its limit
+    q0 = np.array([2.59139, -0.362081, 1.365516, 1.05745, -2.267569, -0.300496, 0.159638])
+    assert not cw._base_turns_the_short_way(model, lim, q0, np.array([0.150518, 0.743314, 0.36]))
+    assert cw._base_turns_the_short_way(model, lim, np.zeros(7), np.array([0.5, 0.3, 0.5]))
+    for text in draws.values():
+        config = cw.load_text(text)
+        robot = "panda" if "panda" in config.robot.model_url else "iiwa14"
+        model, lim = cw._model(robot)
+        goal = next(t.goal for t in config.tree.tasks if getattr(t, "name", "") == "reach")
+        assert cw._base_turns_the_short_way(model, lim, np.asarray(config.initial.q),
+                                            np.asarray(goal))

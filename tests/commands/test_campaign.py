@@ -137,3 +137,20 @@ def test_the_ray_engine_without_a_cluster_is_a_clear_error(capsys):
                               "--quiet"))
     assert code == 2
     assert capsys.readouterr().err.startswith("error: --address ray://127.0.0.1:1")
+
+
+def test_a_whole_arm_campaign_lets_each_scene_last_as_long_as_its_path_needs(monkeypatch,
+                                                                              tmp_path):
+    asked = []
+
+    def run_campaign(n, seed, base, duration, workers, on_result=None, family="sphere"):
+        asked.append((duration, family))
+        return []
+
+    monkeypatch.setattr(runs, "run_campaign", run_campaign)
+    campaign.run(parse("--family", "whole_body", "--n", "1", "--quiet",
+                       "--save", str(tmp_path)))
+    campaign.run(parse("--family", "whole_body", "--n", "1", "--duration", "2.5", "--quiet",
+                       "--save", str(tmp_path)))
+    # None: each drawn scene's own (campaign_whole_body.run_duration); else the one asked
+    assert asked == [(None, "whole_body"), (2.5, "whole_body")]
