@@ -157,11 +157,15 @@ def summary(names: list[str], d: np.ndarray, hard: bool, d_min: float,
     (``diagnostics``: the logged DIAGNOSTICS rows, the first the
     initialization's); ``kinds``: per kind of :func:`kind_clearances`, its
     minimum, each body's and whether the run avoided it; what the QP
-    relaxed to stay within the robot's limits (``relaxed``: "clearance
-    rows", or None), on how many steps and by how much at most (m/s^2 of d'')."""
+    relaxed, in priority order (``relaxed``: "acceleration box" where the
+    torques could not meet it, "clearance rows" within the limits, both
+    (", "-joined), or None), and the rows on how many steps and by how
+    much at most (m/s^2 of d'')."""
     steps = diagnostics[1:]
     slack = steps[:, columns["clearance_slack"]]
     relaxed = int(np.count_nonzero(slack > 0))
+    widened = int(np.count_nonzero(steps[:, columns["box_slack"]] > 0))
+    gave = [what for what, n in (("acceleration box", widened), ("clearance rows", relaxed)) if n]
     kinds = {"ball": d.min(axis=2)} if kinds is None else kinds
     guarded = [kinds[k] for k in avoided if k in kinds] or [np.full((len(d), len(names)), FAR)]
     nearest = np.minimum.reduce(guarded)
@@ -177,7 +181,7 @@ def summary(names: list[str], d: np.ndarray, hard: bool, d_min: float,
         "kinds": {kind: {"min_m": float(x.min()), "avoided": kind in avoided,
                          "bodies_min_m": {n: float(x[:, k].min()) for k, n in enumerate(names)}}
                   for kind, x in kinds.items()},
-        "relaxed": "clearance rows" if relaxed else None,
+        "relaxed": ", ".join(gave) or None,
         "clearance_relaxed_steps": relaxed,
         "clearance_slack_max_mps2": float(slack.max(initial=0.0)),
     }

@@ -389,7 +389,7 @@ def summarize_whole_body(results: list[dict]) -> dict:
         "converged_fraction": (sum(1 for r in open_goal if r["converged"]) / len(open_goal)
                                if open_goal else 0.0),
         "runs_below_d_min_minus_1mm": sum(1 for w in wb if w["below_d_min_by_more_than_1mm"]),
-        "runs_relaxing_clearance": sum(1 for w in wb if w["relaxed"]),
+        "runs_relaxing_clearance": sum(1 for w in wb if w["clearance_relaxed_steps"]),
         "runs_widening_the_box": sum(1 for w in wb if w.get("box_relaxed_steps")),
         "limit_violations": sum(1 for r in ran if any(r["limit_violation_steps"].values())),
         "qp_fallbacks": int(sum(r["metrics"]["qp_failures"] for r in ran)),
@@ -428,7 +428,7 @@ def outlying(r: dict) -> str | None:
                      ("not converged: stalled", not r["converged"] and not r["blocked"]
                       and r["metrics"]["stalled"]),
                      ("not converged: still moving", not r["converged"] and not r["blocked"]),
-                     ("clearance relaxed", bool(w["relaxed"]))):
+                     ("box or clearance rows relaxed", bool(w["relaxed"]))):
         if bad:
             return why
     return None

@@ -265,15 +265,16 @@ class InverseDynamicsQp:
         self._qdd_box = prog.AddBoundingBoxConstraint(-limits.qdd_max, limits.qdd_max,
                                                       self.qdd).evaluator()
         self.clearance = clearance
+        # no clearance row: the rows' arrays of a step without them
+        self._no_rows = np.zeros((0, n), order="F"), np.zeros(0)
+        self._relaxed = RelaxedClearance(n)
+        self._least_box = LeastBoxSlack(n)
         if clearance is not None:
             # as many rows as this step's pairs (Drake leaves out a constraint
             # added with none: it starts with one row that never binds)
-            self._no_rows = np.zeros((0, n), order="F")
             self._ubcbf = np.full(int(clearance.max_pairs), np.inf)
             self._cbf = prog.AddLinearConstraint(np.zeros((1, n)), -self._ubcbf[:1],
                                                  self._ubcbf[:1], self.qdd).evaluator()
-            self._relaxed = RelaxedClearance(n)
-        self._least_box = LeastBoxSlack(n)
         self._solver = OsqpSolver()
         self._options = SolverOptions()
         for key, value in {**DEFAULT_OSQP_OPTIONS, **(osqp_options or {})}.items():
@@ -396,26 +397,25 @@ class InverseDynamicsQp:
     def _relax(self, H, g, M, h, lb, ub, lo, hi, kinds, J, b, c, rows) -> "QpSolution | None":
         """The step relaxed in priority order (:mod:`~drake_pbds.core.qp_relaxed`),
         after the hard program failed: the box by its least slack within the
-        torque limits, then, if there are clearance rows, the rows by theirs
-        within that box; None if a program fails."""
-        found = self._least_box.solve(H, g, M, lb, ub, lo, hi)
+        torque limits, then the step within that box, its clearance rows (if
+        any) by their least slack; None if a program fails."""
+        found = self._least_box.solve(M, lb, ub, lo, hi)
         if found is None:
             return None
-        qdd, e, iterations = found
-        box_slack = float(e.max(initial=0.0))
-        if rows:
-            widened = e + np.where(e > 0.0, BOX_WIDENING, 0.0)
-            found = self._relaxed.solve(H, g, M, lb, ub, lo - widened, hi + widened, *self._rows)
-            if found is None:
-                return None
-            qdd, slack, more = found
-            iterations += more
+        e, iterations = found
+        widened = e + np.where(e > 0.0, BOX_WIDENING, 0.0)
+        found = self._relaxed.solve(H, g, M, lb, ub, lo - widened, hi + widened,
+                                    *(self._rows if rows else self._no_rows))
+        if found is None:
+            return None
+        qdd, slack, more = found
+        iterations += more
         finite, xi, tau, slack_norm = self.recover(qdd, M, h, J, b, c)
         if not finite:
             return None
         return QpSolution(qdd, tau, xi, True, False, iterations,
                           self._active(qdd, tau, lo, hi, kinds, c), qdd,
-                          rows, 0.0, 0.0, slack_norm, slack if rows else 0.0, box_slack)
+                          rows, 0.0, 0.0, slack_norm, slack, float(e.max(initial=0.0)))
 
     def _update_clearance(self, pairs, lo, hi) -> int:
         """Set the clearance rows to those of ``pairs`` that can bind within
@@ -423,7 +423,7 @@ class InverseDynamicsQp:
         more); returns their number."""
         cfg = self.clearance
         if pairs is None or not len(pairs.d):
-            self._cbf.UpdateCoefficients(self._no_rows, self._ubcbf[:0], self._ubcbf[:0])
+            self._cbf.UpdateCoefficients(self._no_rows[0], self._ubcbf[:0], self._ubcbf[:0])
             return 0
         J, d = pairs.J, pairs.d
         lb, binds = self._clearance_kernel(J, pairs.dd, d, pairs.bias, lo, hi, cfg.k1, cfg.k2,

@@ -12,11 +12,12 @@ within the limits that holds a joint at its velocity bound. Then
 (:class:`LeastBoxSlack`) the box gives by the least amount, one slack
 per joint, e_j >= 0 (rad/s^2):
 
-    min  1/2 |e|^2 + eps (1/2 qdd^T H qdd + g^T qdd)
+    min  1/2 |e|^2
     s.t. -tau_max - h <= M qdd <= tau_max - h,   qdd_lo - e <= qdd <= qdd_hi + e
 
 (always feasible: the torque rows alone are, M being invertible), and the
-step goes on with the box widened by e. Braking instead (the old fallback,
+step goes on with the box widened by e (the program below, with or without
+clearance rows: without, it is the hard program on the widened box). Braking instead (the old fallback,
 its torques clipped to the limits) lets the velocity run further past its
 bound than any torque-feasible acceleration must.
 
@@ -78,8 +79,9 @@ class LeastBoxSlack:
         self.prog = prog = MathematicalProgram()
         self.y = prog.NewContinuousVariables(2 * n, "qdd_e")
         eye = np.eye(n)
-        self._cost = prog.AddQuadraticCost(np.eye(2 * n), np.zeros(2 * n), self.y,
-                                           is_convex=True).evaluator()
+        # 1/2 |e|^2 (the cost does not enter: it would buy slack of ~eps |grad|)
+        prog.AddQuadraticCost(np.diag(np.append(np.zeros(n), np.ones(n))), np.zeros(2 * n),
+                              self.y, is_convex=True)
         self._torque = prog.AddLinearConstraint(np.zeros((n, 2 * n)), -np.ones(n), np.ones(n),
                                                 self.y).evaluator()
         # qdd + e >= lo and qdd - e <= hi, e >= 0
@@ -92,28 +94,24 @@ class LeastBoxSlack:
         self._solver = ClarabelSolver()
         self._result = MathematicalProgramResult()
 
-    def solve(self, H, g, M, lb, ub, lo, hi):
-        """(qdd, e, iterations) of the box's least relaxation, or None if
-        the solver fails: H, g the hard program's cost, lb <= M qdd <= ub its
-        torque rows, [lo, hi] its box. e is zero (below SLACK_TOL) where the
-        box is met."""
+    def solve(self, M, lb, ub, lo, hi):
+        """(e, iterations): the least per-joint slack e that lets the box
+        [lo, hi] meet the torque rows lb <= M qdd <= ub (zero, below
+        SLACK_TOL, where it does), or None if the solver fails."""
         n = self.n
-        eps = cost_weight(H, g)
-        Hy = np.eye(2 * n)
-        Hy[:n, :n] = eps * H
-        self._cost.UpdateCoefficients(Hy, np.append(eps * g, np.zeros(n)), 0.0, True)
         self._torque.UpdateCoefficients(np.hstack([M, np.zeros((n, n))]), lb, ub)
         self._lower.set_bounds(lo, np.full(n, np.inf))
         self._upper.set_bounds(np.full(n, -np.inf), hi)
         y = _solved(self._solver, self.prog, self._result)
         if y is None:
             return None
-        e = np.where(y[n:] > SLACK_TOL, y[n:], 0.0)
-        return y[:n], e, self._result.get_solver_details().iterations
+        return np.where(y[n:] > SLACK_TOL, y[n:], 0.0), \
+            self._result.get_solver_details().iterations
 
 
 class RelaxedClearance:
-    """The relaxed program over y = [qdd (n), s] (module docstring)."""
+    """The relaxed program over y = [qdd (n), s] (module docstring); with
+    no clearance row (s = 0), the hard program on the box it is given."""
 
     def __init__(self, n: int):
         self.n = n
