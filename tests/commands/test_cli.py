@@ -49,7 +49,9 @@ def cli_env(**extra) -> dict:
     return env
 
 
-def run_cli(*args, env=None, cwd=None, timeout=120) -> subprocess.CompletedProcess:
+# a hang detector, not a speed test: one run of the five-figure fixture took over
+# 120 s on a 2-core machine with a campaign on both cores
+def run_cli(*args, env=None, cwd=None, timeout=300) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "drake_pbds.commands.cli", *map(str, args)],
                           capture_output=True, text=True, env=env or cli_env(), cwd=cwd,
                           timeout=timeout)
