@@ -37,6 +37,9 @@ def browser(tmp_path_factory):
         context = p.chromium.launch_persistent_context(
             tmp_path_factory.mktemp("chromium-profile"), executable_path=CHROMIUM,
             args=CHROMIUM_FLAGS, headless=True, viewport=VIEWPORT)
+        # every action too (a click waits for the element to be stable: on a
+        # machine with both cores busy SwiftShader's frames took over 30 s)
+        context.set_default_timeout(PAGE_LOAD_MS)
         yield context
         context.close()
 
