@@ -77,7 +77,7 @@ def test_the_page_moves_the_goal_the_robot_follows_and_stop_ends_the_session(bro
     page = browser.new_page()
     try:
         page.set_viewport_size(SMALL_PAGE)
-        page.set_default_timeout(30_000)
+        page.set_default_timeout(PAGE_LOAD_MS)  # a loaded machine took over 30 s for a click
         page.goto(url, timeout=PAGE_LOAD_MS)
         page.wait_for_function("() => typeof viewer !== 'undefined' && "
                                "viewer.scene.getObjectByName('drake_pbds')", timeout=PAGE_LOAD_MS)
