@@ -206,7 +206,7 @@ def _c_stdout_silenced():
 VELOCITY_MARGIN = 1e-3
 
 # rad/s^2: a box widened by LeastBoxSlack is widened this much more, so that
-# OSQP's tolerance on the least slack (~1e-3 at eps 1e-5) leaves it feasible.
+# the solver's tolerance on the least slack leaves the widened box feasible.
 BOX_WIDENING = 1e-3
 
 # Relative tolerance of "at a limit" in QpSolution.active.
