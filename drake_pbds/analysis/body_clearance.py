@@ -17,7 +17,7 @@ the ball and the body's collision geometry, negative when they overlap.
 Body B's clearance to the world is the smallest signed distance between
 one of its geometries and a world geometry, its self clearance the
 smallest to another robot link's; every clearance is capped at :data:`FAR`
-(m: SceneGraph culls what is farther).
+(m: SceneGraph culls what is farther), the self ones at :data:`SELF_FAR`.
 """
 
 from __future__ import annotations
@@ -34,6 +34,10 @@ FIGURES = ("min_m", "bodies_min_m", "balls_min_m", "hard_constraint", "d_min_m",
 # m: clearances are capped here, above every activation distance in use (what is
 # farther is safe), so that SceneGraph culls the far geometry before Python sees it
 FAR = 0.3
+# m: the self clearances' cap: a link is within FAR of hundreds of its
+# neighbours' geometries at every state (SceneGraph's pairs then cost more
+# than the run), and a self clearance above this is far from a contact
+SELF_FAR = 0.1
 
 
 def body_clearances(model: SceneRobotModel, q: np.ndarray, centers: np.ndarray,
@@ -47,29 +51,37 @@ def body_clearances(model: SceneRobotModel, q: np.ndarray, centers: np.ndarray,
     port = plant.get_geometry_query_input_port()
     bodies = sorted(set(geo.body.tolist()))
     column = {b: k for k, b in enumerate(bodies)}
-    by_geometry = {gid: column[int(b)] for gid, b in zip(geo.ids, geo.body)}
     names = [plant.get_body(BodyIndex(b)).name() for b in bodies]
+    # by SceneGraph's id value: the body's column, else the last one (a sink:
+    # the world's geometries)
+    ids = [g.get_value() for g in model.scene_geometry.ids]
+    col_of_id = [len(bodies)] * (max(ids, default=0) + 1)
+    for gid, b in zip(geo.ids, geo.body):
+        col_of_id[gid.get_value()] = column[int(b)]
     radii = np.asarray(radii, float)
-    out = np.full((len(q), len(bodies), len(radii)), FAR)
+    out = np.full((len(q), len(bodies) + 1, len(radii)), FAR)
     reach = (radii + FAR).tolist()  # SceneGraph culls the geometries farther than these
+    r_ball = radii.tolist()
     for i, qi in enumerate(q):
         plant.SetPositions(context, qi)
         query = port.Eval(context)
-        for j, c in enumerate(centers[i]):
-            for r in query.ComputeSignedDistanceToPoint(c, reach[j]):
-                k = by_geometry.get(r.id_G)
-                if k is not None:  # the robot's, not the world's
-                    out[i, k, j] = min(out[i, k, j], r.distance - radii[j])
+        found = [(col_of_id[r.id_G.get_value()], j, r.distance - r_ball[j])
+                 for j, c in enumerate(centers[i])
+                 for r in query.ComputeSignedDistanceToPoint(c, reach[j])]
+        if found:
+            k, j, d = np.array(found).T
+            np.minimum.at(out[i], (k.astype(int), j.astype(int)), d)
+    out = out[:, :-1]
     return names, out
 
 
 def scene_clearances(model: SceneRobotModel, q: np.ndarray, movers=(),
-                     mover_positions=None) -> dict:
+                     mover_positions=None, far: float = FAR) -> dict:
     """{"world": (T, B), "self": (T, B)}: each robot body's (the bodies of
     :func:`body_clearances`, in its order) smallest signed distance to a
     world geometry and to another of the robot's links at each sample
-    (``q`` (T, nq)), m, capped at FAR; ``movers``: the model's moved frames
-    (frame, R) with their origins ``mover_positions`` (T, M, 3)."""
+    (``q`` (T, nq)), m, capped at ``far``; ``movers``: the model's moved
+    frames (frame, R) with their origins ``mover_positions`` (T, M, 3)."""
     from pydrake.math import RigidTransform
 
     plant, table = model.plant, model.scene_geometry
@@ -78,25 +90,33 @@ def scene_clearances(model: SceneRobotModel, q: np.ndarray, movers=(),
     port = plant.get_geometry_query_input_port()
     bodies = sorted(set(model.geometry.body.tolist()))
     column = {b: k for k, b in enumerate(bodies)}
-    where = {gid: (column.get(int(b), -1), bool(r))
-             for gid, b, r in zip(table.ids, table.body, table.robot)}
-    out = {kind: np.full((len(q), len(bodies)), FAR) for kind in ("world", "self")}
+    ids = [g.get_value() for g in table.ids]
+    row_of_id = np.full(max(ids, default=0) + 1, -1, int)
+    row_of_id[ids] = np.arange(len(ids))
+    # per table row: the body's column, or the last one (a sink) for the world's
+    col = np.array([column.get(int(b), len(bodies)) for b in table.body], int)
+    robot = np.asarray(table.robot, bool)
+    out = np.full((len(q), 2, len(bodies) + 1), far)  # [:, 0] world, [:, 1] self
     for i, qi in enumerate(q):
         plant.SetPositions(context, qi)
         for m, (frame, R) in enumerate(movers):
             frame.SetPoseInParentFrame(context, RigidTransform(R, mover_positions[i, m]))
-        for r in port.Eval(context).ComputeSignedDistancePairwiseClosestPoints(FAR):
-            (ka, ra), (kb, rb) = where[r.id_A], where[r.id_B]
-            kind = out["self" if ra and rb else "world"]
-            for k in (ka, kb):
-                if k >= 0:
-                    kind[i, k] = min(kind[i, k], r.distance)
-    return out
+        found = port.Eval(context).ComputeSignedDistancePairwiseClosestPoints(far)
+        if not found:
+            continue
+        # one pass over pydrake's pairs; the minima by index arithmetic
+        pairs = np.array([(r.id_A.get_value(), r.id_B.get_value(), r.distance) for r in found])
+        a, b = row_of_id[pairs[:, 0].astype(int)], row_of_id[pairs[:, 1].astype(int)]
+        kind = (robot[a] & robot[b]).astype(int)
+        np.minimum.at(out[i], (np.r_[kind, kind], np.r_[col[a], col[b]]),
+                      np.r_[pairs[:, 2], pairs[:, 2]])
+    return {"world": out[:, 0, :-1], "self": out[:, 1, :-1]}
 
 
-def measuring_model(sim) -> SceneRobotModel:
+def measuring_model(sim, self_pairs: bool = True) -> SceneRobotModel:
     """The model the clearances are measured on: the scenario's robot and
-    world, every non-adjacent link pair but the file's allowed ones."""
+    world, and (``self_pairs``) every non-adjacent link pair but the file's
+    allowed ones."""
     import dataclasses as dc
 
     from drake_pbds.scenario.robot import controller_model
@@ -104,15 +124,25 @@ def measuring_model(sim) -> SceneRobotModel:
 
     task = sim.scene.whole_body
     every = dc.replace(task, world=True, self_collision=SelfCollision(
-        True, task.self_collision.allowed))
+        self_pairs, task.self_collision.allowed))
     return controller_model(sim.config, True, sim.scene.file, every)[1]
+
+
+def _moved_frames(sim, model, logs) -> list:
+    """The model's frames that the logged ``mover_positions`` move, (frame, R)."""
+    if "mover_positions" not in logs:
+        return []
+    context = model.plant.CreateDefaultContext()
+    frames = [model.plant.GetFrameByName(m.frame) for m in sim.scene.whole_body.moving]
+    return [(f, f.GetPoseInParentFrame(context).rotation()) for f in frames]
 
 
 def add_body_clearance(sim, logs: dict) -> dict:
     """``logs`` with ``body_names``, ``body_clearance`` (the balls: see
     :func:`body_clearances`) and ``scene_clearance_world``,
-    ``scene_clearance_self`` (:func:`scene_clearances`) added for a run
-    with a ``!WholeBodyObstacles`` task; unchanged otherwise."""
+    ``scene_clearance_self`` (:func:`scene_clearances`; the self ones
+    capped at :data:`SELF_FAR`) added for a run with a
+    ``!WholeBodyObstacles`` task; unchanged otherwise."""
     if sim.scene is None or sim.scene.whole_body is None or "body_clearance" in logs:
         return logs
     n = sim.q0.size
@@ -120,15 +150,18 @@ def add_body_clearance(sim, logs: dict) -> dict:
     centers = logs.get("body_ball_centers", np.zeros((len(q), 0, 3)))
     radii = logs.get("body_ball_radii", np.zeros(0))
     logs["body_names"], logs["body_clearance"] = body_clearances(sim.model, q, centers, radii)
-    model = measuring_model(sim)
-    movers = []
-    if "mover_positions" in logs:
-        context = model.plant.CreateDefaultContext()
-        for m in sim.scene.whole_body.moving:
-            frame = model.plant.GetFrameByName(m.frame)
-            movers.append((frame, frame.GetPoseInParentFrame(context).rotation()))
-    for kind, d in scene_clearances(model, q, movers, logs.get("mover_positions")).items():
-        logs[f"scene_clearance_{kind}"] = d
+    positions = logs.get("mover_positions")
+    # two queries: the world's pairs to FAR, the links' own (hundreds within
+    # FAR of each other at every state) to SELF_FAR
+    world = measuring_model(sim, self_pairs=False)
+    if np.asarray(world.scene_geometry.robot, bool).all():  # no world geometry
+        d = np.full((len(q), len(set(world.geometry.body.tolist()))), FAR)
+    else:
+        d = scene_clearances(world, q, _moved_frames(sim, world, logs), positions)["world"]
+    logs["scene_clearance_world"] = d
+    every = measuring_model(sim)
+    logs["scene_clearance_self"] = scene_clearances(
+        every, q, _moved_frames(sim, every, logs), positions, SELF_FAR)["self"]
     return logs
 
 

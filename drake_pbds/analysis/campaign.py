@@ -187,6 +187,13 @@ def jobs(n, seed, base, duration, space, family="sphere") -> list[dict]:
              "space": dict(space or {}), "family": family} for i in range(n)]
 
 
+def _remaining(n, seed, base, duration, space, family, finished) -> tuple[dict, list[dict]]:
+    """(the finished runs among 0..n-1 by index, the jobs of the others)."""
+    done = {i: r for i, r in (finished or {}).items() if i < n}
+    return done, [j for j in jobs(n, seed, base, duration, space, family)
+                  if j["index"] not in done]
+
+
 def _in_pool(runner, job_list, workers, done) -> list[dict]:
     """Run the jobs in a pool of ``workers``; the jobs of a pool that broke."""
     broken: list[dict] = []
@@ -206,15 +213,17 @@ def _in_pool(runner, job_list, workers, done) -> list[dict]:
 
 def run_campaign(n: int, seed: int, base: str | os.PathLike = DEFAULT_SCENARIO,
                  duration: float | None = None, workers: int = 2, space: dict | None = None,
-                 on_result=None, runner=None, family: str = "sphere") -> list[dict]:
-    """Results of runs 0..n-1, sorted by index. ``workers=0`` runs them in
-    this process. A worker process that dies takes its pool with it: the
-    runs it had not finished are run again, each alone in a fresh pool, and
-    one that kills that too is reported as a crash. ``runner`` (a picklable
+                 on_result=None, runner=None, family: str = "sphere",
+                 finished: dict | None = None) -> list[dict]:
+    """Results of runs 0..n-1, sorted by index; ``finished`` (by index: a
+    log's, :mod:`~drake_pbds.analysis.campaign_log`) are not run again.
+    ``workers=0`` runs them in this process. A worker process that dies
+    takes its pool with it: the runs it had not finished are run again,
+    each alone in a fresh pool, and one that kills that too is reported as
+    a crash. ``runner`` (a picklable
     module-level function of a job, default :func:`run_one`) is for tests."""
     runner = run_one if runner is None else runner
-    job_list = jobs(n, seed, base, duration, space, family)
-    results: dict[int, dict] = {}
+    results, job_list = _remaining(n, seed, base, duration, space, family, finished)
 
     def done(res):
         results[res["index"]] = res
@@ -225,7 +234,7 @@ def run_campaign(n: int, seed: int, base: str | os.PathLike = DEFAULT_SCENARIO,
         for job in job_list:
             done(runner(job))
         return [results[i] for i in range(n)]
-    broken = _in_pool(runner, job_list, min(workers, n) or 1, done)
+    broken = _in_pool(runner, job_list, min(workers, len(job_list)) or 1, done)
     for job in sorted(broken, key=lambda j: j["index"]):  # each alone
         if _in_pool(runner, [job], 1, done):
             done(_crash(job, "crash: the worker process died"))
@@ -250,7 +259,8 @@ def _ray_init(ray, address: str | None) -> None:
 def run_campaign_ray(n: int, seed: int, base: str | os.PathLike = DEFAULT_SCENARIO,
                      duration: float | None = None, space: dict | None = None,
                      address: str | None = None, on_result=None, runner=None,
-                     progress: bool = True, family: str = "sphere") -> list[dict]:
+                     progress: bool = True, family: str = "sphere",
+                     finished: dict | None = None) -> list[dict]:
     """:func:`run_campaign` on a Ray cluster: the same jobs, one Ray task
     each, so the same results for the same seed. ``address`` is an existing
     cluster's (``ray://head:10001`` or ``auto``); None starts a local
@@ -267,22 +277,20 @@ def run_campaign_ray(n: int, seed: int, base: str | os.PathLike = DEFAULT_SCENAR
     if started:
         _ray_init(ray, address)
     try:
-        return _gather_ray(ray, ray.remote(runner),
-                           jobs(n, seed, base, duration, space, family), on_result, progress)
+        done, job_list = _remaining(n, seed, base, duration, space, family, finished)
+        return _gather_ray(ray, ray.remote(runner), job_list, on_result, progress, n, done)
     finally:
         if started:
             ray.shutdown()
 
 
-def _gather_ray(ray, task, job_list, on_result, progress) -> list[dict]:
+def _gather_ray(ray, task, job_list, on_result, progress, n, results) -> list[dict]:
     from tqdm import tqdm
 
-    n = len(job_list)
     pending_jobs = {task.remote(job): job for job in job_list}
-    results: dict[int, dict] = {}
     pending = list(pending_jobs)
-    with tqdm(total=n, desc="campaign (ray)", unit="run", file=sys.stderr,
-              disable=not progress, dynamic_ncols=True) as bar:
+    with tqdm(total=n, initial=len(results), desc="campaign (ray)", unit="run",
+              file=sys.stderr, disable=not progress, dynamic_ncols=True) as bar:
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)
             job = pending_jobs[ready[0]]

@@ -53,6 +53,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="simulated seconds per run [the scenario's duration]")
     parser.add_argument("--json", metavar="FILE", default=None,
                         help="write the summary and every run's results as JSON")
+    parser.add_argument("--log", metavar="FILE", default=None,
+                        help="keep each finished run in this JSON-lines file, and skip the "
+                             "runs already in it: the same command resumes a stopped campaign "
+                             "(--n may grow)")
     parser.add_argument("--replay", metavar="RUN_SEED", type=int, default=None,
                         help="run only the draw of this run seed (as reported in failures)")
     parser.add_argument("--min-converged", type=float, default=0.0, metavar="FRACTION",
@@ -106,11 +110,34 @@ def _load_base(base: Path):
         return None, msg if msg.startswith(str(base)) else f"{base}: {msg}"
 
 
-def _results(args, base: Path, duration: float) -> list[dict]:
-    """The runs of the campaign (or the one of --replay)."""
+def _log_header(args, base: Path, duration) -> dict:
+    return {"family": args.family, "seed": args.seed, "duration": duration, "space": {},
+            "base": str(base.resolve()) if args.family == "sphere" else None}
+
+
+def _recorder(args, log: Path | None):
+    """on_result: each run stamped with the code that ran it, kept in the
+    log (if any) and printed (unless --quiet)."""
+    from drake_pbds.analysis.campaign_log import append_run, code_version
+
+    code = code_version()
+
+    def on_result(res: dict, k: int, n: int) -> None:
+        res.setdefault("code", code)
+        if log is not None:
+            append_run(log, res)
+        if not args.quiet:
+            _progress(res, k, n)
+    return on_result
+
+
+def _results(args, base: Path, duration: float, finished: dict) -> list[dict]:
+    """The runs of the campaign (or the one of --replay); ``finished``:
+    those of the log, not run again."""
     from drake_pbds.analysis import campaign
 
-    on_result = None if args.quiet else _progress
+    log = Path(args.log) if args.log and args.replay is None else None
+    on_result = _recorder(args, log)
     if args.replay is not None:
         res = campaign.run_one({"index": 0, "seed": args.replay, "base": str(base),
                                 "duration": duration, "family": args.family})
@@ -120,9 +147,10 @@ def _results(args, base: Path, duration: float) -> list[dict]:
     if args.engine == "ray":
         return campaign.run_campaign_ray(args.n, args.seed, base, duration,
                                          address=args.address, on_result=on_result,
-                                         progress=not args.quiet, family=args.family)
+                                         progress=not args.quiet, family=args.family,
+                                         finished=finished)
     return campaign.run_campaign(args.n, args.seed, base, duration, args.workers,
-                                 on_result=on_result, family=args.family)
+                                 on_result=on_result, family=args.family, finished=finished)
 
 
 def _saved(args, results: list[dict]) -> list[dict]:
@@ -141,7 +169,16 @@ def _saved(args, results: list[dict]) -> list[dict]:
     return saved
 
 
-def _summary(args, base: Path, duration: float, results: list[dict], t0: float) -> dict:
+def _provenance(results: list[dict], finished: dict) -> dict:
+    """Which code ran the runs (count per version) and how many came from the log."""
+    versions: dict = {}
+    for r in results:
+        versions[r.get("code", "unknown")] = versions.get(r.get("code", "unknown"), 0) + 1
+    return {"code_versions": versions, "runs_from_log": len(finished)}
+
+
+def _summary(args, base: Path, duration: float, results: list[dict], t0: float,
+             finished: dict) -> dict:
     from drake_pbds.analysis.campaign import summarize
     from drake_pbds.analysis.campaign_whole_body import summarize_whole_body
 
@@ -152,7 +189,8 @@ def _summary(args, base: Path, duration: float, results: list[dict], t0: float) 
                 "saved": _saved(args, results),
                 "failures": [{"index": r["index"], "seed": r["seed"], "reason": r["reason"]}
                              for r in results if r.get("reason")],
-                "space": {}, "wall_time_s": time.perf_counter() - t0}
+                "space": {}, **_provenance(results, finished),
+                "wall_time_s": time.perf_counter() - t0}
 
     return {
         "command": " ".join([Path(sys.argv[0]).name if sys.argv else "campaign"] + sys.argv[1:]),
@@ -164,6 +202,7 @@ def _summary(args, base: Path, duration: float, results: list[dict], t0: float) 
         "workers": args.workers if args.engine == "local" else None,
         "space": dc.asdict(Space()),
         **summarize(results),
+        **_provenance(results, finished),
         "wall_time_s": time.perf_counter() - t0,
     }
 
@@ -185,19 +224,28 @@ def run(args) -> int:
     duration = base_config.duration if args.duration is None else args.duration
     if args.family == "whole_body" and args.duration is None:
         duration = None  # each drawn scene lasts as long as its path needs
+    finished = {}
+    if args.log and args.replay is None:
+        from drake_pbds.analysis.campaign_log import LogError, open_log
+        try:
+            finished = open_log(Path(args.log), _log_header(args, base, duration))
+        except LogError as err:
+            return _error(str(err))
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _terminate)
     t0 = time.perf_counter()
     try:
-        results = _results(args, base, duration)
+        results = _results(args, base, duration, finished)
     except EngineError as err:
         return _error(str(err))
     except KeyboardInterrupt:
         if args.replay is not None:  # one run: interrupted as any command
             raise
-        print("campaign: interrupted; no report written", file=sys.stderr)
+        print("campaign: interrupted; no report written" + (
+            f"; the finished runs are in {args.log}: the same command resumes"
+            if args.log else ""), file=sys.stderr)
         return 130
-    summary = _summary(args, base, duration, results, t0)
+    summary = _summary(args, base, duration, results, t0, finished)
     print(json.dumps({k: v for k, v in summary.items() if k not in ("failures", "space")},
                      indent=2))
     for f in summary["failures"]:

@@ -85,7 +85,6 @@ class GeometryPairs:
         # by id value: whether the geometry's witness point is followed (it moves, not a sphere)
         self._witness_of_id = np.zeros(len(self._row_of_id), bool)
         self._witness_of_id[[g.get_value() for g in table.ids]] = table.moving & ~table.sphere
-        self._witness_of_id = self._witness_of_id.tolist()  # read per pair: a list is faster
         self._sides = compiled(pair_sides)
         self._rates = compiled(pair_rates)
         self._side_tables = (self._row_of_id, table.moving, table.sphere, table.R_BG, table.p_BS,
@@ -104,16 +103,17 @@ class GeometryPairs:
         P = len(found)
         if P == 0:
             return ObstaclePairs.empty(self.model.nv)
-        ids, d = np.empty((P, 2), np.int64), np.empty(P)
-        n, pa, pb = np.empty((P, 3)), np.zeros((P, 3)), np.zeros((P, 3))
-        need = self._witness_of_id
-        for k, r in enumerate(found):  # witness points only where they are followed
-            ids[k, 0], ids[k, 1] = i, j = r.id_A.get_value(), r.id_B.get_value()
-            d[k], n[k] = r.distance, r.nhat_BA_W
-            if need[i]:
-                pa[k] = r.p_ACa
-            if need[j]:
-                pb[k] = r.p_BCb
+        # one pass per field over pydrake's pairs (a pass costs less than its
+        # assignments into arrays, pair by pair); witness points only where followed
+        ids = np.array([(r.id_A.get_value(), r.id_B.get_value()) for r in found], np.int64)
+        d = np.array([r.distance for r in found])
+        n = np.array([r.nhat_BA_W for r in found])
+        pa, pb = np.zeros((P, 3)), np.zeros((P, 3))
+        need = self._witness_of_id[ids]
+        for k in np.flatnonzero(need[:, 0]).tolist():
+            pa[k] = found[k].p_ACa
+        for k in np.flatnonzero(need[:, 1]).tolist():
+            pb[k] = found[k].p_BCb
         a, b, bodies, points, row_b = self._sides(ids, n, pa, pb, *self._side_tables)
         J, acc = point_jacobians(self.model.plant, context, self.table, bodies, points,
                                  self._world)

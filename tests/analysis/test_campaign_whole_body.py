@@ -78,6 +78,33 @@ def test_draws_keep_the_arms_own_links_apart_at_the_start_and_goal_and_avoid_the
         assert scene_clearances(model, q0[None])["self"].min() >= cw.SELF_CLEARANCE
 
 
+def test_self_clearances_are_each_links_nearest_unfiltered_pair_capped(draws):
+    """scene_clearances' minima, pair by pair with SceneGraph (the filtered
+    pairs, adjacent links, left out), at a drawn start of each robot."""
+    from itertools import combinations
+
+    from drake_pbds.analysis.body_clearance import SELF_FAR, scene_clearances
+
+    for text in draws.values():
+        config = cw.load_text(text)
+        model, _ = cw._model("panda" if "panda" in config.robot.model_url else "iiwa14")
+        q = np.asarray(config.initial.q)
+        plant, geo = model.plant, model.geometry
+        context = plant.GetMyMutableContextFromRoot(model.diagram.CreateDefaultContext())
+        plant.SetPositions(context, q)
+        query = plant.get_geometry_query_input_port().Eval(context)
+        bodies = sorted(set(geo.body.tolist()))
+        expected = np.full(len(bodies), SELF_FAR)
+        for (ga, ba), (gb, bb) in combinations(zip(geo.ids, geo.body.tolist()), 2):
+            if ba != bb and not query.inspector().CollisionFiltered(ga, gb):
+                d = query.ComputeSignedDistancePairClosestPoints(ga, gb).distance
+                for b in (ba, bb):
+                    expected[bodies.index(b)] = min(expected[bodies.index(b)], d)
+        assert expected.min() < SELF_FAR  # some pair is within the cap
+        got = scene_clearances(model, q[None], far=SELF_FAR)["self"][0]
+        assert np.allclose(got, expected, atol=1e-12)
+
+
 def test_a_run_lasts_long_enough_to_cover_its_path_at_the_tools_cruising_speed(draws):
     model, _ = cw._model("iiwa14")
     q0 = np.zeros(7)

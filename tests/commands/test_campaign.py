@@ -143,7 +143,7 @@ def test_a_whole_arm_campaign_lets_each_scene_last_as_long_as_its_path_needs(mon
                                                                               tmp_path):
     asked = []
 
-    def run_campaign(n, seed, base, duration, workers, on_result=None, family="sphere"):
+    def run_campaign(n, seed, base, duration, workers, on_result=None, family="sphere", **_):
         asked.append((duration, family))
         return []
 
@@ -154,3 +154,40 @@ def test_a_whole_arm_campaign_lets_each_scene_last_as_long_as_its_path_needs(mon
                        "--save", str(tmp_path)))
     # None: each drawn scene's own (campaign_whole_body.run_duration); else the one asked
     assert asked == [(None, "whole_body"), (2.5, "whole_body")]
+
+
+def test_a_log_resumes_its_campaign_only(monkeypatch, tmp_path, capsys):
+    ran = []
+
+    def fake_run(job):  # in this process (--workers 0): a crash is the cheapest report
+        ran.append(job["index"])
+        return runs._crash(job, "crash: fake")
+
+    monkeypatch.setattr(runs, "run_one", fake_run)
+    log, report = tmp_path / "runs.jsonl", tmp_path / "report.json"
+
+    def command(*extra):
+        return campaign.run(parse("--workers", "0", "--duration", "1", "--quiet", "--log",
+                                  str(log), "--json", str(report), *extra))
+
+    command("--n", "2", "--seed", "5")
+    assert ran == [0, 1] and len(log.read_text().splitlines()) == 3
+    command("--n", "3", "--seed", "5")  # grown: only the new run
+    assert ran == [0, 1, 2]
+    summary = json.loads(report.read_text())
+    assert summary["runs"] == 3 and summary["runs_from_log"] == 2
+    assert sum(summary["code_versions"].values()) == 3
+    assert [r["seed"] for r in summary["results"]] == [run_seed(5, i) for i in range(3)]
+    # a run cut off mid-write is run again
+    lines = log.read_text().splitlines()
+    log.write_text("\n".join(lines[:-1] + [lines[-1][:40]]) + "\n")
+    command("--n", "3", "--seed", "5")
+    assert ran == [0, 1, 2, 2]
+    capsys.readouterr()
+    # another campaign's log, or no log at all: refused, naming the file and the key
+    assert command("--n", "3", "--seed", "6") == 2
+    err = capsys.readouterr().err
+    assert str(log) in err and "'seed'" in err and ran == [0, 1, 2, 2]
+    log.write_text("[1, 2]\n")
+    assert command("--n", "3", "--seed", "5") == 2
+    assert f"{log}: line 1" in capsys.readouterr().err
