@@ -330,6 +330,19 @@ def blocked_at_end(sim, logs) -> bool:
     return bool(np.any(np.linalg.norm(c - goal, axis=1) - r < BLOCKED_M))
 
 
+def moving_ball_last_near(sim, logs) -> float | None:
+    """s: the last logged time a moving ball was within the task's
+    activation distance of the arm (its pull on the arm's policy), or None."""
+    task = sim.scene.whole_body
+    from drake_pbds.scenario import tree_schema as ts
+
+    moving = np.array([not isinstance(b.path, ts.Static) for b in task.balls], bool)
+    if not moving.any():
+        return None
+    near = np.flatnonzero((logs["body_clearance"][:, :, moving] < task.activation).any(axis=(1, 2)))
+    return float(logs["t"][near[-1]]) if near.size else None
+
+
 def _reach_goal(sim):
     return next(t.goal for t in sim.config.tree.tasks if getattr(t, "name", "") == "reach")
 
@@ -353,12 +366,16 @@ def run_whole_body(job: dict, out: dict) -> None:
     out.update(metrics=metrics, **safety(sim, logs, metrics), converged=metrics["converged"],
                whole_body=whole_body_figures(sim, logs, metrics),
                blocked=blocked_at_end(sim, logs))
+    near = moving_ball_last_near(sim, logs)
+    out["whole_body"]["moving_ball_last_near_s"] = near
     if not out["converged"]:
         m = metrics
+        late = _late_push(out)
         out["reason"] = (f"not converged: goal {m['goal_distance_final_m'] * 1e3:.1f} mm at the "
                          f"end{' (blocked by a ball)' if out['blocked'] else ''}"
                          f"{', stalled' if m['stalled'] else ''}"
-                         f"{', chattering' if m['chattering'] else ''}")
+                         f"{', chattering' if m['chattering'] else ''}"
+                         f"{f', a moving ball on the arm at {near:.2f} s' if late else ''}")
 
 
 def summarize_whole_body(results: list[dict]) -> dict:
@@ -379,6 +396,9 @@ def summarize_whole_body(results: list[dict]) -> dict:
         "goals_blocked_at_end": len(ran) - len(open_goal),
         "converged_fraction_open_goals": (sum(1 for r in open_goal if r["converged"])
                                           / len(open_goal) if open_goal else None),
+        # of the open goals not converged: a moving ball on the arm while it settled
+        "not_converged_moving_ball_late": sum(1 for r in open_goal if not r["converged"]
+                                              and _late_push(r)),
         "time_to_goal_s_median": (float(np.median([r["metrics"]["time_to_goal_s"] for r in ran
                                                    if r["converged"]]))
                                   if any(r["converged"] for r in ran) else None),
@@ -409,6 +429,13 @@ def _count(kinds) -> dict:
     return out
 
 
+def _late_push(r: dict) -> bool:
+    """Whether a moving ball was on the arm (within the activation distance)
+    in the last RUN_TIME_BASE of the run, the time it is given to settle."""
+    near = r["whole_body"].get("moving_ball_last_near_s")
+    return near is not None and near > r["metrics"]["duration_s"] - RUN_TIME_BASE
+
+
 def outlying(r: dict) -> str | None:
     """Why a run is worth a file of its own (a failure or an outlier), or None."""
     if r.get("crashed"):
@@ -425,6 +452,9 @@ def outlying(r: dict) -> str | None:
                      ("limit violation", any(r["limit_violation_steps"].values())),
                      ("QP fallback", r["metrics"]["qp_failures"] > 0),
                      ("NaN", r["metrics"]["nan_outputs"] or r["nonfinite_state_steps"]),
+                     ("not converged: a moving ball on the arm in its last "
+                      f"{RUN_TIME_BASE:g} s", not r["converged"] and not r["blocked"]
+                      and _late_push(r)),
                      ("not converged: stalled", not r["converged"] and not r["blocked"]
                       and r["metrics"]["stalled"]),
                      ("not converged: still moving", not r["converged"] and not r["blocked"]),
