@@ -199,14 +199,19 @@ def _in_pool(runner, job_list, workers, done) -> list[dict]:
     broken: list[dict] = []
     with _pool(workers) as ex:
         futures = {ex.submit(runner, job): job for job in job_list}
+        reported = set()
         try:
             for f in as_completed(futures):
+                reported.add(f)
                 try:
                     done(f.result())
                 except BrokenProcessPool:
                     broken.append(futures[f])
-        except KeyboardInterrupt:  # Ctrl-C or SIGTERM: drop what has not started
-            ex.shutdown(wait=True, cancel_futures=True)
+        except KeyboardInterrupt:  # Ctrl-C or SIGTERM: drop what has not started,
+            ex.shutdown(wait=True, cancel_futures=True)  # keep what was running
+            for f in futures:
+                if f not in reported and f.done() and not f.cancelled() and not f.exception():
+                    done(f.result())
             raise
     return broken
 

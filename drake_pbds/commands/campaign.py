@@ -210,7 +210,8 @@ def _summary(args, base: Path, duration: float, results: list[dict], t0: float,
 def run(args) -> int:
     """The ``campaign`` command. Exit code 0 if no run crashed, violated a
     limit, entered an obstacle or output NaN (and the converged fraction is
-    at least --min-converged); 1 otherwise; 2 for bad arguments."""
+    at least --min-converged); 1 otherwise; 2 for bad arguments; 130 if
+    interrupted (with --log, the report then covers the finished runs)."""
     from drake_pbds.analysis.campaign import EngineError, failed
 
     base = Path(args.scenario)
@@ -234,6 +235,7 @@ def run(args) -> int:
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _terminate)
     t0 = time.perf_counter()
+    complete = True
     try:
         results = _results(args, base, duration, finished)
     except EngineError as err:
@@ -241,11 +243,21 @@ def run(args) -> int:
     except KeyboardInterrupt:
         if args.replay is not None:  # one run: interrupted as any command
             raise
-        print("campaign: interrupted; no report written" + (
-            f"; the finished runs are in {args.log}: the same command resumes"
-            if args.log else ""), file=sys.stderr)
-        return 130
-    summary = _summary(args, base, duration, results, t0, finished)
+        if not args.log:
+            print("campaign: interrupted; no report written", file=sys.stderr)
+            return 130
+        from drake_pbds.analysis.campaign_log import open_log
+        done = open_log(Path(args.log), _log_header(args, base, duration))
+        results, complete = [done[i] for i in sorted(done) if i < args.n], False
+        print(f"campaign: interrupted; the report covers the {len(results)} finished runs of "
+              f"{args.n} (kept in {args.log}: the same command resumes)", file=sys.stderr)
+    summary = {**_summary(args, base, duration, results, t0, finished), "complete": complete}
+    _report(args, summary, results)
+    return 130 if not complete else 1 if failed(summary, args.min_converged) else 0
+
+
+def _report(args, summary: dict, results: list[dict]) -> None:
+    """Print the summary and the failures; write the --json file."""
     print(json.dumps({k: v for k, v in summary.items() if k not in ("failures", "space")},
                      indent=2))
     for f in summary["failures"]:
@@ -254,7 +266,6 @@ def run(args) -> int:
         path = Path(args.json)
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps({**summary, "results": results}, indent=2) + "\n")
-    return 1 if failed(summary, args.min_converged) else 0
 
 
 def main(argv=None) -> int:

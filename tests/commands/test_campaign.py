@@ -131,6 +131,30 @@ def test_sigterm_stops_the_campaign_cleanly():
     assert "[8/8]" not in err  # the runs not started were dropped
 
 
+@pytest.mark.slow
+def test_sigterm_with_a_log_keeps_the_runs_in_flight_and_reports_the_finished(tmp_path):
+    log = tmp_path / "runs.jsonl"
+    proc = subprocess.Popen([sys.executable, "-m", "drake_pbds.commands.campaign", "--n", "8",
+                             "--seed", "1", "--duration", "0.5", "--workers", "2", "--log",
+                             str(log)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, cwd=Path(__file__).resolve().parents[2])
+    try:
+        line = proc.stderr.readline()
+        while line and not line.startswith("[1/8] run"):
+            line = proc.stderr.readline()
+        proc.send_signal(signal.SIGTERM)  # the second worker's run is in flight
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130
+    kept = len(log.read_text().splitlines()) - 1
+    assert 2 <= kept < 8  # the finished run and the one in flight, not those never started
+    summary = json.loads(out)
+    assert summary["complete"] is False and summary["runs"] == kept
+    assert f"the report covers the {kept} finished runs of 8" in err
+
+
 def test_the_ray_engine_without_a_cluster_is_a_clear_error(capsys):
     pytest.importorskip("ray")
     code = campaign.run(parse("--n", "1", "--engine", "ray", "--address", "ray://127.0.0.1:1",
