@@ -151,8 +151,8 @@ def run_one(job: dict) -> dict:
 
 
 def _run_family(job: dict, out: dict, t0: float) -> dict:
-    """A run of the whole-body family (:mod:`drake_pbds.analysis.campaign_whole_body`)."""
-    from drake_pbds.analysis.campaign_whole_body import run_whole_body
+    """A run of the whole-body family (:mod:`drake_pbds.analysis.campaign_whole_body_runs`)."""
+    from drake_pbds.analysis.campaign_whole_body_runs import run_whole_body
 
     try:
         run_whole_body(job, out)

@@ -31,17 +31,11 @@ A run's seed draws (:func:`draw_whole_body`):
 
 Each draw is a YAML text (:func:`scenario_text`), read like any file, so a
 failing or outlying run is saved as a file that reruns it exactly
-(``drake-pbds simulate FILE``). The run's figures (:func:`whole_body_figures`):
-converged and time to goal, the minimum clearance per pair kind (robot to
-static balls, robot to moving balls, link to link) recomputed from the
-logged states on the true geometry
-(:mod:`drake_pbds.analysis.body_clearance`), limit violations, QP
-fallbacks, the steps whose box or clearance rows were relaxed, NaN.
+(``drake-pbds simulate FILE``). The runs, their figures and the table:
+:mod:`drake_pbds.analysis.campaign_whole_body_runs`.
 """
 
 from __future__ import annotations
-
-import re
 
 import numpy as np
 
@@ -67,6 +61,8 @@ DURATION = 8.0          # s: the shortest run
 STIFFNESS, DAMPING, LENGTH_SCALE = 10.0, 6.0, 0.15
 TOOL_SPEED = STIFFNESS * LENGTH_SCALE / DAMPING
 RUN_TIME_FACTOR, RUN_TIME_BASE = 1.5, 4.0
+# s: a run that a moving ball kept from settling goes on at most this much longer
+EXTENSION_MAX_S = 12.0
 MAX_ATTEMPTS = 200
 
 
@@ -292,173 +288,3 @@ def _resolves(text: str) -> bool:
     except ConfigError:
         return False
     return True
-
-
-def whole_body_figures(sim, logs, metrics: dict) -> dict:
-    """The run's clearances per pair kind (robot to static balls, to moving
-    balls, and its own non-adjacent links to each other), from the logged
-    states on the true geometry, and what the QP relaxed."""
-    from drake_pbds.scenario import tree_schema as ts
-
-    wb = metrics["whole_body"]
-    d = logs["body_clearance"]  # (T, bodies, balls), SceneGraph's at the logged states
-    task = sim.scene.whole_body
-    moving = np.array([not isinstance(b.path, ts.Static) for b in task.balls])
-    per_kind = {kind: (float(d[:, :, mask].min()) if mask.any() else None)
-                for kind, mask in (("static", ~moving), ("moving", moving))}
-    per_kind["self"] = float(logs["scene_clearance_self"].min())
-    worst = min(v for v in per_kind.values() if v is not None)
-    return {"clearance_min_m": per_kind, "contact": bool(worst < 0),
-            "below_d_min_by_more_than_1mm": bool(worst < D_MIN - 1e-3),
-            "steps_below_d_min": wb["steps_below_d_min"], "relaxed": wb["relaxed"],
-            "clearance_relaxed_steps": wb["clearance_relaxed_steps"],
-            "clearance_slack_max_mps2": wb["clearance_slack_max_mps2"],
-            "box_relaxed_steps": metrics["qp"]["box_relaxed_steps"],
-            "box_slack_max_radps2": metrics["qp"]["box_slack_max_radps2"],
-            "balls": {"static": int((~moving).sum()), "moving": int(moving.sum())},
-            "robot": "panda" if "panda" in sim.config.robot.model_url else "iiwa14"}
-
-
-BLOCKED_M = 0.1  # m: a goal this close to a ball's surface at the end is blocked
-
-
-def blocked_at_end(sim, logs) -> bool:
-    """Whether a ball sits on the goal at the end (the goal is then not
-    reachable without contact: such runs do not count against convergence)."""
-    goal = np.asarray(_reach_goal(sim), float)
-    c, r = logs["body_ball_centers"][-1], logs["body_ball_radii"]
-    return bool(np.any(np.linalg.norm(c - goal, axis=1) - r < BLOCKED_M))
-
-
-def moving_ball_last_near(sim, logs) -> float | None:
-    """s: the last logged time a moving ball was within the task's
-    activation distance of the arm (its pull on the arm's policy), or None."""
-    task = sim.scene.whole_body
-    from drake_pbds.scenario import tree_schema as ts
-
-    moving = np.array([not isinstance(b.path, ts.Static) for b in task.balls], bool)
-    if not moving.any():
-        return None
-    near = np.flatnonzero((logs["body_clearance"][:, :, moving] < task.activation).any(axis=(1, 2)))
-    return float(logs["t"][near[-1]]) if near.size else None
-
-
-def _reach_goal(sim):
-    return next(t.goal for t in sim.config.tree.tasks if getattr(t, "name", "") == "reach")
-
-
-def run_whole_body(job: dict, out: dict) -> None:
-    """Draw, build and simulate one whole-body run into ``out`` (the
-    campaign's run_one catches what this raises)."""
-    from drake_pbds.analysis.campaign import safety
-    from drake_pbds.analysis.metrics import compute_metrics
-    from drake_pbds.scenario.diagram import build, simulate
-
-    text, rejected = draw_whole_body(job["seed"])
-    if job.get("duration") is not None:  # in the text: the saved file reruns what ran
-        text = re.sub(r"^duration: .*$", f"duration: {float(job['duration'])}", text, count=1,
-                      flags=re.MULTILINE)
-    out.update(rejected_draws=rejected, scenario_yaml=text)
-    config = load_text(text)
-    sim = build(config, file=f"<run seed {job['seed']}>")
-    _, logs = simulate(sim)
-    metrics = compute_metrics(sim, logs, reference_failure="not computed in whole-body campaigns")
-    out.update(metrics=metrics, **safety(sim, logs, metrics), converged=metrics["converged"],
-               whole_body=whole_body_figures(sim, logs, metrics),
-               blocked=blocked_at_end(sim, logs))
-    near = moving_ball_last_near(sim, logs)
-    out["whole_body"]["moving_ball_last_near_s"] = near
-    if not out["converged"]:
-        m = metrics
-        late = _late_push(out)
-        out["reason"] = (f"not converged: goal {m['goal_distance_final_m'] * 1e3:.1f} mm at the "
-                         f"end{' (blocked by a ball)' if out['blocked'] else ''}"
-                         f"{', stalled' if m['stalled'] else ''}"
-                         f"{', chattering' if m['chattering'] else ''}"
-                         f"{f', a moving ball on the arm at {near:.2f} s' if late else ''}")
-
-
-def summarize_whole_body(results: list[dict]) -> dict:
-    """The whole-body campaign's table (see the issue's targets)."""
-    ran = [r for r in results if "whole_body" in r]
-    wb = [r["whole_body"] for r in ran]
-    open_goal = [r for r in ran if not r["blocked"]]
-
-    def worst(kind):
-        vals = [w["clearance_min_m"].get(kind) for w in wb]
-        vals = [v for v in vals if v is not None]
-        return min(vals) if vals else None
-
-    return {
-        "runs": len(results), "ran": len(ran),
-        "robots": {k: sum(1 for w in wb if w["robot"] == k) for k in ROBOTS},
-        "converged": sum(1 for r in ran if r["converged"]),
-        "goals_blocked_at_end": len(ran) - len(open_goal),
-        "converged_fraction_open_goals": (sum(1 for r in open_goal if r["converged"])
-                                          / len(open_goal) if open_goal else None),
-        # of the open goals not converged: a moving ball on the arm while it settled
-        "not_converged_moving_ball_late": sum(1 for r in open_goal if not r["converged"]
-                                              and _late_push(r)),
-        "time_to_goal_s_median": (float(np.median([r["metrics"]["time_to_goal_s"] for r in ran
-                                                   if r["converged"]]))
-                                  if any(r["converged"] for r in ran) else None),
-        "clearance_min_m": {kind: worst(kind) for kind in ("static", "moving", "self")},
-        "runs_with_contact": sum(1 for w in wb if w["contact"]),
-        # the names campaign.failed reads
-        "obstacle_penetrations": sum(1 for w in wb if w["contact"]),
-        "converged_fraction": (sum(1 for r in open_goal if r["converged"]) / len(open_goal)
-                               if open_goal else 0.0),
-        "runs_below_d_min_minus_1mm": sum(1 for w in wb if w["below_d_min_by_more_than_1mm"]),
-        "runs_relaxing_clearance": sum(1 for w in wb if w["clearance_relaxed_steps"]),
-        "runs_widening_the_box": sum(1 for w in wb if w.get("box_relaxed_steps")),
-        "limit_violations": sum(1 for r in ran if any(r["limit_violation_steps"].values())),
-        "qp_fallbacks": int(sum(r["metrics"]["qp_failures"] for r in ran)),
-        "nan_outputs": int(sum(r["metrics"]["nan_outputs"] for r in ran)),
-        "nonfinite_state_steps": int(sum(r["nonfinite_state_steps"] for r in ran)),
-        "crashes": sum(1 for r in results if r.get("crashed")),
-        "draw_failures": sum(1 for r in results if r.get("draw_failed")),
-        "outliers_by_kind": _count(outlying(r) for r in results),
-    }
-
-
-def _count(kinds) -> dict:
-    out: dict = {}
-    for k in kinds:
-        if k is not None:
-            out[k] = out.get(k, 0) + 1
-    return out
-
-
-def _late_push(r: dict) -> bool:
-    """Whether a moving ball was on the arm (within the activation distance)
-    in the last RUN_TIME_BASE of the run, the time it is given to settle."""
-    near = r["whole_body"].get("moving_ball_last_near_s")
-    return near is not None and near > r["metrics"]["duration_s"] - RUN_TIME_BASE
-
-
-def outlying(r: dict) -> str | None:
-    """Why a run is worth a file of its own (a failure or an outlier), or None."""
-    if r.get("crashed"):
-        return "crash"
-    if "whole_body" not in r:
-        return None
-    w = r["whole_body"]
-    kinds = w["clearance_min_m"]
-    moving_contact = (kinds["moving"] or 0.0) < 0.0
-    self_contact = (kinds.get("self") or 0.0) < 0.0
-    for why, bad in (("contact with a moving ball", w["contact"] and moving_contact),
-                     ("contact between the arm's own links", w["contact"] and self_contact),
-                     ("contact with a static ball", w["contact"]), ("below d_min - 1 mm", w["below_d_min_by_more_than_1mm"]),
-                     ("limit violation", any(r["limit_violation_steps"].values())),
-                     ("QP fallback", r["metrics"]["qp_failures"] > 0),
-                     ("NaN", r["metrics"]["nan_outputs"] or r["nonfinite_state_steps"]),
-                     ("not converged: a moving ball on the arm in its last "
-                      f"{RUN_TIME_BASE:g} s", not r["converged"] and not r["blocked"]
-                      and _late_push(r)),
-                     ("not converged: stalled", not r["converged"] and not r["blocked"]
-                      and r["metrics"]["stalled"]),
-                     ("not converged: still moving", not r["converged"] and not r["blocked"]),
-                     ("box or clearance rows relaxed", bool(w["relaxed"]))):
-        if bad:
-            return why
-    return None

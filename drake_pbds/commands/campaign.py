@@ -155,7 +155,7 @@ def _results(args, base: Path, duration: float, finished: dict) -> list[dict]:
 
 def _saved(args, results: list[dict]) -> list[dict]:
     """Write each failing or outlying whole-body run's scenario file; their list."""
-    from drake_pbds.analysis.campaign_whole_body import outlying
+    from drake_pbds.analysis.campaign_whole_body_runs import outlying
 
     saved = []
     for r in results:
@@ -180,7 +180,7 @@ def _provenance(results: list[dict], finished: dict) -> dict:
 def _summary(args, base: Path, duration: float, results: list[dict], t0: float,
              finished: dict) -> dict:
     from drake_pbds.analysis.campaign import summarize
-    from drake_pbds.analysis.campaign_whole_body import summarize_whole_body
+    from drake_pbds.analysis.campaign_whole_body_runs import summarize_whole_body
 
     if args.family == "whole_body":
         return {"command": " ".join(["drake-pbds campaign"] + sys.argv[2:]),

@@ -42,35 +42,6 @@ def test_draws_load_and_keep_their_balls_clear_of_the_start_and_goal_poses(draws
     assert robots == {"iiwa14", "panda"}
 
 
-def test_outlying_runs_are_named_by_their_first_fault():
-    ok = {"whole_body": {"contact": False, "below_d_min_by_more_than_1mm": False,
-                         "relaxed": None, "clearance_min_m": {"static": 0.1, "moving": 0.1}},
-          "limit_violation_steps": {"torque": 0, "velocity": 0, "position": 0},
-          "metrics": {"qp_failures": 0, "nan_outputs": 0, "stalled": False},
-          "nonfinite_state_steps": 0, "converged": True, "blocked": False}
-    assert cw.outlying(ok) is None
-    assert cw.outlying({**ok, "converged": False, "blocked": True}) is None
-    assert cw.outlying({**ok, "converged": False}) == "not converged: still moving"
-    stuck = {**ok, "converged": False, "metrics": {**ok["metrics"], "stalled": True}}
-    assert cw.outlying(stuck) == "not converged: stalled"
-    # a moving ball on the arm within the last RUN_TIME_BASE (4 s) of a 10 s run
-    for near, why in ((6.5, "not converged: a moving ball on the arm in its last 4 s"),
-                      (5.5, "not converged: stalled"), (None, "not converged: stalled")):
-        pushed = {**stuck, "metrics": {**stuck["metrics"], "duration_s": 10.0},
-                  "whole_body": {**ok["whole_body"], "moving_ball_last_near_s": near}}
-        assert cw.outlying(pushed) == why
-    touched = {**ok, "whole_body": {**ok["whole_body"], "contact": True,
-                                    "clearance_min_m": {"static": -0.01, "moving": 0.1}}}
-    assert cw.outlying(touched) == "contact with a static ball"
-    hit = {**ok, "whole_body": {**ok["whole_body"], "contact": True,
-                                "clearance_min_m": {"static": 0.1, "moving": -0.01}}}
-    assert cw.outlying(hit) == "contact with a moving ball"
-    folded = {**ok, "whole_body": {**ok["whole_body"], "contact": True, "clearance_min_m": {
-        "static": 0.1, "moving": 0.1, "self": -0.0002}}}
-    assert cw.outlying(folded) == "contact between the arm's own links"
-    assert cw.outlying({"crashed": True}) == "crash"
-
-
 def test_draws_keep_the_arms_own_links_apart_at_the_start_and_goal_and_avoid_them(draws):
     from drake_pbds.analysis.body_clearance import scene_clearances
 
@@ -157,38 +128,3 @@ def test_draws_refuse_goals_the_base_would_turn_to_past_its_limit(draws):
         goal = next(t.goal for t in config.tree.tasks if getattr(t, "name", "") == "reach")
         assert cw._base_turns_the_short_way(model, lim, np.asarray(config.initial.q),
                                             np.asarray(goal))
-
-
-def test_the_last_time_a_moving_ball_was_on_the_arm():
-    from types import SimpleNamespace
-
-    text = cw.scenario_text("iiwa14", [0.0] * 7, [0.5, 0.0, 0.5], [((0.5, 0.5, 0.5), 0.05)],
-                            [((0.0, 0.6, 0.5), 0.05, "!Circle {center: [0.0, 0.5, 0.5], "
-                              "axis: [0, 0, 1], speed: 0.2}")])
-    task = next(t for t in cw.load_text(text).tree.tasks
-                if isinstance(t, ts.WholeBodyObstacles))
-    sim = SimpleNamespace(scene=SimpleNamespace(whole_body=task))
-    t = np.arange(5) * 0.5
-    d = np.full((5, 3, 2), 1.0)  # (samples, bodies, balls): ball 0 static, ball 1 moving
-    d[4, 0, 0] = 0.0  # the static ball near at the end: not a moving one
-    logs = {"t": t, "body_clearance": d}
-    assert cw.moving_ball_last_near(sim, logs) is None
-    d[1, 2, 1] = d[2, 1, 1] = task.activation - 1e-3
-    assert cw.moving_ball_last_near(sim, logs) == 1.0
-
-
-@pytest.mark.slow
-def test_one_short_whole_arm_run_is_measured_and_summarized():
-    from drake_pbds.analysis.campaign import run_one
-
-    res = run_one({"index": 0, "seed": 2989689681, "family": "whole_body", "duration": 1.0,
-                   "base": ""})
-    assert not res["crashed"], res.get("traceback")
-    wb = res["whole_body"]
-    assert wb["balls"]["moving"] >= 1 and set(wb["clearance_min_m"]) == {"static", "moving",
-                                                                         "self"}
-    assert wb["moving_ball_last_near_s"] is None or 0.0 <= wb["moving_ball_last_near_s"] <= 1.0
-    assert not wb["contact"] and res["metrics"]["qp_failures"] == 0
-    table = cw.summarize_whole_body([res])
-    assert table["ran"] == 1 and table["crashes"] == 0 and table["runs_with_contact"] == 0
-    assert "duration: 1.0" in res["scenario_yaml"]  # the saved file reruns what ran
