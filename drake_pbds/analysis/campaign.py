@@ -74,11 +74,14 @@ def _reference_diagnosis(metrics: dict) -> str:
             f"(tracking RMSE max {max(metrics['tracking_rmse_m'].values()) * 1e3:.1f} mm)")
 
 
+def limit_margins_at_end(sim, logs) -> np.ndarray:
+    """rad: each joint's distance to its nearer position limit at the end."""
+    q, lim = logs["state"][-1, :sim.q0.size], sim.nominal_limits
+    return np.minimum(q - lim.q_min, lim.q_max - q)
+
+
 def _near_limits(sim, logs) -> str | None:
-    n = sim.q0.size
-    lim = sim.nominal_limits
-    q = logs["state"][-1, :n]
-    margin = np.minimum(q - lim.q_min, lim.q_max - q)
+    margin = limit_margins_at_end(sim, logs)
     near = [f"joint {j + 1} {margin[j]:.3f} rad from its limit"
             for j in np.flatnonzero(margin < 0.1)]
     return ", ".join(near) or None

@@ -77,6 +77,10 @@ def _reach_goal(sim):
     return next(t.goal for t in sim.config.tree.tasks if getattr(t, "name", "") == "reach")
 
 
+# rad: a joint this close to a position limit at the end is on it
+ON_LIMIT_RAD = 0.01
+
+
 def settling_duration(sim, logs, metrics: dict) -> float | None:
     """s: how long a run not converged needs when a moving ball was on the
     arm in its last RUN_TIME_BASE (the time it is given to settle): until
@@ -123,7 +127,7 @@ def run_whole_body(job: dict, out: dict) -> None:
     a moving ball kept from settling is run again, longer
     (:func:`settling_duration`, at most EXTENSION_MAX_S more in all), unless
     the job fixes its duration."""
-    from drake_pbds.analysis.campaign import safety
+    from drake_pbds.analysis.campaign import limit_margins_at_end, safety
 
     text, rejected = draw_whole_body(job["seed"])
     if job.get("duration") is not None:  # in the text: the saved file reruns what ran
@@ -144,13 +148,16 @@ def run_whole_body(job: dict, out: dict) -> None:
                blocked=blocked_at_end(sim, logs))
     near = out["whole_body"]["moving_ball_last_near_s"] = moving_ball_last_near(sim, logs)
     out["whole_body"]["extended_s"] = round(metrics["duration_s"] - first, 6)
+    on_limits = out["whole_body"]["joints_on_limits_at_end"] = [
+        int(j) + 1 for j in np.flatnonzero(limit_margins_at_end(sim, logs) < ON_LIMIT_RAD)]
     if not out["converged"]:
         m, late = metrics, _late_push(out)
         out["reason"] = (f"not converged: goal {m['goal_distance_final_m'] * 1e3:.1f} mm at the "
                          f"end{' (blocked by a ball)' if out['blocked'] else ''}"
                          f"{', stalled' if m['stalled'] else ''}"
                          f"{', chattering' if m['chattering'] else ''}"
-                         f"{f', a moving ball on the arm at {near:.2f} s' if late else ''}")
+                         f"{f', a moving ball on the arm at {near:.2f} s' if late else ''}"
+                         f"{f', joints {on_limits} on their limits' if on_limits else ''}")
 
 
 def summarize_whole_body(results: list[dict]) -> dict:
@@ -237,6 +244,8 @@ def outlying(r: dict) -> str | None:
                      ("not converged: a moving ball on the arm in its last "
                       f"{RUN_TIME_BASE:g} s", not r["converged"] and not r["blocked"]
                       and _late_push(r)),
+                     ("not converged: joints on their limits", not r["converged"]
+                      and not r["blocked"] and bool(w.get("joints_on_limits_at_end"))),
                      ("not converged: stalled", not r["converged"] and not r["blocked"]
                       and r["metrics"]["stalled"]),
                      ("not converged: still moving", not r["converged"] and not r["blocked"]),

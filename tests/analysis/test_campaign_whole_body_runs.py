@@ -29,6 +29,8 @@ def test_outlying_runs_are_named_by_their_first_fault():
         pushed = {**stuck, "metrics": {**stuck["metrics"], "duration_s": 10.0},
                   "whole_body": {**ok["whole_body"], "moving_ball_last_near_s": near}}
         assert runs.outlying(pushed) == why
+    cornered = {**stuck, "whole_body": {**ok["whole_body"], "joints_on_limits_at_end": [1, 4]}}
+    assert runs.outlying(cornered) == "not converged: joints on their limits"
     touched = {**ok, "whole_body": {**ok["whole_body"], "contact": True,
                                     "clearance_min_m": {"static": -0.01, "moving": 0.1}}}
     assert runs.outlying(touched) == "contact with a static ball"
@@ -97,6 +99,7 @@ def test_one_short_whole_arm_run_is_measured_and_summarized():
     assert wb["balls"]["moving"] >= 1 and set(wb["clearance_min_m"]) == {"static", "moving",
                                                                          "self"}
     assert wb["moving_ball_last_near_s"] is None or 0.0 <= wb["moving_ball_last_near_s"] <= 1.0
+    assert wb["extended_s"] == 0.0 and wb["joints_on_limits_at_end"] == []  # 1 s: far from them
     assert not wb["contact"] and res["metrics"]["qp_failures"] == 0
     table = runs.summarize_whole_body([res])
     assert table["ran"] == 1 and table["crashes"] == 0 and table["runs_with_contact"] == 0
