@@ -132,6 +132,7 @@ def test_sigterm_stops_the_campaign_cleanly():
 
 
 @pytest.mark.slow
+@pytest.mark.heavy
 def test_sigterm_with_a_log_keeps_the_runs_in_flight_and_reports_the_finished(tmp_path):
     log = tmp_path / "runs.jsonl"
     proc = subprocess.Popen([sys.executable, "-m", "drake_pbds.commands.campaign", "--n", "8",
