@@ -24,16 +24,20 @@ from drake_pbds.analysis.campaign_whole_body import (D_MIN, EXTENSION_MAX_S, ROB
                                                      draw_whole_body, load_text)
 
 
+def _moving_balls(task) -> np.ndarray:
+    """Which of a !WholeBodyObstacles task's balls move (bool per ball)."""
+    from drake_pbds.scenario import tree_schema as ts
+
+    return np.array([not isinstance(b.path, ts.Static) for b in task.balls], bool)
+
+
 def whole_body_figures(sim, logs, metrics: dict) -> dict:
     """The run's clearances per pair kind (robot to static balls, to moving
     balls, and its own non-adjacent links to each other), from the logged
     states on the true geometry, and what the QP relaxed."""
-    from drake_pbds.scenario import tree_schema as ts
-
     wb = metrics["whole_body"]
     d = logs["body_clearance"]  # (T, bodies, balls), SceneGraph's at the logged states
-    task = sim.scene.whole_body
-    moving = np.array([not isinstance(b.path, ts.Static) for b in task.balls])
+    moving = _moving_balls(sim.scene.whole_body)
     per_kind = {kind: (float(d[:, :, mask].min()) if mask.any() else None)
                 for kind, mask in (("static", ~moving), ("moving", moving))}
     per_kind["self"] = float(logs["scene_clearance_self"].min())
@@ -64,9 +68,7 @@ def moving_ball_last_near(sim, logs) -> float | None:
     """s: the last logged time a moving ball was within the task's
     activation distance of the arm (its pull on the arm's policy), or None."""
     task = sim.scene.whole_body
-    from drake_pbds.scenario import tree_schema as ts
-
-    moving = np.array([not isinstance(b.path, ts.Static) for b in task.balls], bool)
+    moving = _moving_balls(task)
     if not moving.any():
         return None
     near = np.flatnonzero((logs["body_clearance"][:, :, moving] < task.activation).any(axis=(1, 2)))
