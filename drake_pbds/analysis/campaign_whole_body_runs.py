@@ -166,7 +166,9 @@ def summarize_whole_body(results: list[dict]) -> dict:
     """The whole-body campaign's table (see the issue's targets)."""
     ran = [r for r in results if "whole_body" in r]
     wb = [r["whole_body"] for r in ran]
-    open_goal = [r for r in ran if not r["blocked"]]
+    # a goal reached is open, whatever lies near it; one not reached is
+    # blocked when a ball sits on it at the end
+    open_goal = [r for r in ran if r["converged"] or not r["blocked"]]
 
     def worst(kind):
         vals = [w["clearance_min_m"].get(kind) for w in wb]

@@ -104,3 +104,21 @@ def test_one_short_whole_arm_run_is_measured_and_summarized():
     table = runs.summarize_whole_body([res])
     assert table["ran"] == 1 and table["crashes"] == 0 and table["runs_with_contact"] == 0
     assert "duration: 1.0" in res["scenario_yaml"]  # the saved file reruns what ran
+
+
+def test_a_goal_reached_counts_as_open_even_with_a_ball_near_it():
+    def run(converged, blocked):
+        return {"index": 0, "seed": 0, "converged": converged, "blocked": blocked,
+                "whole_body": {"contact": False, "below_d_min_by_more_than_1mm": False,
+                               "relaxed": None, "robot": "iiwa14", "clearance_relaxed_steps": 0,
+                               "clearance_min_m": {"static": 0.1, "moving": None,
+                                                   "self": 0.05}},
+                "limit_violation_steps": {"torque": 0, "velocity": 0, "position": 0},
+                "metrics": {"qp_failures": 0, "nan_outputs": 0, "stalled": False,
+                            "time_to_goal_s": 1.0, "duration_s": 8.0},
+                "nonfinite_state_steps": 0}
+
+    table = runs.summarize_whole_body([run(True, True), run(True, False), run(False, True),
+                                       run(False, False)])
+    assert table["goals_blocked_at_end"] == 1  # only the one not reached
+    assert table["converged_fraction_open_goals"] == pytest.approx(2 / 3)
