@@ -174,7 +174,8 @@ def _provenance(results: list[dict], finished: dict) -> dict:
     versions: dict = {}
     for r in results:
         versions[r.get("code", "unknown")] = versions.get(r.get("code", "unknown"), 0) + 1
-    return {"code_versions": versions, "runs_from_log": len(finished)}
+    indices = {r["index"] for r in results}
+    return {"code_versions": versions, "runs_from_log": len(indices & set(finished))}
 
 
 def _summary(args, base: Path, duration: float, results: list[dict], t0: float,
