@@ -40,6 +40,20 @@ FAR = 0.3
 SELF_FAR = 0.1
 
 
+def _columns_by_id(model: SceneRobotModel, bodies: list) -> tuple[np.ndarray, np.ndarray]:
+    """By SceneGraph's id value of each proximity geometry of the scene: the
+    column of its body in ``bodies``, or len(bodies) (a sink: the world's),
+    and whether it is the robot's."""
+    table = model.scene_geometry
+    ids = [g.get_value() for g in table.ids]
+    column = {b: k for k, b in enumerate(bodies)}
+    col = np.full(max(ids, default=0) + 1, len(bodies), int)
+    robot = np.zeros(len(col), bool)
+    col[ids] = [column.get(int(b), len(bodies)) for b in table.body]
+    robot[ids] = np.asarray(table.robot, bool)
+    return col, robot
+
+
 def body_clearances(model: SceneRobotModel, q: np.ndarray, centers: np.ndarray,
                     radii: np.ndarray) -> tuple[list[str], np.ndarray]:
     """(body names, d (T, B, N)): the clearance of each body with collision
@@ -50,14 +64,8 @@ def body_clearances(model: SceneRobotModel, q: np.ndarray, centers: np.ndarray,
     context = plant.GetMyMutableContextFromRoot(root)
     port = plant.get_geometry_query_input_port()
     bodies = sorted(set(geo.body.tolist()))
-    column = {b: k for k, b in enumerate(bodies)}
     names = [plant.get_body(BodyIndex(b)).name() for b in bodies]
-    # by SceneGraph's id value: the body's column, else the last one (a sink:
-    # the world's geometries)
-    ids = [g.get_value() for g in model.scene_geometry.ids]
-    col_of_id = [len(bodies)] * (max(ids, default=0) + 1)
-    for gid, b in zip(geo.ids, geo.body):
-        col_of_id[gid.get_value()] = column[int(b)]
+    col_of_id = _columns_by_id(model, bodies)[0].tolist()  # read per result: a list
     radii = np.asarray(radii, float)
     out = np.full((len(q), len(bodies) + 1, len(radii)), FAR)
     reach = (radii + FAR).tolist()  # SceneGraph culls the geometries farther than these
@@ -84,18 +92,12 @@ def scene_clearances(model: SceneRobotModel, q: np.ndarray, movers=(),
     frames (frame, R) with their origins ``mover_positions`` (T, M, 3)."""
     from pydrake.math import RigidTransform
 
-    plant, table = model.plant, model.scene_geometry
+    plant = model.plant
     root = model.diagram.CreateDefaultContext()
     context = plant.GetMyMutableContextFromRoot(root)
     port = plant.get_geometry_query_input_port()
     bodies = sorted(set(model.geometry.body.tolist()))
-    column = {b: k for k, b in enumerate(bodies)}
-    ids = [g.get_value() for g in table.ids]
-    row_of_id = np.full(max(ids, default=0) + 1, -1, int)
-    row_of_id[ids] = np.arange(len(ids))
-    # per table row: the body's column, or the last one (a sink) for the world's
-    col = np.array([column.get(int(b), len(bodies)) for b in table.body], int)
-    robot = np.asarray(table.robot, bool)
+    col_of_id, robot_of_id = _columns_by_id(model, bodies)
     out = np.full((len(q), 2, len(bodies) + 1), far)  # [:, 0] world, [:, 1] self
     for i, qi in enumerate(q):
         plant.SetPositions(context, qi)
@@ -106,9 +108,9 @@ def scene_clearances(model: SceneRobotModel, q: np.ndarray, movers=(),
             continue
         # one pass over pydrake's pairs; the minima by index arithmetic
         pairs = np.array([(r.id_A.get_value(), r.id_B.get_value(), r.distance) for r in found])
-        a, b = row_of_id[pairs[:, 0].astype(int)], row_of_id[pairs[:, 1].astype(int)]
-        kind = (robot[a] & robot[b]).astype(int)
-        np.minimum.at(out[i], (np.r_[kind, kind], np.r_[col[a], col[b]]),
+        a, b = pairs[:, 0].astype(int), pairs[:, 1].astype(int)
+        kind = (robot_of_id[a] & robot_of_id[b]).astype(int)
+        np.minimum.at(out[i], (np.r_[kind, kind], np.r_[col_of_id[a], col_of_id[b]]),
                       np.r_[pairs[:, 2], pairs[:, 2]])
     return {"world": out[:, 0, :-1], "self": out[:, 1, :-1]}
 
