@@ -25,6 +25,9 @@ A run's seed draws (:func:`draw_whole_body`):
   :data:`SHOULDER_TOP`), where the first links cannot give way;
 - a draw is kept only if the scenario passes every check a file gets (the
   goal's inverse kinematics from the start among them);
+- the tree: the tool's attractor, the whole-arm barrier with the QP's
+  clearance rows, the joint-limit barrier, and a posture toward the middle
+  of every joint's range (:func:`range_middle`);
 - its duration (:func:`run_duration`): long enough for the tool to cover
   the straight path at its cruising speed 1.5 times over, and settle; at
   least :data:`DURATION`.
@@ -72,13 +75,17 @@ def _ball_text(center, radius, path=None) -> str:
                                                                 else "}")
 
 
-def scenario_text(robot: str, q0, goal, static, moving, duration: float = DURATION) -> str:
+def scenario_text(robot: str, q0, goal, static, moving, duration: float = DURATION,
+                  posture=None) -> str:
     """The YAML of one draw: ``static`` [(center, radius)], ``moving``
-    [(center, radius, path YAML)]."""
+    [(center, radius, path YAML)], the joints' ``posture`` target (None:
+    the start's)."""
     url, base, tool = ROBOTS[robot]
     balls = [_ball_text(c, r) for c, r in static] + [_ball_text(c, r, p) for c, r, p in moving]
     q = ", ".join(f"{x:.6f}" for x in q0)
     g = ", ".join(f"{x:.6f}" for x in goal)
+    target = "" if posture is None else (
+        f",\n                   target: [{', '.join(f'{x:.6f}' for x in posture)}]")
     return f"""# drake-pbds campaign --family whole_body: one drawn scene ({robot})
 duration: {duration:.1f}
 robot: {{model_url: {url}, base_frame: {base}, tool_frame: {tool}}}
@@ -98,7 +105,7 @@ tree:
       self_collision: {{enabled: true}}
       clearance: {{enabled: true, k1: 20.0, k2: 100.0, d_min: {D_MIN}, max_pairs: 32}}
     - !JointLimitBarrier {{name: joint_limits, node: q}}
-    - !JointPosture {{name: posture, node: q, stiffness: 1.0, damping: 5.0}}
+    - !JointPosture {{name: posture, node: q, stiffness: 1.0, damping: 5.0{target}}}
 qp: {{tracked_node: ee}}
 """
 
@@ -179,6 +186,13 @@ def run_duration(model, q0, goal) -> float:
     start = model.tool_trajectory(np.asarray(q0)[None], np.zeros((1, len(q0))))[0][0]
     path = float(np.linalg.norm(np.asarray(goal) - start))
     return max(DURATION, RUN_TIME_BASE + RUN_TIME_FACTOR * path / TOOL_SPEED)
+
+
+def range_middle(lim) -> np.ndarray:
+    """The middle of each joint's range: the posture the campaign's trees
+    pull the joints to, in the arm's redundancy (Liegeois' joint-limit
+    avoidance), rather than back to the start, which may lie by a limit."""
+    return 0.5 * (lim.q_min + lim.q_max)
 
 
 def _joints(rng, lim):
@@ -269,7 +283,8 @@ def draw_whole_body(seed: int):
                 else:
                     moving.append((c, r, path))
                     break
-        text = scenario_text(robot, q0, goal, static, moving, run_duration(model, q0, goal))
+        text = scenario_text(robot, q0, goal, static, moving, run_duration(model, q0, goal),
+                             posture=range_middle(lim))
         if _resolves(text):
             return text, rejected
         reject("goal that inverse kinematics from the start does not reach")

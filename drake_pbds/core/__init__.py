@@ -35,7 +35,7 @@ _EXPORTS = {
     "qp": ("InverseDynamicsQp", "QpLimits", "ClearanceConstraints", "LIMIT_KINDS",
            "DEFAULT_OSQP_OPTIONS"),
     "scene": ("make_scene_plant", "SceneRobotModel", "robot_instances"),
-    "whole_body": ("WholeBodyObstacles",),
+    "whole_body": ("WholeBodyObstacles", "LOOKAHEAD"),
     "pairs": ("ObstaclePairs", "PAIR_KINDS"),
     "geometry_pairs": ("GeometryPairs",),
     "point_cloud": ("PointCloudObstacles", "PointCloudSettings", "TaskParameterMerge",

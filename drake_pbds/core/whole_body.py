@@ -6,8 +6,9 @@ The geometry queries are SceneGraph's, at the controller's state
 
 Pairs. Obstacle j is a ball (centre c, radius r_o, velocity cd, acceleration
 cdd, all world frame). One SceneGraph query per obstacle,
-``ComputeSignedDistanceToPoint(c, activation + r_o)``, gives the robot's
-geometries within the activation distance of its surface; each is a pair.
+``ComputeSignedDistanceToPoint(c, activation + lookahead |cd| + r_o)``,
+gives the robot's geometries within the activation distance of its
+surface, farther for a moving ball (:data:`LOOKAHEAD`); each is a pair.
 For a pair, s is a point fixed on the body and rho the distance from c to
 the body's core, n the unit normal from the obstacle towards the body:
 
@@ -34,7 +35,9 @@ pair's distance, H = exp(a / (b (d/L)^b)), phi = 0, D = 0, i.e.
 ddd_desired = :func:`~drake_pbds.core.barrier.barrier_acceleration`, weight w
 while approaching (dd < 0), else 0
 (:func:`~drake_pbds.core.barrier.approach_barrier`). Pairs beyond the
-activation distance are not in J at all.
+activation distance (and a moving ball's lookahead) are not in J at all.
+The world's models and the robot's own links, moved or not, are paired
+within the activation distance alone (:mod:`drake_pbds.core.geometry_pairs`).
 """
 
 from __future__ import annotations
@@ -143,6 +146,13 @@ class ObstacleDistances:
 
 _NO_MOVERS = np.zeros((0, 3))  # shared, never written
 
+LOOKAHEAD = 0.3
+"""s: a ball moving at speed u is paired with the robot from activation +
+LOOKAHEAD u away (at 0.5 m/s, 0.15 m earlier), so that the arm starts to
+give way while the ball is still far: within the activation distance
+alone, a 0.35 m/s ball crosses the band to d_min in ~0.4 s, less than an
+arm near its velocity bounds needs to get out of its way."""
+
 
 @dc.dataclass(frozen=True)
 class BallParameters:
@@ -151,12 +161,13 @@ class BallParameters:
     velocities: np.ndarray     # (N, 3) m/s
     accelerations: np.ndarray  # (N, 3) m/s^2
     activation: float          # m: pairs farther apart cost nothing
+    lookahead: float           # s: a ball's pairs are found this much earlier at its speed
     a: float
     b: float
     weight: float
     a_m: float                 # a L^b: the metric with d in metres
     center_list: list          # the centres as Drake takes them
-    thresholds: list           # activation + radius per obstacle
+    thresholds: list           # per ball: radius + activation + lookahead x speed
     mover_positions: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
     mover_velocities: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
     mover_accelerations: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
@@ -171,7 +182,9 @@ class WholeBodyObstacles(Task):
 
     Parameters (through ``task_parameters``): ``centers`` (N x 3 or 3N),
     ``radii`` (N), ``velocities`` and ``accelerations`` (N x 3, default
-    zero: at rest), ``activation`` (m), ``a``, ``b``, ``weight``. With
+    zero: at rest), ``activation`` (m), ``lookahead`` (s: a ball at speed
+    u is paired from activation + lookahead u, :data:`LOOKAHEAD`), ``a``,
+    ``b``, ``weight``. With
     a = 1, b = 3 and L = 1 m (the paper's metric in metres) the barrier's
     acceleration at 5 cm and 0.3 m/s approach is 0.5 * 0.05^-4 * 0.09 =
     7200 m/s^2, at 15 cm 89 m/s^2: it acts within ~0.1-0.2 m.
@@ -180,11 +193,12 @@ class WholeBodyObstacles(Task):
     """
 
     parameter_names = ("centers", "radii", "velocities", "accelerations", "activation",
-                       "a", "b", "weight", "mover_positions", "mover_velocities",
+                       "lookahead", "a", "b", "weight", "mover_positions", "mover_velocities",
                        "mover_accelerations")
 
     def __init__(self, model: SceneRobotModel, centers=(), radii=(), velocities=None,
-                 accelerations=None, activation: float = 0.2, a: float = 1.0, b: float = 3.0,
+                 accelerations=None, activation: float = 0.2, lookahead: float = LOOKAHEAD,
+                 a: float = 1.0, b: float = 3.0,
                  weight: float = 1.0, length_scale: float = 1.0,
                  name: str = "whole_body_obstacles", geometry_pairs: bool = False,
                  movers=()):
@@ -199,12 +213,12 @@ class WholeBodyObstacles(Task):
         self.length_scale = float(length_scale)
         positive(name, length_scale=self.length_scale)
         start = () if self.scene_pairs is None else self.scene_pairs.origins
-        self.defaults = self._make(centers, radii, velocities, accelerations, activation, a, b,
-                                   weight, start)
+        self.defaults = self._make(centers, radii, velocities, accelerations, activation,
+                                   lookahead, a, b, weight, start)
         self._barrier = compiled(approach_barrier)
         self._into = compiled(approach_barrier_into)
 
-    def _make(self, centers, radii, velocities, accelerations, activation, a, b,
+    def _make(self, centers, radii, velocities, accelerations, activation, lookahead, a, b,
               weight, mover_positions=(), mover_velocities=None,
               mover_accelerations=None) -> BallParameters:
         name = self.name
@@ -215,6 +229,7 @@ class WholeBodyObstacles(Task):
                              f"{len(c)} centres and {r.size} radii")
         non_negative(name, radii=r)
         positive(name, activation=activation, a=a, b=b, weight=weight)
+        non_negative(name, lookahead=lookahead)
         movers = 0 if self.scene_pairs is None else len(self.scene_pairs.movers)
         if movers == 0 and not any(m is not None and np.size(m) for m in (
                 mover_positions, mover_velocities, mover_accelerations)):
@@ -236,11 +251,14 @@ class WholeBodyObstacles(Task):
                                  f"{'mover' if like is x else 'centre'}, got {value!r}")
             return m
 
-        activation = float(activation)
-        return BallParameters(c, r, motion(velocities, "velocities", c),
-                              motion(accelerations, "accelerations", c), activation, float(a),
-                              float(b), float(weight), float(a) * self.length_scale ** float(b),
-                              list(c), (r + activation).tolist(), x,
+        activation, lookahead = float(activation), float(lookahead)
+        u = motion(velocities, "velocities", c)
+        reach = r + activation
+        if lookahead and u.any():
+            reach = reach + lookahead * np.sqrt(np.einsum("ij,ij->i", u, u))
+        return BallParameters(c, r, u, motion(accelerations, "accelerations", c), activation,
+                              lookahead, float(a), float(b), float(weight),
+                              float(a) * self.length_scale ** float(b), list(c), reach.tolist(), x,
                               motion(mover_velocities, "mover_velocities", x),
                               motion(mover_accelerations, "mover_accelerations", x))
 

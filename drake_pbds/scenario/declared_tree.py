@@ -309,7 +309,7 @@ class _Builder:
                              "iiwa14_spheres_collision.urdf)")
         return WholeBodyObstacles(self.model, [b.center for b in spec.balls],
                                   [b.radius for b in spec.balls], activation=spec.activation,
-                                  a=spec.a, b=spec.b, weight=spec.weight,
+                                  lookahead=spec.lookahead, a=spec.a, b=spec.b, weight=spec.weight,
                                   length_scale=spec.length_scale, name=spec.name,
                                   geometry_pairs=spec.self_collision.enabled or (
                                       spec.world and not self.model.scene_geometry.robot.all()),

@@ -34,6 +34,8 @@ import math
 
 from pydrake.common.schema import Rotation
 
+from drake_pbds.core import LOOKAHEAD
+
 REQUIRED = {"required": True}
 UNSET = math.nan  # the default of a required number
 
@@ -430,8 +432,9 @@ class WholeBodyObstacles:
     ``self_collision.enabled`` its own non-adjacent links; ``moving``:
     world models that follow a path. Each pair within ``activation`` (m)
     is a leaf with the barrier exp(a / (b (d/L)^b)) on its distance d,
-    approach-only, L = length_scale (m); ``clearance`` adds the QP's hard
-    clearance rows."""
+    approach-only, L = length_scale (m); a ball moving at speed u is
+    paired from activation + lookahead u (lookahead in s); ``clearance``
+    adds the QP's hard clearance rows."""
 
     name: str = dc.field(default="", metadata=REQUIRED)
     node: str = dc.field(default="", metadata=REQUIRED)
@@ -440,6 +443,7 @@ class WholeBodyObstacles:
     self_collision: SelfCollision = dc.field(default_factory=SelfCollision)
     moving: list[MovingModel] = dc.field(default_factory=list)
     activation: float = 0.2
+    lookahead: float = LOOKAHEAD
     a: float = 1.0
     b: float = 3.0
     weight: float = 1.0

@@ -55,6 +55,18 @@ def test_draws_keep_the_arms_own_links_apart_at_the_start_and_goal_and_avoid_the
         assert scene_clearances(model, q0[None])["self"].min() >= cw.SELF_CLEARANCE
 
 
+def test_draws_pull_the_joints_to_the_middle_of_their_ranges(draws):
+    """The posture's target is each joint's mid-range (the model's limits,
+    read by the loader), not the start."""
+    for text in draws.values():
+        config = cw.load_text(text)
+        posture = next(t for t in config.tree.tasks if isinstance(t, ts.JointPosture))
+        robot = "panda" if "panda" in config.robot.model_url else "iiwa14"
+        _, lim = cw._model(robot)
+        np.testing.assert_allclose(posture.target, 0.5 * (lim.q_min + lim.q_max), atol=1e-6)
+        assert not np.allclose(posture.target, config.initial.q, atol=0.1)
+
+
 def test_self_clearances_are_each_links_nearest_unfiltered_pair_capped(draws):
     """scene_clearances' minima, pair by pair with SceneGraph (the filtered
     pairs, adjacent links, left out), at a drawn start of each robot."""

@@ -33,7 +33,7 @@ from drake_pbds.core import (
     add_robot,
     make_scene_plant,
 )
-from drake_pbds.core.whole_body import ObstaclePairs
+from drake_pbds.core.whole_body import LOOKAHEAD, ObstaclePairs
 
 URL = "package://drake_models/iiwa_description/urdf/iiwa14_spheres_collision.urdf"
 Q0 = np.array([0.0, 0.6, 0.0, -1.2, 0.0, 0.8, 0.0])
@@ -95,7 +95,8 @@ def test_only_movable_collision_spheres_are_pairs(model):
 
 def test_pair_distances_equal_the_urdf_spheres_world_distances(model):
     """Independent of the code's arithmetic: each URDF sphere's centre put
-    in the world by the link's pose, sphere-sphere distances by hand."""
+    in the world by the link's pose, sphere-sphere distances by hand; a
+    moving ball is paired from activation + LOOKAHEAD x its speed."""
     rng = np.random.default_rng(0)
     task = WholeBodyObstacles(model, activation=0.25, name=TASK)
     plant = model.plant
@@ -107,11 +108,12 @@ def test_pair_distances_equal_the_urdf_spheres_world_distances(model):
         pairs = _pairs(task, q, np.zeros(7), task.resolve(obs), model.workspace())
         plant.SetPositions(ctx, q)
         expected = []
-        for j, (c, r) in enumerate(zip(obs["centers"], obs["radii"])):
+        for j, (c, r, u) in enumerate(zip(obs["centers"], obs["radii"], obs["velocities"])):
+            reach = 0.25 + LOOKAHEAD * np.linalg.norm(u)
             for link, xyz, rs in spheres:
                 X = plant.EvalBodyPoseInWorld(ctx, plant.GetBodyByName(link))
                 d = np.linalg.norm(X.multiply(xyz) - c) - rs - r
-                if link != "iiwa_link_0" and d <= 0.25:
+                if link != "iiwa_link_0" and d <= reach:
                     expected.append((j, d))
         got = sorted(zip(pairs.obstacle.tolist(), pairs.d.tolist()))
         assert len(got) == len(expected) > 0
@@ -177,6 +179,29 @@ def test_an_obstacle_approaching_the_resting_arm_turns_the_leaf_on(model):
     moving = task.resolve(obs | {"velocities": [0.3 * (s - c) / np.linalg.norm(s - c)]})
     _, W, b = task.terms(state, moving)
     assert W[k] > 0 and b[k] > 0  # approaching: weighted, pushed apart
+
+
+def test_a_moving_ball_is_paired_from_its_lookahead_distance(model):
+    """A ball 0.1 m beyond the activation distance of the arm: no pair at
+    rest or with lookahead 0; a pair at 0.5 m/s (0.3 s x 0.5 m/s = 0.15 m
+    of lookahead), whichever way it moves."""
+    ws = model.workspace()
+    ws.set_state(Q0, np.zeros(7))
+    geo, plant = model.geometry, model.plant
+    s = np.array([plant.CalcPointsPositions(ws.context, geo.frames[b], p, plant.world_frame())
+                  [:, 0] for b, p in zip(geo.body, geo.p_BS)])
+    far = s[:, 0].argmax()  # the sphere farthest out along +x: nothing else nearer
+    centre, radius = s[far] + [geo.radius[far] + 0.15 + 0.1 + 0.05, 0.0, 0.0], 0.05
+    for lookahead, velocity, paired in ((0.3, [0.0, 0.0, 0.0], False),
+                                        (0.0, [0.5, 0.0, 0.0], False),
+                                        (0.3, [0.5, 0.0, 0.0], True),
+                                        (0.3, [0.0, -0.5, 0.0], True)):
+        task = WholeBodyObstacles(model, activation=0.15, lookahead=lookahead, name=TASK)
+        pairs = _pairs(task, Q0, np.zeros(7), task.resolve(dict(
+            centers=[centre], radii=[radius], velocities=[velocity])), ws)
+        assert (len(pairs) > 0) == paired, (lookahead, velocity)
+        if paired:
+            assert pairs.d.min() == pytest.approx(0.25, abs=1e-9)
 
 
 def test_accumulate_adds_the_pairs_terms(model):
