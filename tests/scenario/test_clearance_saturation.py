@@ -2,7 +2,9 @@
 (diagrams/iiwa_fast_ball_saturated.yaml): the clearance rows hold with the
 velocity bounds binding and no fallback brake, and when the arm cannot
 outrun the ball the run says that the clearance rows were relaxed (never
-the limits)."""
+the limits). A fast ball through a resting arm (tests/data/
+ball_through_link3.yaml) is met in time only when it is paired early, by
+its speed (the lookahead)."""
 
 from pathlib import Path
 
@@ -14,14 +16,18 @@ from drake_pbds.core import DIAGNOSTICS
 from drake_pbds.scenario.config import load_scenario
 from drake_pbds.scenario.diagram import build, simulate
 
-SCENE = Path(__file__).resolve().parents[2] / "diagrams/iiwa_fast_ball_saturated.yaml"
+ROOT = Path(__file__).resolve().parents[2]
+SCENE = ROOT / "diagrams/iiwa_fast_ball_saturated.yaml"
+THROUGH_LINK3 = ROOT / "tests/data/ball_through_link3.yaml"
 
 
-def _run(velocity_scale=None):
-    config = load_scenario(SCENE)
+def _run(velocity_scale=None, scene=SCENE, lookahead=None):
+    config = load_scenario(scene)
     if velocity_scale is not None:
         config.qp.velocity_scale = velocity_scale
-    sim = build(config, file=str(SCENE))
+    if lookahead is not None:
+        next(t for t in config.tree.tasks if hasattr(t, "lookahead")).lookahead = lookahead
+    sim = build(config, file=str(scene))
     _, logs = simulate(sim)
     return sim, logs, compute_metrics(sim, logs, reference_failure="not needed here")
 
@@ -60,4 +66,22 @@ def test_an_arm_that_cannot_outrun_the_ball_relaxes_the_clearance_not_the_limits
     assert wb["clearance_slack_max_mps2"] > 0
     # no brake (the fallback): the arm keeps giving way at its limits, no contact
     assert m["qp_failures"] == 0 and wb["min_m"] > 0
+    _velocities_within_limits(sim, logs)
+
+
+@pytest.mark.slow
+def test_a_fast_ball_through_a_resting_arm_is_met_in_time_only_with_the_lookahead():
+    """0.4 m/s through link 3: within the activation distance alone the arm,
+    at its velocity bounds, gives way too late (below d_min, the rows
+    relaxed); paired 0.3 s earlier at the ball's speed, the clearance holds."""
+    late = _run(scene=THROUGH_LINK3, lookahead=0.0)[2]["whole_body"]
+    print(late)
+    assert late["steps_below_d_min"] > 0 and late["relaxed"] == "clearance rows"
+    sim, logs, m = _run(scene=THROUGH_LINK3)
+    wb = m["whole_body"]
+    print(wb)
+    assert sim.config.tree.tasks[1].lookahead == 0.3
+    assert m["velocity_ratio_max"] > 0.99  # the arm at its velocity bounds
+    assert wb["min_m"] >= wb["d_min_m"] and wb["steps_below_d_min"] == 0
+    assert m["qp_failures"] == 0
     _velocities_within_limits(sim, logs)
