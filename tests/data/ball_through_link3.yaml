@@ -3,7 +3,7 @@
 # (lookahead 0) the arm, its joints at their velocity bounds, cannot get out
 # of the way in time; paired 0.3 s earlier at its speed, it can.
 # tests/scenario/test_clearance_saturation.py. Units: m, s, rad.
-duration: 3.0
+duration: 2.0
 robot:
   model_url: package://drake_models/iiwa_description/urdf/iiwa14_spheres_collision.urdf
   base_frame: base
