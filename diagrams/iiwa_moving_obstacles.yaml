@@ -30,6 +30,7 @@ tree:
           radius: 0.1
           path: !Linear {to: [0.45, 1.5, 0.42], speed: 0.3, start_time: 3.5}
       activation: 0.15
+      lookahead: 0.3  # s: a moving ball is paired from activation + lookahead x its speed
       a: 1.0
       b: 3.0
       weight: 1.0
