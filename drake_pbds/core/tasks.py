@@ -38,22 +38,35 @@ increases along the pulled-back DS.
 
 from __future__ import annotations
 
+import math
+import operator
+
 import numpy as np
 
 from drake_pbds.core.linalg import add_terms
 
 
+def _holds(value, compare) -> bool:
+    """Whether ``value`` (a number or an array) is finite and ``compare(value,
+    0)`` everywhere. A float, what most parameters are, skips numpy: these
+    checks run on every control step that resolves new parameters."""
+    if type(value) is float:
+        return math.isfinite(value) and compare(value, 0.0)
+    a = np.asarray(value)
+    return bool(np.isfinite(a).all() and compare(a, 0).all())
+
+
 def positive(who: str, **params) -> None:
     """ValueError naming ``who`` and the key unless every value is finite and > 0."""
     for key, value in params.items():
-        if not np.all(np.isfinite(value)) or not np.all(np.asarray(value) > 0):
+        if not _holds(value, operator.gt):
             raise ValueError(f"{who}: {key} must be positive, got {value!r}")
 
 
 def non_negative(who: str, **params) -> None:
     """ValueError naming ``who`` and the key unless every value is finite and >= 0."""
     for key, value in params.items():
-        if not np.all(np.isfinite(value)) or not np.all(np.asarray(value) >= 0):
+        if not _holds(value, operator.ge):
             raise ValueError(f"{who}: {key} must be non-negative, got {value!r}")
 
 

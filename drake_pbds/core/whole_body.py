@@ -224,7 +224,7 @@ class WholeBodyObstacles(Task):
         name = self.name
         c = np.asarray(centers, float).reshape(-1, 3)
         r = np.asarray(radii, float).reshape(-1)
-        if r.shape != (len(c),) or not np.all(np.isfinite(c)):
+        if r.shape != (len(c),) or not np.isfinite(c).all():
             raise ValueError(f"{name}: need finite centres and one radius per centre, got "
                              f"{len(c)} centres and {r.size} radii")
         non_negative(name, radii=r)
@@ -236,7 +236,7 @@ class WholeBodyObstacles(Task):
             # the per-step path of every scene without moved models
             mover_positions = mover_velocities = mover_accelerations = _NO_MOVERS
         x = np.asarray(mover_positions, float).reshape(-1, 3)
-        if x.shape != (movers, 3) or not np.all(np.isfinite(x)):
+        if x.shape != (movers, 3) or not np.isfinite(x).all():
             raise ValueError(f"{name}: mover_positions must be {movers} finite 3-vectors, "
                              f"got {mover_positions!r}")
 
@@ -246,7 +246,7 @@ class WholeBodyObstacles(Task):
             if value is None:
                 return np.zeros_like(like)
             m = np.asarray(value, float).reshape(-1, 3)
-            if m.shape != like.shape or not np.all(np.isfinite(m)):
+            if m.shape != like.shape or not np.isfinite(m).all():
                 raise ValueError(f"{name}: {what} must be one finite 3-vector per "
                                  f"{'mover' if like is x else 'centre'}, got {value!r}")
             return m
