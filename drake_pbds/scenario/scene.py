@@ -30,8 +30,9 @@ from drake_pbds.scenario.robot import (
     scenario_limits,
     start_joints,
 )
+from drake_pbds.scenario.model_checks import check_start, check_tracked_node
 from drake_pbds.scenario.sphere_scene import expand
-from drake_pbds.scenario.validation import check_start, check_tracked_node, validate
+from drake_pbds.scenario.validation import validate
 from drake_pbds.scenario.world import moving_models
 
 
