@@ -2,8 +2,8 @@
 print, around the first sample below d_min, the joints' margins to their
 position limits, their velocities over their bounds, and the rows J of the
 closest pairs with that ball (d'' = J qdd + bias, the PBDS block's pairs
-at the logged state): an escape that needs a joint past its limit, or two
-rows asking a joint for opposite signs, is an arm cornered there.
+at the logged state; :mod:`drake_pbds.analysis.contact_reading` says how
+to read them).
 
     python tools/pairs_at_contact.py RUN.yaml
     python tools/pairs_at_contact.py --log docs/campaigns/whole_body_seed1000.jsonl.gz --index 66
@@ -18,11 +18,9 @@ import argparse
 import gzip
 import json
 
-import numpy as np
-
 from drake_pbds.analysis.body_clearance import add_body_clearance
 from drake_pbds.analysis.campaign_whole_body import load_text
-from drake_pbds.core.pairs import BALL
+from drake_pbds.analysis.contact_reading import format_reading, read_contact
 from drake_pbds.scenario.diagram import build, simulate
 
 
@@ -37,40 +35,6 @@ def scenario_text(args) -> str:
     raise SystemExit(f"{args.log}: no run {args.index}")
 
 
-def report(sim, logs, d_min: float, times_before=(0.3, 0.1)) -> None:
-    t, bc, names = logs["t"], logs["body_clearance"], logs["body_names"]
-    n = sim.q0.size
-    lo, hi = (f()[-n:] for f in (sim.plant.GetPositionLowerLimits,
-                                 sim.plant.GetPositionUpperLimits))
-    v_max = sim.plant.GetVelocityUpperLimits()[-n:]
-    ball = int(np.argmin(bc.min(axis=(0, 1))))
-    d = bc[:, :, ball].min(axis=1)
-    below = np.flatnonzero(d < d_min)
-    if below.size == 0:
-        print(f"the clearance never fell below d_min = {d_min * 1e3:g} mm")
-        return
-    worst = int(np.argmin(d))
-    print(f"ball {ball}: {d[worst] * 1e3:.1f} mm at {t[worst]:.3f} s; first below d_min at "
-          f"{t[below[0]]:.3f} s; {below.size} samples below")
-    context = sim.simulator().get_context()
-    pbds = sim.pbds.GetMyContextFromRoot(context)
-    for when in [t[below[0]] - dt for dt in times_before] + [t[below[0]], t[worst]]:
-        s = int(np.searchsorted(t, when))
-        x = logs["state"][s]
-        sim.plant.SetPositionsAndVelocities(sim.plant.GetMyMutableContextFromRoot(context), x)
-        context.SetTime(t[s])
-        pairs = sim.pbds.GetOutputPort("clearance_pairs").Eval(pbds)
-        body = names[int(np.argmin(bc[s, :, ball]))]
-        print(f"t = {t[s]:.3f} s, d = {d[s] * 1e3:.1f} mm ({body})\n"
-              f"  margin to lower limits {np.round(x[:n] - lo, 2)}\n"
-              f"  margin to upper limits {np.round(hi - x[:n], 2)}\n"
-              f"  v / v_max              {np.round(x[n:] / v_max, 2)}")
-        mine = np.flatnonzero((pairs.kinds() == BALL) & (pairs.obstacle == ball))
-        for j in mine[np.argsort(pairs.d[mine])][:3]:
-            print(f"  geometry {pairs.geometry[j]}: d = {pairs.d[j] * 1e3:6.1f} mm, "
-                  f"d' = {pairs.dd[j]:+.3f} m/s, J = {np.round(pairs.J[j], 3)}")
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("file", nargs="?")
@@ -82,7 +46,8 @@ def main() -> None:
     sim = build(load_text(scenario_text(args)), file=args.file or f"{args.log}:{args.index}")
     _, logs = simulate(sim)
     logs = add_body_clearance(sim, logs)
-    report(sim, logs, sim.scene.whole_body.clearance.d_min)
+    d_min = sim.scene.whole_body.clearance.d_min
+    print(format_reading(read_contact(sim, logs, d_min), d_min))
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from drake_pbds.analysis.contact_reading import BEFORE_S, format_reading, read_contact
 from drake_pbds.analysis.metrics import compute_metrics
 from drake_pbds.core import DIAGNOSTICS
 from drake_pbds.scenario.config import load_scenario
@@ -30,6 +31,23 @@ def _run(velocity_scale=None, scene=SCENE, lookahead=None):
     sim = build(config, file=str(scene))
     _, logs = simulate(sim)
     return sim, logs, compute_metrics(sim, logs, reference_failure="not needed here")
+
+
+def _reads_as_saturated(sim, logs, wb):
+    """The reading of why the clearance fell below d_min
+    (drake_pbds.analysis.contact_reading): the controller's own pairs agree
+    with the true geometry, and the arm was at its velocity bounds, off its
+    position limits (saturated, not cornered)."""
+    reading = read_contact(sim, logs, wb["d_min_m"])
+    print(format_reading(reading, wb["d_min_m"]))
+    assert reading.samples_below == wb["steps_below_d_min"]
+    assert reading.min_m == pytest.approx(wb["min_m"])
+    first_below = reading.moments[len(BEFORE_S)]
+    assert first_below.t == reading.t_first_below and first_below.d < wb["d_min_m"]
+    for moment in reading.moments:
+        assert abs(moment.pairs[0][1] - moment.d) < 1e-3  # m
+    assert np.abs(first_below.velocity_ratio).max() > 0.99
+    assert min(first_below.margin_lower.min(), first_below.margin_upper.min()) > 0.1
 
 
 def _velocities_within_limits(sim, logs):
@@ -74,9 +92,11 @@ def test_a_fast_ball_through_a_resting_arm_is_met_in_time_only_with_the_lookahea
     """0.4 m/s through link 3: within the activation distance alone the arm,
     at its velocity bounds, gives way too late (below d_min, the rows
     relaxed); paired 0.3 s earlier at the ball's speed, the clearance holds."""
-    late = _run(scene=THROUGH_LINK3, lookahead=0.0)[2]["whole_body"]
+    sim, logs, m = _run(scene=THROUGH_LINK3, lookahead=0.0)
+    late = m["whole_body"]
     print(late)
     assert late["steps_below_d_min"] > 0 and late["relaxed"] == "clearance rows"
+    _reads_as_saturated(sim, logs, late)
     sim, logs, m = _run(scene=THROUGH_LINK3)
     wb = m["whole_body"]
     print(wb)
