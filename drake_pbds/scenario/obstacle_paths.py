@@ -12,6 +12,12 @@ With c0 the ball's centre at t = 0, s the speed (m/s) and t0 the start time
   u(tau) (c1 - c0) with u the triangle wave of period 2 |c1 - c0| / s
   (a piecewise-linear :class:`PiecewisePolynomial` with a knot at every
   reversal: velocity +-s along the segment, acceleration 0 between knots).
+  With ``turnaround`` T > 0 the speed along the segment is a trapezoid
+  instead: from rest to s in T/2 at the start, and at each end from s to
+  rest in T/2 and back in T/2, at acceleration 2 s / T (a leg, rest to
+  rest, lasts L / s + T / 2, L = |c1 - c0|; T < 2 L / s). Each phase is a
+  quadratic in t, so the cubic Hermite interpolant of the exact positions
+  and velocities at the phase boundaries is exact.
 - ``!Circle {center: o, axis: n}``: c(t) = o + R (cos(w tau) e1 + sin(w tau)
   e2), e1 = (c0 - o) / R, e2 = n x e1, R = |c0 - o|, w = s / R: a cubic
   Hermite interpolant of the exact positions and velocities at knots
@@ -49,8 +55,14 @@ def check_path(ball: ts.MovingBall) -> str | None:
     if isinstance(path, ts.Linear):
         if len(path.to) != 3 or not np.all(np.isfinite(path.to)):
             return f"to: must be 3 finite numbers, got {path.to}"
-        if not 0 < np.linalg.norm(np.asarray(path.to, float) - c0) < math.inf:
+        length = float(np.linalg.norm(np.asarray(path.to, float) - c0))
+        if not 0 < length < math.inf:
             return "to: must differ from the ball's center (by a finite distance)"
+        if not (math.isfinite(path.turnaround) and path.turnaround >= 0):
+            return f"turnaround: must be non-negative (s), got {path.turnaround!r}"
+        if path.turnaround * path.speed >= 2 * length:
+            return (f"turnaround: {path.turnaround:g} s brakes over more than the segment: it "
+                    f"must be less than 2 |to - center| / speed = {2 * length / path.speed:.4g} s")
         return None
     if len(path.center) != 3 or len(path.axis) != 3 or not np.all(np.isfinite(path.center)) \
             or not np.all(np.isfinite(path.axis)) or not 0 < np.linalg.norm(path.axis) < math.inf:
@@ -72,6 +84,9 @@ def path_trajectory(ball: ts.MovingBall, duration: float):
     if isinstance(path, ts.Static) or path.start_time >= duration:
         return PiecewisePolynomial.FirstOrderHold([0.0, duration], np.column_stack([c0, c0]))
     t0, s = path.start_time, path.speed
+    if isinstance(path, ts.Linear) and path.turnaround > 0:
+        return _at_rest_then(c0, t0, _trapezoid_line(c0, np.asarray(path.to, float), s,
+                                                     path.turnaround, t0, duration))
     if isinstance(path, ts.Linear):
         c1 = np.asarray(path.to, float)
         leg = np.linalg.norm(c1 - c0) / s
@@ -94,12 +109,47 @@ def path_trajectory(ball: ts.MovingBall, duration: float):
     angle = w * tau
     pos = o[:, None] + R * (np.outer(e1, np.cos(angle)) + np.outer(e2, np.sin(angle)))
     vel = R * w * (-np.outer(e1, np.sin(angle)) + np.outer(e2, np.cos(angle)))
-    circle = PiecewisePolynomial.CubicHermite(t0 + tau, pos, vel)
+    # the speed jumps from 0 to s at t0
+    return _at_rest_then(c0, t0, PiecewisePolynomial.CubicHermite(t0 + tau, pos, vel))
+
+
+def _at_rest_then(c0, t0: float, motion):
+    """``motion`` (from t0) after the ball rests at c0 on [0, t0]."""
     if t0 == 0.0:
-        return circle
+        return motion
     rest = PiecewisePolynomial.FirstOrderHold([0.0, t0], np.column_stack([c0, c0]))
-    rest.ConcatenateInTime(circle)  # the speed jumps from 0 to s at t0
+    rest.ConcatenateInTime(motion)
     return rest
+
+
+def _trapezoid_line(c0, c1, s: float, T: float, t0: float, duration: float):
+    """The segment c0-c1 back and forth from t0 to duration with the
+    trapezoidal speed of ``turnaround`` T (module docstring)."""
+    L = float(np.linalg.norm(c1 - c0))
+    leg = L / s + T / 2
+    span = duration - t0
+    knots = [k * leg + dt for k in range(math.ceil(span / leg) + 1)
+             for dt in (0.0, T / 2, leg - T / 2)]
+    tau = np.array([t for t in knots if t < span] + [span])
+    u, v = np.array([_trapezoid(t, L, s, T, leg) for t in tau]).T
+    e = (c1 - c0) / L
+    return PiecewisePolynomial.CubicHermite(t0 + tau, c0[:, None] + np.outer(e, u),
+                                            np.outer(e, v))
+
+
+def _trapezoid(tau: float, L: float, s: float, T: float, leg: float) -> tuple[float, float]:
+    """(position along the segment, its rate) at tau after the start: legs
+    of ``leg`` s from rest to rest, out along even legs and back along odd
+    ones, at acceleration 2 s / T for T / 2 at either end of a leg."""
+    k = math.floor(tau / leg)
+    r = tau - k * leg
+    if r < T / 2:
+        x, rate = s * r * r / T, 2 * s * r / T
+    elif r <= leg - T / 2:
+        x, rate = s * T / 4 + s * (r - T / 2), s
+    else:
+        x, rate = L - s * (leg - r) ** 2 / T, 2 * s * (leg - r) / T
+    return (x, rate) if k % 2 == 0 else (L - x, -rate)
 
 
 def _triangle(x: float) -> float:

@@ -363,11 +363,16 @@ class Static:
 @dc.dataclass
 class Linear:
     """Back and forth between the ball's ``center`` and ``to`` (m) at
-    ``speed`` (m/s), from ``start_time`` (s; at rest at ``center`` before)."""
+    ``speed`` (m/s), from ``start_time`` (s; at rest at ``center`` before).
+    ``turnaround`` (s): each reversal takes this long, braking to rest at
+    the end and back to speed at constant acceleration (2 speed /
+    turnaround), and so does the start (half of it, from rest); 0: the
+    velocity jumps (reverses in no time)."""
 
     to: list[float] = dc.field(default_factory=list, metadata=REQUIRED)
     speed: float = dc.field(default=UNSET, metadata=REQUIRED)
     start_time: float = 0.0
+    turnaround: float = 0.0
 
 
 @dc.dataclass

@@ -57,7 +57,8 @@ KEYS = st.one_of(st.sampled_from(["duration", "time_step", "tree", "nodes", "tas
                                   "robot", "initial", "q", "start", "goal", "obstacles",
                                   "sphere", "center", "radius", "balls", "path", "clearance",
                                   "osqp", "name", "node", "map", "manifold", "_tag", "stifness",
-                                  "joint_damping", "velocity_scale", "iiwa_driver", "lookahead"]),
+                                  "joint_damping", "velocity_scale", "iiwa_driver", "lookahead",
+                                  "turnaround"]),
                  st.text(min_size=1, max_size=8))
 LEAVES = st.one_of(NUMBERS, WORDS, st.booleans(), st.none())
 
