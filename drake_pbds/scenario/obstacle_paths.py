@@ -130,7 +130,7 @@ def _trapezoid_line(c0, c1, s: float, T: float, t0: float, duration: float):
     span = duration - t0
     knots = [k * leg + dt for k in range(math.ceil(span / leg) + 1)
              for dt in (0.0, T / 2, leg - T / 2)]
-    tau = np.array([t for t in knots if t < span] + [span])
+    tau = np.array([t for t in knots if t < span - 1e-9] + [span])  # no sliver at the end
     u, v = np.array([_trapezoid(t, L, s, T, leg) for t in tau]).T
     e = (c1 - c0) / L
     return PiecewisePolynomial.CubicHermite(t0 + tau, c0[:, None] + np.outer(e, u),
