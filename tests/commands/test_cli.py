@@ -540,7 +540,7 @@ def test_sigterm_leaves_no_partial_files_and_exits_2(tmp_path):
         buffer += proc.stderr.read(1)
     proc.send_signal(15)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 2
+    assert proc.returncode == 2, err[-3000:]  # a signal that escapes the handler: its traceback
     assert (buffer + err).strip().splitlines()[-1].split("\r")[-1].startswith(
         "error: interrupted")
     assert not out.exists()
