@@ -132,7 +132,7 @@ def run_one(job: dict) -> dict:
     t0 = time.perf_counter()
     out = {"index": job["index"], "seed": job["seed"], "converged": False, "crashed": False,
            "reason": None}
-    if job.get("family") == "whole_body":
+    if job.get("family", "sphere") != "sphere":
         return _run_family(job, out, t0)
     try:
         config, rejected = draw_scenario(job["base"], job["seed"], Space(**job.get("space", {})),
@@ -154,7 +154,8 @@ def run_one(job: dict) -> dict:
 
 
 def _run_family(job: dict, out: dict, t0: float) -> dict:
-    """A run of the whole-body family (:mod:`drake_pbds.analysis.campaign_whole_body_runs`)."""
+    """A run of the whole-body or cell family
+    (:mod:`drake_pbds.analysis.campaign_whole_body_runs`)."""
     from drake_pbds.analysis.campaign_whole_body_runs import run_whole_body
 
     try:

@@ -76,20 +76,22 @@ def _ball_text(center, radius, path=None) -> str:
 
 
 def scenario_text(robot: str, q0, goal, static, moving, duration: float = DURATION,
-                  posture=None) -> str:
+                  posture=None, directives: str = "", family: str = "whole_body") -> str:
     """The YAML of one draw: ``static`` [(center, radius)], ``moving``
     [(center, radius, path YAML)], the joints' ``posture`` target (None:
-    the start's)."""
+    the start's); ``directives``: the YAML of a ``directives:`` list (the
+    cell family's world), empty for none."""
     url, base, tool = ROBOTS[robot]
     balls = [_ball_text(c, r) for c, r in static] + [_ball_text(c, r, p) for c, r, p in moving]
+    ball_list = f"balls:\n{chr(10).join(balls)}" if balls else "balls: []"
     q = ", ".join(f"{x:.6f}" for x in q0)
     g = ", ".join(f"{x:.6f}" for x in goal)
     target = "" if posture is None else (
         f",\n                   target: [{', '.join(f'{x:.6f}' for x in posture)}]")
-    return f"""# drake-pbds campaign --family whole_body: one drawn scene ({robot})
+    return f"""# drake-pbds campaign --family {family}: one drawn scene ({robot})
 duration: {duration:.1f}
 robot: {{model_url: {url}, base_frame: {base}, tool_frame: {tool}}}
-initial: {{q: [{q}]}}
+{directives}initial: {{q: [{q}]}}
 tree:
   nodes:
     - {{name: ee, parent: q, manifold: !Euclidean {{dim: 3}}, map: !BodyPoint {{}}}}
@@ -99,8 +101,7 @@ tree:
     - !WholeBodyObstacles
       name: balls
       node: q
-      balls:
-{chr(10).join(balls)}
+      {ball_list}
       activation: 0.15
       self_collision: {{enabled: true}}
       clearance: {{enabled: true, k1: 20.0, k2: 100.0, d_min: {D_MIN}, max_pairs: 32}}
@@ -241,6 +242,38 @@ def _moving(rng, model, robot, q0):
                    f"[{', '.join(f'{x:.6f}' for x in axis)}], speed: {speed:.4f}}}"), circle
 
 
+def static_balls(rng, model, robot, q0, qg, count: int, reject) -> list:
+    """``count`` static balls [(center, radius)] in reach, each clear of the
+    start and goal poses (50 tries each; ``reject(why)`` counts a refusal)."""
+    static = []
+    for _ in range(count):
+        for _ in range(50):
+            c, r = _in_reach(rng, robot), float(rng.uniform(0.03, 0.08))
+            if (_clear(model, q0, [c], [r], START_CLEARANCE)
+                    and _clear(model, qg, [c], [r], GOAL_CLEARANCE)):
+                static.append((c, r))
+                break
+            reject("static ball on the start or goal pose")
+    return static
+
+
+def moving_balls(rng, model, robot, q0, count: int, reject) -> list:
+    """``count`` moving balls [(center, radius, path YAML)] (:func:`_moving`),
+    each clear of the start pose and of the shoulder."""
+    moving = []
+    for _ in range(count):
+        for _ in range(50):
+            c, r, path, points = _moving(rng, model, robot, q0)
+            if not _clear(model, q0, [c], [r], START_CLEARANCE):
+                reject("moving ball on the start pose")
+            elif not _avoidable(points, r):
+                reject("moving ball through the shoulder")
+            else:
+                moving.append((c, r, path))
+                break
+    return moving
+
+
 def draw_whole_body(seed: int):
     """(YAML text, rejections {why: count}) of a run seed (module docstring)."""
     rng = np.random.default_rng(seed)
@@ -263,26 +296,8 @@ def draw_whole_body(seed: int):
         if not (_self_clear(model, q0, SELF_CLEARANCE) and _self_clear(model, qg, SELF_CLEARANCE)):
             reject("the arm's own links near each other at the start or goal")
             continue
-        static = []
-        for _ in range(int(rng.integers(1, 21))):
-            for _ in range(50):
-                c, r = _in_reach(rng, robot), float(rng.uniform(0.03, 0.08))
-                if (_clear(model, q0, [c], [r], START_CLEARANCE)
-                        and _clear(model, qg, [c], [r], GOAL_CLEARANCE)):
-                    static.append((c, r))
-                    break
-                reject("static ball on the start or goal pose")
-        moving = []
-        for _ in range(int(rng.integers(0, 4))):
-            for _ in range(50):
-                c, r, path, points = _moving(rng, model, robot, q0)
-                if not _clear(model, q0, [c], [r], START_CLEARANCE):
-                    reject("moving ball on the start pose")
-                elif not _avoidable(points, r):
-                    reject("moving ball through the shoulder")
-                else:
-                    moving.append((c, r, path))
-                    break
+        static = static_balls(rng, model, robot, q0, qg, int(rng.integers(1, 21)), reject)
+        moving = moving_balls(rng, model, robot, q0, int(rng.integers(0, 4)), reject)
         text = scenario_text(robot, q0, goal, static, moving, run_duration(model, q0, goal),
                              posture=range_middle(lim))
         if _resolves(text):

@@ -1,11 +1,12 @@
-"""The whole-arm campaign's runs (:func:`run_whole_body`), their figures
-and the table (:func:`summarize_whole_body`); the draws:
-:mod:`drake_pbds.analysis.campaign_whole_body`.
+"""The whole-arm and cell campaigns' runs (:func:`run_whole_body`), their
+figures and the table (:func:`summarize_whole_body`); the draws:
+:mod:`drake_pbds.analysis.campaign_whole_body` and
+:mod:`drake_pbds.analysis.campaign_cell` (:data:`DRAWS`).
 
 A run's figures (:func:`whole_body_figures`): converged and time to goal,
 the minimum clearance per pair kind (robot to static balls, robot to moving
 balls, link to link) recomputed from the logged states on the true geometry
-(:mod:`drake_pbds.analysis.body_clearance`), limit violations, QP
+(:mod:`drake_pbds.analysis.body_clearance`; a cell's world a fourth kind), limit violations, QP
 fallbacks, the steps whose box or clearance rows were relaxed, NaN, whether
 a ball sits on the goal at the end (blocked) and when a moving ball was
 last on the arm. A run a moving ball kept from settling is run again,
@@ -22,6 +23,17 @@ import numpy as np
 from drake_pbds.analysis.campaign_whole_body import (D_MIN, EXTENSION_MAX_S, ROBOTS,
                                                      RUN_TIME_BASE, RUN_TIME_FACTOR, TOOL_SPEED,
                                                      draw_whole_body, load_text)
+
+
+def _draw_cell():
+    from drake_pbds.analysis.campaign_cell import draw_cell
+
+    return draw_cell
+
+
+# family: () -> its draw(seed) -> (YAML text, rejections)
+DRAWS = {"whole_body": lambda: draw_whole_body, "cell": _draw_cell}
+FAMILIES = tuple(DRAWS)
 
 
 def _moving_balls(task) -> np.ndarray:
@@ -41,6 +53,8 @@ def whole_body_figures(sim, logs, metrics: dict) -> dict:
     per_kind = {kind: (float(d[:, :, mask].min()) if mask.any() else None)
                 for kind, mask in (("static", ~moving), ("moving", moving))}
     per_kind["self"] = float(logs["scene_clearance_self"].min())
+    if sim.config.directives:  # the cell family's world
+        per_kind["world"] = float(logs["scene_clearance_world"].min())
     worst = min(v for v in per_kind.values() if v is not None)
     return {"clearance_min_m": per_kind, "contact": bool(worst < 0),
             "below_d_min_by_more_than_1mm": bool(worst < D_MIN - 1e-3),
@@ -131,7 +145,7 @@ def run_whole_body(job: dict, out: dict) -> None:
     the job fixes its duration."""
     from drake_pbds.analysis.campaign import limit_margins_at_end, safety
 
-    text, rejected = draw_whole_body(job["seed"])
+    text, rejected = DRAWS[job.get("family", "whole_body")]()(job["seed"])
     if job.get("duration") is not None:  # in the text: the saved file reruns what ran
         text = _with_duration(text, float(job["duration"]))
     out.update(rejected_draws=rejected)
@@ -190,7 +204,9 @@ def summarize_whole_body(results: list[dict]) -> dict:
         "time_to_goal_s_median": (float(np.median([r["metrics"]["time_to_goal_s"] for r in ran
                                                    if r["converged"]]))
                                   if any(r["converged"] for r in ran) else None),
-        "clearance_min_m": {kind: worst(kind) for kind in ("static", "moving", "self")},
+        "clearance_min_m": {kind: worst(kind) for kind in ("static", "moving", "self")
+                            + (("world",) if any("world" in w["clearance_min_m"] for w in wb)
+                               else ())},
         "runs_with_contact": sum(1 for w in wb if w["contact"]),
         # the names campaign.failed reads
         "obstacle_penetrations": sum(1 for w in wb if w["contact"]),
@@ -239,8 +255,10 @@ def outlying(r: dict) -> str | None:
     kinds = w["clearance_min_m"]
     moving_contact = (kinds["moving"] or 0.0) < 0.0
     self_contact = (kinds.get("self") or 0.0) < 0.0
+    world_contact = (kinds.get("world") or 0.0) < 0.0
     for why, bad in (("contact with a moving ball", w["contact"] and moving_contact),
                      ("contact between the arm's own links", w["contact"] and self_contact),
+                     ("contact with the cell", w["contact"] and world_contact),
                      ("contact with a static ball", w["contact"]), ("below d_min - 1 mm", w["below_d_min_by_more_than_1mm"]),
                      ("limit violation", any(r["limit_violation_steps"].values())),
                      ("QP fallback", r["metrics"]["qp_failures"] > 0),

@@ -62,13 +62,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--min-converged", type=float, default=0.0, metavar="FRACTION",
                         help="exit 1 if the converged fraction is below this [%(default)s]")
     parser.add_argument("--quiet", action="store_true", help="no per-run progress lines")
-    parser.add_argument("--family", choices=("sphere", "whole_body"), default="sphere",
+    from drake_pbds.analysis.campaign_whole_body_runs import FAMILIES
+
+    parser.add_argument("--family", choices=("sphere", *FAMILIES), default="sphere",
                         help="what is drawn: the sphere scene's start, goal and caps on the "
-                             "base scenario, or whole-arm scenes among static and moving balls "
-                             "on the iiwa14 and the Panda (the base scenario is not used) "
-                             "[%(default)s]")
+                             "base scenario; whole_body: whole-arm scenes among static and "
+                             "moving balls; cell: whole-arm scenes in a table cell with shelves "
+                             "or a bin placed by model directives, and balls; both on the "
+                             "iiwa14 and the Panda, self-collision on (the base scenario is not "
+                             "used) [%(default)s]")
     parser.add_argument("--save", metavar="DIR", default="campaign_runs",
-                        help="with --family whole_body: each failing or outlying run's "
+                        help="with --family whole_body or cell: each failing or outlying run's "
                              "scenario file goes here (drake-pbds simulate FILE reruns it) "
                              "[%(default)s]")
 
@@ -161,7 +165,7 @@ def _saved(args, results: list[dict]) -> list[dict]:
     for r in results:
         why = outlying(r)
         if why and "scenario_yaml" in r:
-            path = Path(args.save) / f"whole_body_seed_{r['seed']}.yaml"
+            path = Path(args.save) / f"{args.family}_seed_{r['seed']}.yaml"
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(f"# {why}: {r.get('reason') or ''}\n" + r["scenario_yaml"])
             saved.append({"index": r["index"], "seed": r["seed"], "why": why,
@@ -183,9 +187,9 @@ def _summary(args, base: Path, duration: float, results: list[dict], t0: float,
     from drake_pbds.analysis.campaign import summarize
     from drake_pbds.analysis.campaign_whole_body_runs import summarize_whole_body
 
-    if args.family == "whole_body":
+    if args.family != "sphere":
         return {"command": " ".join(["drake-pbds campaign"] + sys.argv[2:]),
-                "family": "whole_body", "seed": args.seed, "replay": args.replay,
+                "family": args.family, "seed": args.seed, "replay": args.replay,
                 "engine": args.engine, **summarize_whole_body(results),
                 "saved": _saved(args, results),
                 "failures": [{"index": r["index"], "seed": r["seed"], "reason": r["reason"]}
@@ -224,7 +228,7 @@ def run(args) -> int:
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         return _error("--duration must be positive")
     duration = base_config.duration if args.duration is None else args.duration
-    if args.family == "whole_body" and args.duration is None:
+    if args.family != "sphere" and args.duration is None:
         duration = None  # each drawn scene lasts as long as its path needs
     finished = {}
     if args.log and args.replay is None:

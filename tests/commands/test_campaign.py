@@ -32,7 +32,7 @@ def parse(*argv) -> argparse.Namespace:
 
 
 def _comparable(res: dict) -> dict:
-    out = {k: v for k, v in res.items() if k not in ("wall_s",)}
+    out = {k: v for k, v in res.items() if k not in ("wall_s", "code")}  # code: the CLI stamps it
     return json.loads(json.dumps(out))
 
 
