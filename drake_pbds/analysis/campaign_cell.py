@@ -46,6 +46,14 @@ TABLE_DIRECTIVES = f"""- add_model: {{name: table, file: "{STATION}/table_wide.s
 - add_weld: {{parent: world, child: table::table_body, X_PC: {{translation: [0.55, 0.0, 0.0]}}}}
 """
 INSIDE_FRACTION = 0.5  # of the goals drawn inside the fixture
+# of the iiwa14's draws, with a depth camera and a forearm only it sees; the
+# camera's robot filter needs the collision spheres that hold the visual
+# links (diagrams/iiwa_camera_obstacle.yaml)
+CAMERA_FRACTION = 0.3
+DENSE_IIWA = "package://drake_models/iiwa_description/urdf/iiwa14_spheres_dense_collision.urdf"
+CAMERA_DISTANCE, CAMERA_HEIGHT = (1.6, 2.0), (1.1, 1.5)  # m, from the base, above the table
+CAMERA_BEARING_DEG = (-120.0, 120.0)
+FOREARM_RADIUS, FOREARM_LENGTH = 0.045, 0.28  # m, the camera scene's
 STATIC_MAX, MOVING_MAX = 6, 2
 GOAL_SAMPLES = 2000    # joint samples per attempt at a goal inside the fixture
 
@@ -118,26 +126,33 @@ def place(rng, robot: str) -> Placement:
                                         fixture.height]), float(yaw))
 
 
-def cell_model(robot: str, placement: Placement):
-    """The controller's model of the robot in the placed cell (its world and
-    own links in SceneGraph), and the joint limits."""
+def cell_model(robot: str, placement: Placement, model_url: str | None = None):
+    """The controller's model of the robot (``model_url``: another of its
+    collision models) in the placed cell (its world and own links in
+    SceneGraph), and the joint limits."""
     from drake_pbds.scenario.robot import controller_model
 
     _, lim = wb._model(robot)
     config = wb.load_text(wb.scenario_text(robot, [0.0] * 7, [0.5, 0.0, 0.5], [], [],
-                                           directives=placement.directives(), family="cell"))
+                                           directives=placement.directives(), family="cell",
+                                           model_url=model_url))
     task = next(t for t in config.tree.tasks if type(t).__name__ == "WholeBodyObstacles")
     _, model = controller_model(config, collision=True, whole_body=task)
     return model, lim
 
 
-def _free(model, q) -> bool:
+# m: the dense iiwa14's link 2 passes within 25 mm of its base in ordinary
+# poses: its own links need only be outside the clearance rows' margin
+DENSE_SELF_CLEARANCE = wb.D_MIN
+
+
+def _free(model, q, own: float) -> bool:
     """Whether every body is START_CLEARANCE from the world and the arm's
-    own links SELF_CLEARANCE apart at joints q."""
+    own links ``own`` apart at joints q."""
     from drake_pbds.analysis.body_clearance import scene_clearances
 
     d = scene_clearances(model, np.asarray(q)[None])
-    return bool(d["world"].min() >= wb.START_CLEARANCE and d["self"].min() >= wb.SELF_CLEARANCE)
+    return bool(d["world"].min() >= wb.START_CLEARANCE and d["self"].min() >= own)
 
 
 def _tool(model, q) -> np.ndarray:
@@ -145,7 +160,7 @@ def _tool(model, q) -> np.ndarray:
     return model.tool_trajectory(q, np.zeros_like(q))[0]
 
 
-def _goal_joints(rng, model, lim, placement: Placement, inside: bool):
+def _goal_joints(rng, model, lim, placement: Placement, inside: bool, own: float):
     """Joints whose tool point lies inside the fixture (or anywhere above
     the table and away from the base), the arm free there; None if no
     sample of this attempt is."""
@@ -156,17 +171,68 @@ def _goal_joints(rng, model, lim, placement: Placement, inside: bool):
     if inside:
         ok &= placement.inside(p)
     for k in np.flatnonzero(ok)[:8]:
-        if _free(model, q[k]):
+        if _free(model, q[k], own):
             return q[k]
+    return None
+
+
+def camera_rpy_deg(position, target) -> np.ndarray:
+    """Roll, pitch, yaw (deg) of a camera at ``position`` looking at
+    ``target``: its z forward, y down (towards -z of the world), x right."""
+    from pydrake.math import RollPitchYaw, RotationMatrix
+
+    z = np.asarray(target, float) - position
+    z /= np.linalg.norm(z)
+    up = np.array([0.0, 0.0, 1.0])
+    y = -up + (up @ z) * z
+    y /= np.linalg.norm(y)
+    return np.degrees(RollPitchYaw(RotationMatrix(np.column_stack([np.cross(y, z), y, z])))
+                      .vector())
+
+
+def _numbers(v) -> str:
+    return ", ".join(f"{x:.6f}" for x in v)
+
+
+def camera_text(rng, placement: Placement, model, q0, reject) -> str | None:
+    """A ``camera:`` section: the sensor on a ring around the base looking
+    between the base and the fixture, and a forearm (a capsule) only the
+    camera sees on a whole-arm ball's path (:func:`campaign_whole_body._moving`),
+    along its motion, clear of the start pose and the shoulder; None if
+    none of 50 tries is."""
+    bearing = np.radians(rng.uniform(*CAMERA_BEARING_DEG))
+    r, h = rng.uniform(*CAMERA_DISTANCE), rng.uniform(*CAMERA_HEIGHT)
+    position = np.array([r * np.cos(bearing), r * np.sin(bearing), h])
+    target = np.r_[0.5 * placement.translation[:2], 0.45]
+    reach = FOREARM_RADIUS + 0.5 * FOREARM_LENGTH  # the capsule within this of its centre
+    for _ in range(50):
+        c, _, path, points = wb._moving(rng, model, "iiwa14", q0)
+        if wb._clear(model, q0, [c], [reach], wb.START_CLEARANCE) and wb._avoidable(points,
+                                                                                    reach):
+            axis = points[1] - points[0]
+            return f"""camera:
+  sensor:
+    name: cell_camera
+    width: 320
+    height: 240
+    fps: 30.0
+    X_PB: {{translation: [{_numbers(position)}], rotation: !Rpy {{deg: [{_numbers(camera_rpy_deg(position, target))}]}}}}
+  reach: 0.25
+  clearance: {{enabled: true, k1: 20.0, k2: 100.0, d_min: {wb.D_MIN}, max_pairs: 24}}
+  unknown_bodies:
+    - {{name: forearm, radius: {FOREARM_RADIUS}, length: {FOREARM_LENGTH}, center: [{_numbers(c)}],
+       axis: [{_numbers(axis / np.linalg.norm(axis))}], path: {path}}}
+"""
+        reject("forearm on the start pose or through the shoulder")
     return None
 
 
 REPLACE_EVERY = 25  # attempts: a placement none of whose draws is kept is drawn again
 
 
-def _start_joints(rng, model, lim, reject):
+def _start_joints(rng, model, lim, own, reject):
     q0 = wb._joints(rng, lim)
-    if _tool(model, q0)[0][2] < 0.05 or not _free(model, q0):
+    if _tool(model, q0)[0][2] < 0.05 or not _free(model, q0, own):
         reject("start on the cell, below the table or with the arm on itself")
         return None
     return q0
@@ -197,14 +263,16 @@ def drawn(seed: int) -> CellDraw:
 
     robot = str(rng.choice(sorted(wb.ROBOTS)))
     inside = bool(rng.uniform() < INSIDE_FRACTION)
+    url = DENSE_IIWA if robot == "iiwa14" and rng.uniform() < CAMERA_FRACTION else None
+    own = wb.SELF_CLEARANCE if url is None else DENSE_SELF_CLEARANCE
     for attempt in range(wb.MAX_ATTEMPTS):
         if attempt % REPLACE_EVERY == 0:
             placement = place(rng, robot)
-            model, lim = cell_model(robot, placement)
-        q0 = _start_joints(rng, model, lim, reject)
+            model, lim = cell_model(robot, placement, url)
+        q0 = _start_joints(rng, model, lim, own, reject)
         if q0 is None:
             continue
-        qg = _goal_joints(rng, model, lim, placement, inside)
+        qg = _goal_joints(rng, model, lim, placement, inside, own)
         if qg is None:
             reject(f"no free goal {'inside the fixture' if inside else 'in reach'} in a try")
             continue
@@ -216,9 +284,13 @@ def drawn(seed: int) -> CellDraw:
                                  reject)
         moving = wb.moving_balls(rng, model, robot, q0, int(rng.integers(0, MOVING_MAX + 1)),
                                  reject)
+        camera = "" if url is None else camera_text(rng, placement, model, q0, reject)
+        if camera is None:
+            continue
         text = wb.scenario_text(robot, q0, goal, static, moving,
                                 wb.run_duration(model, q0, goal), posture=wb.range_middle(lim),
-                                directives=placement.directives(), family="cell")
+                                directives=placement.directives(), family="cell",
+                                model_url=url, camera=camera)
         if wb._resolves(text):
             return CellDraw(text, rejected, q0, qg, placement)
         reject("goal that inverse kinematics from the start does not reach")

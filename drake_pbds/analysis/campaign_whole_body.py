@@ -76,12 +76,15 @@ def _ball_text(center, radius, path=None) -> str:
 
 
 def scenario_text(robot: str, q0, goal, static, moving, duration: float = DURATION,
-                  posture=None, directives: str = "", family: str = "whole_body") -> str:
+                  posture=None, directives: str = "", family: str = "whole_body",
+                  model_url: str | None = None, camera: str = "") -> str:
     """The YAML of one draw: ``static`` [(center, radius)], ``moving``
     [(center, radius, path YAML)], the joints' ``posture`` target (None:
-    the start's); ``directives``: the YAML of a ``directives:`` list (the
-    cell family's world), empty for none."""
+    the start's); the cell family's ``directives`` (the YAML of a
+    ``directives:`` list), ``camera`` (of a ``camera:`` section) and
+    ``model_url`` (another collision model of the robot), empty for none."""
     url, base, tool = ROBOTS[robot]
+    url = model_url or url
     balls = [_ball_text(c, r) for c, r in static] + [_ball_text(c, r, p) for c, r, p in moving]
     ball_list = f"balls:\n{chr(10).join(balls)}" if balls else "balls: []"
     q = ", ".join(f"{x:.6f}" for x in q0)
@@ -108,7 +111,7 @@ tree:
     - !JointLimitBarrier {{name: joint_limits, node: q}}
     - !JointPosture {{name: posture, node: q, stiffness: 1.0, damping: 5.0{target}}}
 qp: {{tracked_node: ee}}
-"""
+{camera}"""
 
 
 _MODELS: dict = {}

@@ -34,6 +34,8 @@ def _draw_cell():
 # family: () -> its draw(seed) -> (YAML text, rejections)
 DRAWS = {"whole_body": lambda: draw_whole_body, "cell": _draw_cell}
 FAMILIES = tuple(DRAWS)
+# kinds of pair only some scenes have: the cell's world, the camera's bodies
+OPTIONAL_KINDS = ("world", "camera")
 
 
 def _moving_balls(task) -> np.ndarray:
@@ -55,6 +57,8 @@ def whole_body_figures(sim, logs, metrics: dict) -> dict:
     per_kind["self"] = float(logs["scene_clearance_self"].min())
     if sim.config.directives:  # the cell family's world
         per_kind["world"] = float(logs["scene_clearance_world"].min())
+    if sim.config.camera is not None:  # and the bodies only its camera sees
+        per_kind["camera"] = metrics["camera"]["min_m"]
     worst = min(v for v in per_kind.values() if v is not None)
     return {"clearance_min_m": per_kind, "contact": bool(worst < 0),
             "below_d_min_by_more_than_1mm": bool(worst < D_MIN - 1e-3),
@@ -205,8 +209,8 @@ def summarize_whole_body(results: list[dict]) -> dict:
                                                    if r["converged"]]))
                                   if any(r["converged"] for r in ran) else None),
         "clearance_min_m": {kind: worst(kind) for kind in ("static", "moving", "self")
-                            + (("world",) if any("world" in w["clearance_min_m"] for w in wb)
-                               else ())},
+                            + tuple(k for k in OPTIONAL_KINDS
+                                    if any(k in w["clearance_min_m"] for w in wb))},
         "runs_with_contact": sum(1 for w in wb if w["contact"]),
         # the names campaign.failed reads
         "obstacle_penetrations": sum(1 for w in wb if w["contact"]),
@@ -256,9 +260,11 @@ def outlying(r: dict) -> str | None:
     moving_contact = (kinds["moving"] or 0.0) < 0.0
     self_contact = (kinds.get("self") or 0.0) < 0.0
     world_contact = (kinds.get("world") or 0.0) < 0.0
+    camera_contact = (kinds.get("camera") or 0.0) < 0.0
     for why, bad in (("contact with a moving ball", w["contact"] and moving_contact),
                      ("contact between the arm's own links", w["contact"] and self_contact),
                      ("contact with the cell", w["contact"] and world_contact),
+                     ("contact with a body only the camera saw", w["contact"] and camera_contact),
                      ("contact with a static ball", w["contact"]), ("below d_min - 1 mm", w["below_d_min_by_more_than_1mm"]),
                      ("limit violation", any(r["limit_violation_steps"].values())),
                      ("QP fallback", r["metrics"]["qp_failures"] > 0),

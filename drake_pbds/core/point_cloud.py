@@ -9,18 +9,20 @@ A frame (one periodic update of :class:`PointCloudObstacles`, at
 
 1. **The robot and what the controller knows.** Each finite point's signed
    distance to the geometry of ``known_model`` (everything the controller
-   knows: the robot's collision geometry with its anchored base), from
-   SceneGraph at the estimated state of the same instant (the camera
-   renders that state): :class:`KnownGeometry` (the spheres' poses from
-   SceneGraph and one numpy expression for all points; other shapes by
-   SceneGraph's point query). A point within ``robot_margin`` of it is the
-   robot's (its visual surface lies outside its collision model by up to
-   that much; 2.4 cm for the iiwa's dense spheres): dropped.
+   knows: the robot's collision geometry with its anchored base, and a
+   cell's models), from SceneGraph at the estimated state of the same
+   instant (the camera renders that state): :class:`KnownGeometry` (the
+   spheres' poses from SceneGraph and one compiled loop for all points;
+   other shapes, a cell's boxes, by SceneGraph's point query, asked only
+   about the points near enough to the robot to matter). A point within
+   ``robot_margin`` of it is known (the robot's visual surface lies outside
+   its collision model by up to that much; 2.4 cm for the iiwa's dense
+   spheres): dropped.
 2. **Voxels.** ``PointCloud.VoxelizedDownSample(s)`` bins the rest into
    the cells [i s, (i + 1) s)^3 of a grid at the world origin and returns
    one centroid per occupied cell; the centroid lies in its cell, so
    ``floor(c / s)`` is the cell, and the ball is put at the cell's centre.
-   A cell farther than ``reach`` from the known geometry cannot come within
+   A cell farther than ``reach`` from the robot cannot come within
    the activation distance before the next frame: dropped (it would cost a
    query per control step for nothing). Of the rest, the ``max_balls``
    nearest are kept.
@@ -50,9 +52,8 @@ from typing import NamedTuple
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.geometry import GeometrySet
 from pydrake.perception import PointCloud
-from pydrake.systems.framework import LeafSystem, ValueProducer
+from pydrake.systems.framework import LeafSystem
 
 from drake_pbds.core.compiled import compiled, kernel
 from drake_pbds.core.scene import SceneRobotModel
@@ -154,32 +155,63 @@ def sphere_distances(points, centers, radii, out):
 
 
 class KnownGeometry:
-    """The distances of points to a model's proximity geometries, from
-    SceneGraph at the model's state: the spheres' centres from SceneGraph's
-    poses and :func:`sphere_distances` (compiled) for all points, any other
-    shape by SceneGraph's point query restricted to those shapes."""
+    """The distances of points to a model's proximity geometries (every one
+    the controller knows, or the robot's own: its model instances, anchored
+    base included), from SceneGraph at the model's state: the spheres'
+    centres from SceneGraph's poses and :func:`sphere_distances` (compiled)
+    for all points, any other shape (a cell's boxes) by SceneGraph's point
+    query, one point at a time, so only for the points that need it."""
 
     def __init__(self, model: SceneRobotModel):
         # every geometry the controller knows: the robot's, its anchored base
         # and any world model's (their points are no unknown obstacle)
         geo = model.scene_geometry
-        self.sphere_ids = [g for g, s in zip(geo.ids, geo.sphere) if s]
-        self.radii = np.ascontiguousarray(geo.radius[geo.sphere])
-        self.others = GeometrySet([g for g, s in zip(geo.ids, geo.sphere) if not s])
-        self._any_other = not all(geo.sphere)
+        sphere, robot = np.asarray(geo.sphere, bool), np.asarray(geo.robot, bool)
+        self.sphere_ids = [g for g, s in zip(geo.ids, sphere) if s]
+        self.radii = np.ascontiguousarray(geo.radius[sphere])
+        self._robot_sphere = robot[sphere]
+        self._others = {g.get_value(): r for g, s, r in zip(geo.ids, sphere, robot) if not s}
         self._spheres = compiled(sphere_distances)
 
-    def distances(self, query, points: np.ndarray) -> np.ndarray:
-        """(K,): each point's (K x 3) least signed distance to the geometries, m."""
+    def _sphere_distances(self, query, points, robot_only: bool) -> np.ndarray:
         out = np.full(len(points), np.inf)
-        if self.sphere_ids:
-            c = np.array([query.GetPoseInWorld(g).translation() for g in self.sphere_ids])
-            self._spheres(np.ascontiguousarray(points, float), c, self.radii, out)
-        if self._any_other:
-            for k, p in enumerate(points):
-                found = query.ComputeSignedDistanceGeometryToPoint(p, self.others)
-                out[k] = min([out[k]] + [r.distance for r in found])
+        keep = self._robot_sphere if robot_only else np.ones(len(self.sphere_ids), bool)
+        if keep.any():
+            c = np.array([query.GetPoseInWorld(g).translation()
+                          for g, k in zip(self.sphere_ids, keep) if k])
+            self._spheres(np.ascontiguousarray(points, float), c,
+                          np.ascontiguousarray(self.radii[keep]), out)
         return out
+
+    def _other_distances(self, query, points, out, which, robot_only: bool, cap: float):
+        """``out`` lowered to each point's (of ``which``) distance to the
+        shapes that are no spheres, where that is below ``cap``."""
+        ids = {g for g, robot in self._others.items() if robot or not robot_only}
+        if not ids:
+            return out
+        for k in np.flatnonzero(which):
+            for r in query.ComputeSignedDistanceToPoint(points[k], cap):
+                if r.id_G.get_value() in ids and r.distance < out[k]:
+                    out[k] = r.distance
+        return out
+
+    def distances(self, query, points: np.ndarray, robot_only: bool = False) -> np.ndarray:
+        """(K,): each point's (K x 3) least signed distance to the geometries
+        (``robot_only``: the robot's), m."""
+        out = self._sphere_distances(query, points, robot_only)
+        return self._other_distances(query, points, out, np.ones(len(points), bool),
+                                     robot_only, np.inf)
+
+    def within(self, query, points: np.ndarray, margin: float, near: float) -> np.ndarray:
+        """(K,) bool: whether each point is within ``margin`` of a geometry;
+        the shapes that are no spheres are asked only about the points
+        within ``near`` of the robot's own, the others taken as not near
+        them."""
+        out = self._sphere_distances(query, points, robot_only=False)
+        if not self._others:
+            return out < margin
+        asked = (out >= margin) & (self.distances(query, points, robot_only=True) <= near)
+        return self._other_distances(query, points, out, asked, False, margin) < margin
 
 
 class CameraFrame(NamedTuple):
@@ -255,9 +287,12 @@ class PointCloudObstacles(LeafSystem):
         points = xyz[:, np.isfinite(xyz[2])].T.astype(float)  # a NaN point is NaN in all three
         ws.set_state_vector(x)
         query = ws.query()
-        unknown = points[self._known.distances(query, points) >= s.robot_margin]
+        # a point farther from the robot than reach + the half-diagonal is in
+        # no voxel within reach
+        unknown = points[~self._known.within(query, points, s.robot_margin,
+                                              s.reach + HALF_DIAGONAL * s.voxel_size)]
         centers = voxel_centers(as_cloud(unknown), s.voxel_size)
-        distance = self._known.distances(query, centers)
+        distance = self._known.distances(query, centers, robot_only=True)
         far = distance > s.reach
         keep = np.flatnonzero(~far)
         if len(keep) > s.max_balls:

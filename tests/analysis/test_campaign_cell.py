@@ -14,7 +14,7 @@ from drake_pbds.analysis import campaign_whole_body as cw
 from drake_pbds.analysis import campaign_whole_body_runs as runs
 from drake_pbds.scenario import tree_schema as ts
 
-# seeds drawing the iiwa14 at the shelves with a goal anywhere, the Panda
+# seeds drawing the iiwa14 with a camera and a goal anywhere, the Panda
 # with a goal in the bin, the iiwa14 with a goal in the shelves, the Panda
 # at the bin with a goal anywhere
 SEEDS = (1, 2, 6, 8)
@@ -35,15 +35,17 @@ def _placement(text: str) -> cc.Placement:
 
 def _world_and_self(config, q) -> tuple[float, float]:
     """The smallest signed distance from the robot's collision geometry to
-    the world's, and between its own unfiltered geometries, at joints q:
-    every pair SceneGraph reports, sorted here by whose geometry it is."""
+    the world's, and between its own unfiltered geometries (its base's
+    among them), at joints q: every pair SceneGraph reports, sorted here by
+    whose geometry it is."""
     from drake_pbds.scenario.robot import controller_model
 
     task = next(t for t in config.tree.tasks if isinstance(t, ts.WholeBodyObstacles))
     plant, model = controller_model(config, collision=True, whole_body=task)
     context = plant.GetMyMutableContextFromRoot(model.diagram.CreateDefaultContext())
     plant.SetPositions(context, q)
-    robot = {g.get_value() for g in model.geometry.ids}
+    scene = model.scene_geometry  # the robot's model instances, its anchored base among them
+    robot = {g.get_value() for g, mine in zip(scene.ids, scene.robot) if mine}
     query = plant.get_geometry_query_input_port().Eval(context)
     world, own = np.inf, np.inf
     for r in query.ComputeSignedDistancePairwiseClosestPoints(1.0):
@@ -89,13 +91,15 @@ def test_starts_and_goals_are_clear_of_the_cell_and_of_the_arm_itself(draws):
         config = cw.load_text(text)
         assert next(t for t in config.tree.tasks
                     if isinstance(t, ts.WholeBodyObstacles)).self_collision.enabled
+        apart = cc.DENSE_SELF_CLEARANCE if config.camera else cw.SELF_CLEARANCE
         world, own = _world_and_self(config, np.asarray(config.initial.q))
-        assert world >= cw.START_CLEARANCE and own >= cw.SELF_CLEARANCE
+        assert world >= cw.START_CLEARANCE and own >= apart
         d = cc.drawn(seed)
         world, own = _world_and_self(config, d.qg)
-        assert world >= cw.GOAL_CLEARANCE and own >= cw.SELF_CLEARANCE
-        tool = cc._tool(cc.cell_model("panda" if "panda" in text else "iiwa14", d.placement)[0],
-                        d.qg)[0]
+        assert world >= cw.GOAL_CLEARANCE and own >= apart
+        model = cc.cell_model("panda" if "panda" in text else "iiwa14", d.placement,
+                              config.robot.model_url)[0]
+        tool = cc._tool(model, d.qg)[0]
         np.testing.assert_allclose(tool, _goal(config), atol=1e-6)  # qg puts the tool on it
         inside += bool(_placement(text).inside(_goal(config)[None])[0])
     assert inside >= 2  # seeds 2 and 6 draw goals inside the bin and the shelves
@@ -126,6 +130,44 @@ def test_the_inside_boxes_lie_between_the_boards():
     assert board.inside(np.array([[0.78, 0.0, 0.41]]))[0]
 
 
+def test_camera_draws_see_a_forearm_that_starts_clear_of_the_arm(draws):
+    """The iiwa14's camera draws: the dense collision model (the camera's
+    robot filter needs it), the sensor looking at its target, and the
+    forearm's true capsule (SceneGraph, camera_clearance) clear of the start
+    pose; a draw without a camera has none."""
+    from drake_pbds.analysis.camera_clearance import true_clearances
+    from drake_pbds.scenario.camera import capsule_rotation
+
+    cameras = 0
+    for text in draws.values():
+        config = cw.load_text(text)
+        if config.camera is None:
+            assert "dense" not in config.robot.model_url
+            continue
+        cameras += 1
+        assert config.robot.model_url == cc.DENSE_IIWA
+        body = config.camera.unknown_bodies[0]
+        pose = np.eye(4)
+        pose[:3, :3] = capsule_rotation(body.axis).matrix()
+        pose[:3, 3] = body.center
+        _, d = true_clearances(config, np.asarray(config.initial.q)[None], pose[None, None])
+        assert d.min() >= cw.START_CLEARANCE
+    assert cameras >= 1
+
+
+def test_the_camera_looks_at_its_target():
+    # diagrams/iiwa_camera_obstacle.yaml's pose, from its position and target
+    rpy = cc.camera_rpy_deg(np.array([1.5, -1.0, 1.3]), [0.4, 0.05, 0.5])
+    np.testing.assert_allclose(rpy, [-117.75, 0.0, 46.33], atol=0.01)
+    from pydrake.math import RollPitchYaw
+
+    position, target = np.array([-0.3, 1.7, 1.2]), np.array([0.2, 0.1, 0.45])
+    R = RollPitchYaw(np.radians(cc.camera_rpy_deg(position, target))).ToRotationMatrix().matrix()
+    forward = (target - position) / np.linalg.norm(target - position)
+    np.testing.assert_allclose(R[:, 2], forward, atol=1e-9)  # z forward
+    assert R[2, 1] < 0.0 and abs(R[2, 0]) < 1e-9  # y down, x level
+
+
 def test_a_contact_with_the_cell_is_its_own_kind_of_outlier():
     ok = {"index": 0, "seed": 0, "converged": True, "blocked": False, "crashed": False,
           "whole_body": {"contact": True, "below_d_min_by_more_than_1mm": True, "relaxed": None,
@@ -134,6 +176,9 @@ def test_a_contact_with_the_cell_is_its_own_kind_of_outlier():
           "limit_violation_steps": {"torque": 0, "velocity": 0, "position": 0},
           "metrics": {"qp_failures": 0, "nan_outputs": 0}, "nonfinite_state_steps": 0}
     assert runs.outlying(ok) == "contact with the cell"
+    seen = {**ok, "whole_body": {**ok["whole_body"], "clearance_min_m": {
+        "static": 0.1, "moving": None, "self": 0.05, "world": 0.03, "camera": -0.01}}}
+    assert runs.outlying(seen) == "contact with a body only the camera saw"
 
 
 @pytest.mark.slow
@@ -143,8 +188,10 @@ def test_one_short_cell_run_measures_the_world_as_a_kind_of_pair():
     res = run_one({"index": 0, "seed": SEEDS[0], "family": "cell", "duration": 1.0, "base": ""})
     assert not res["crashed"], res.get("traceback")
     wb = res["whole_body"]
-    assert set(wb["clearance_min_m"]) == {"static", "moving", "self", "world"}
+    # seed 1 draws a camera: its forearm is a fifth kind
+    assert set(wb["clearance_min_m"]) == {"static", "moving", "self", "world", "camera"}
     assert wb["clearance_min_m"]["world"] >= cw.D_MIN  # within 1 s of a start 5 cm clear
+    assert res["metrics"]["camera"]["frames"] >= 25  # 30 fps
     assert "directives:" in res["scenario_yaml"] and "duration: 1.0" in res["scenario_yaml"]
     table = runs.summarize_whole_body([res])
     assert table["clearance_min_m"]["world"] == wb["clearance_min_m"]["world"]

@@ -87,6 +87,45 @@ def test_distances_agree_with_scene_graph(known, rng):
     np.testing.assert_allclose(ours, drake, atol=1e-9)
 
 
+@pytest.fixture(scope="module")
+def boxed():
+    """The robot and a box welded to the world (a cell's board)."""
+    from pydrake.geometry import Box
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.plant import CoulombFriction
+
+    def add(plant):
+        robot = add_robot(plant, URL, "base")
+        plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform([0.6, 0.0, 0.3]),
+                                        Box(0.3, 0.6, 0.02), "board", CoulombFriction(0.5, 0.5))
+        return robot
+
+    diagram, plant = make_scene_plant(add)
+    return SceneRobotModel(diagram, plant, "iiwa_link_7")
+
+
+def test_distances_to_a_box_in_the_cell_agree_with_scene_graph(boxed, rng):
+    """With a box among the known geometries: the least distance to all is
+    SceneGraph's over every geometry; to the robot's, over its own only;
+    a point by the box is known when asked about, not when left out."""
+    points = rng.uniform([-0.3, -0.5, 0.0], [0.9, 0.5, 1.2], (40, 3))
+    ws = boxed.workspace()
+    ws.set_state_vector(X0)
+    query = ws.query()
+    board = next(g for g, robot in zip(boxed.scene_geometry.ids, boxed.scene_geometry.robot)
+                 if not robot)
+    every = [query.ComputeSignedDistanceToPoint(p, np.inf) for p in points]
+    geometry = KnownGeometry(boxed)
+    np.testing.assert_allclose(geometry.distances(query, points),
+                               [min(r.distance for r in rs) for rs in every], atol=1e-9)
+    np.testing.assert_allclose(geometry.distances(query, points, robot_only=True),
+                               [min(r.distance for r in rs if r.id_G != board) for rs in every],
+                               atol=1e-9)
+    on_board = np.array([[0.6, 0.1, 0.32], [0.55, -0.2, 0.28]])  # 1 cm off its faces
+    assert geometry.within(query, on_board, 0.03, near=2.0).all()
+    assert not geometry.within(query, on_board, 0.03, near=0.01).any()  # far from the arm
+
+
 def test_the_robot_points_go_and_the_others_stay(known, rng):
     """Points on the robot's geometry (within the margin) are dropped; a
     cluster 10 cm off the forearm gives balls that cover each of its points;
