@@ -77,6 +77,8 @@ BLOCKED_M = 0.1  # m: a goal this close to a ball's surface at the end is blocke
 def blocked_at_end(sim, logs) -> bool:
     """Whether a ball sits on the goal at the end (the goal is then not
     reachable without contact: such runs do not count against convergence)."""
+    if "body_ball_centers" not in logs:  # a cell without balls
+        return False
     goal = np.asarray(_reach_goal(sim), float)
     c, r = logs["body_ball_centers"][-1], logs["body_ball_radii"]
     return bool(np.any(np.linalg.norm(c - goal, axis=1) - r < BLOCKED_M))

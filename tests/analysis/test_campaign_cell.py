@@ -195,3 +195,8 @@ def test_one_short_cell_run_measures_the_world_as_a_kind_of_pair():
     assert "directives:" in res["scenario_yaml"] and "duration: 1.0" in res["scenario_yaml"]
     table = runs.summarize_whole_body([res])
     assert table["clearance_min_m"]["world"] == wb["clearance_min_m"]["world"]
+
+
+def test_a_cell_without_balls_has_no_goal_blocked_by_one():
+    """A draw may have 0 static and 0 moving balls: its logs have none."""
+    assert runs.blocked_at_end(None, {"t": np.zeros(3)}) is False
