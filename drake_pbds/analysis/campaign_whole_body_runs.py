@@ -117,6 +117,30 @@ def settling_duration(sim, logs, metrics: dict) -> float | None:
     return near + RUN_TIME_BASE + RUN_TIME_FACTOR * path / TOOL_SPEED
 
 
+def detour_duration(metrics: dict) -> float | None:
+    """s: how long a cell run needs that ended not converged, not stalled
+    (still on its way): RUN_TIME_BASE more. A cell's path detours round its
+    boards and walls, which the straight path of :func:`run_duration` does
+    not count; None otherwise."""
+    if metrics["converged"] or metrics["stalled"]:
+        return None
+    return metrics["duration_s"] + RUN_TIME_BASE
+
+
+# family: whether a run still on its way at the end is run again longer
+EXTENDS_DETOURS = {"whole_body": False, "cell": True}
+
+
+def _needed(family: str, sim, logs, metrics: dict) -> float | None:
+    """s: the longest a run needs (:func:`settling_duration`, and for a cell
+    :func:`detour_duration`), or None."""
+    need = [settling_duration(sim, logs, metrics)]
+    if EXTENDS_DETOURS[family]:
+        need.append(detour_duration(metrics))
+    need = [n for n in need if n is not None]
+    return max(need) if need else None
+
+
 def next_duration(duration: float, first: float, need: float | None) -> float | None:
     """s: the next duration of a run that lasted ``duration`` (first
     ``first``) and needs ``need`` (:func:`settling_duration`), at most
@@ -144,11 +168,12 @@ def _simulated(text: str, seed: int):
 
 
 def run_whole_body(job: dict, out: dict) -> None:
-    """Draw, build and simulate one whole-body run into ``out`` (the
+    """Draw, build and simulate one whole-body or cell run into ``out`` (the
     campaign's run_one catches what this raises). A run not converged that
-    a moving ball kept from settling is run again, longer
-    (:func:`settling_duration`, at most EXTENSION_MAX_S more in all), unless
-    the job fixes its duration."""
+    a moving ball kept from settling, or a cell run still on its way, is
+    run again, longer (:func:`settling_duration`, :func:`detour_duration`,
+    at most EXTENSION_MAX_S more in all), unless the job fixes its
+    duration."""
     from drake_pbds.analysis.campaign import limit_margins_at_end, safety
 
     text, rejected = DRAWS[job.get("family", "whole_body")]()(job["seed"])
@@ -164,7 +189,7 @@ def run_whole_body(job: dict, out: dict) -> None:
         first = metrics["duration_s"] if first is None else first
         if job.get("duration") is None:  # the job's own duration is not changed
             longer = next_duration(metrics["duration_s"], first,
-                                   settling_duration(sim, logs, metrics))
+                                   _needed(job.get("family", "whole_body"), sim, logs, metrics))
     out.update(metrics=metrics, **safety(sim, logs, metrics), converged=metrics["converged"],
                whole_body=whole_body_figures(sim, logs, metrics),
                blocked=blocked_at_end(sim, logs))

@@ -5,6 +5,7 @@ directly with SceneGraph's signed distances; goals inside a fixture where
 drawn so; each draw a scenario file that loads as it is."""
 
 import re
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -200,3 +201,17 @@ def test_one_short_cell_run_measures_the_world_as_a_kind_of_pair():
 def test_a_cell_without_balls_has_no_goal_blocked_by_one():
     """A draw may have 0 static and 0 moving balls: its logs have none."""
     assert runs.blocked_at_end(None, {"t": np.zeros(3)}) is False
+
+
+def test_a_cell_run_still_on_its_way_is_run_again_longer_a_whole_arm_one_is_not():
+    """A cell's path detours round its boards: a run neither converged nor
+    stalled at its end gets RUN_TIME_BASE more (within EXTENSION_MAX_S);
+    the whole-arm family keeps its own rule (a moving ball late only)."""
+    on_its_way = {"converged": False, "stalled": False, "duration_s": 8.0}
+    assert runs.detour_duration(on_its_way) == 8.0 + cw.RUN_TIME_BASE
+    assert runs.detour_duration({**on_its_way, "stalled": True}) is None
+    assert runs.detour_duration({**on_its_way, "converged": True}) is None
+    no_ball = SimpleNamespace(scene=SimpleNamespace(whole_body=SimpleNamespace(balls=[])))
+    assert runs._needed("cell", no_ball, {}, on_its_way) == 12.0
+    assert runs._needed("whole_body", no_ball, {}, on_its_way) is None
+    assert runs.next_duration(8.0, 8.0, 12.0) == 12.0
