@@ -22,8 +22,13 @@ SEEDS = (1, 2, 6, 8)
 
 
 @pytest.fixture(scope="module")
-def draws():
-    return {seed: cc.draw_cell(seed)[0] for seed in SEEDS}
+def drawn():
+    return {seed: cc.drawn(seed) for seed in SEEDS}
+
+
+@pytest.fixture(scope="module")
+def draws(drawn):
+    return {seed: d.text for seed, d in drawn.items()}
 
 
 def _placement(text: str) -> cc.Placement:
@@ -86,7 +91,7 @@ def test_draws_place_their_fixture_within_its_ranges_on_both_robots(draws):
     assert {"iiwa14", "panda"} == {r for r, _ in seen} and {"shelves", "bin"} == {f for _, f in seen}
 
 
-def test_starts_and_goals_are_clear_of_the_cell_and_of_the_arm_itself(draws):
+def test_starts_and_goals_are_clear_of_the_cell_and_of_the_arm_itself(draws, drawn):
     inside = 0
     for seed, text in draws.items():
         config = cw.load_text(text)
@@ -95,7 +100,7 @@ def test_starts_and_goals_are_clear_of_the_cell_and_of_the_arm_itself(draws):
         apart = cc.DENSE_SELF_CLEARANCE if config.camera else cw.SELF_CLEARANCE
         world, own = _world_and_self(config, np.asarray(config.initial.q))
         assert world >= cw.START_CLEARANCE and own >= apart
-        d = cc.drawn(seed)
+        d = drawn[seed]
         world, own = _world_and_self(config, d.qg)
         assert world >= cw.GOAL_CLEARANCE and own >= apart
         model = cc.cell_model("panda" if "panda" in text else "iiwa14", d.placement,
