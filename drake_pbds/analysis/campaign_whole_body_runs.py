@@ -23,6 +23,7 @@ import numpy as np
 from drake_pbds.analysis.campaign_whole_body import (D_MIN, EXTENSION_MAX_S, ROBOTS,
                                                      RUN_TIME_BASE, RUN_TIME_FACTOR, TOOL_SPEED,
                                                      draw_whole_body, load_text)
+from drake_pbds.analysis.contact_reading import BREACH_M
 
 
 def _draw_cell():
@@ -61,7 +62,7 @@ def whole_body_figures(sim, logs, metrics: dict) -> dict:
         per_kind["camera"] = metrics["camera"]["min_m"]
     worst = min(v for v in per_kind.values() if v is not None)
     return {"clearance_min_m": per_kind, "contact": bool(worst < 0),
-            "below_d_min_by_more_than_1mm": bool(worst < D_MIN - 1e-3),
+            "below_d_min_by_more_than_1mm": bool(worst < D_MIN - BREACH_M),
             "steps_below_d_min": wb["steps_below_d_min"], "relaxed": wb["relaxed"],
             "clearance_relaxed_steps": wb["clearance_relaxed_steps"],
             "clearance_slack_max_mps2": wb["clearance_slack_max_mps2"],

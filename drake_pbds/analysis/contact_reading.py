@@ -13,13 +13,31 @@ d'' = J qdd + bias). Two readings follow from them:
 - *cornered*: the rows ask a joint on its position limit (margin near 0)
   to go past it, and the joints left free pull the ball's pairs opposite
   ways (coefficients of both signs): no acceleration raises every distance.
+
+The *escape rate* (:func:`escape_rate`) says which, at each moment: the
+best rate at which any joint velocity within the controller's viable
+bounds (velocity limits, and toward a position limit no faster than
+braking at ``a_brake`` stops it there) raises every pair within
+``d_min`` + :data:`NEAR_M` at once, the obstacles' own motion included.
+:func:`breach_kind` names the moment by it (:data:`BREACH_KINDS`):
+
+- *late*: the escape rate is >= 0: a way out existed, and the arm's
+  accelerations did not take it in time;
+- *cornered*: only the position limits close the way out (with velocity
+  bounds alone the escape rate is >= 0);
+- *squeezed*: each pair alone could be escaped at the velocity bounds, but
+  no velocity escapes all of them at once (two obstacles closing on a link);
+- *outrun*: even one pair alone closes faster than the arm can give way at
+  its velocity bounds.
 """
 
 from __future__ import annotations
 
 import dataclasses as dc
+import math
 
 import numpy as np
+from pydrake.solvers import MathematicalProgram, Solve
 
 from drake_pbds.core import PAIR_KINDS
 
@@ -37,6 +55,8 @@ class Moment:
     margin_upper: np.ndarray  # rad: q_max - q
     velocity_ratio: np.ndarray  # v / v_max
     pairs: list               # (geometry index, d (m), d' (m/s), J row), nearest first
+    escape: float = math.nan  # m/s: escape_rate over the pairs within d_min + NEAR_M
+    kind: str = ""            # breach_kind: late, cornered, squeezed or outrun
 
 
 @dc.dataclass
@@ -46,11 +66,71 @@ class ContactReading:
     t_min: float
     t_first_below: float
     samples_below: int
-    moments: list             # Moment: before (BEFORE_S), at the first sample below, at the minimum
+    moments: list             # Moment: before (BEFORE_S), at the first sample below, at the
+                              # first breach (BREACH_M) and at the minimum (when distinct)
 
 
 BEFORE_S = (0.3, 0.1)
 """s: the moments read before the first sample below d_min."""
+
+BREACH_M = 1e-3
+"""m: a clearance below d_min by more than this is a breach (the campaigns'
+target is d >= d_min - 1 mm); the first breach is read too."""
+
+NEAR_M = 0.015
+"""m: the pairs within d_min + this, of any kind, enter the escape rate."""
+
+
+def escape_rate(J: np.ndarray, drift: np.ndarray, u_lo: np.ndarray, u_hi: np.ndarray):
+    """(t, u): the largest t such that some joint velocity u in [u_lo, u_hi]
+    gives every pair a rate J_k u + drift_k >= t (``drift``: the rate at
+    zero joint velocity, the obstacle's motion); t = inf without pairs."""
+    if not len(drift):
+        return math.inf, np.zeros(len(u_lo))
+    prog = MathematicalProgram()
+    u, t = prog.NewContinuousVariables(len(u_lo), "u"), prog.NewContinuousVariables(1, "t")
+    prog.AddBoundingBoxConstraint(u_lo, u_hi, u)
+    # J u - t >= -drift, row by row; t bounded, so that the LP stays bounded
+    prog.AddLinearConstraint(np.hstack([J, -np.ones((len(drift), 1))]), -drift,
+                             np.full(len(drift), np.inf), np.append(u, t))
+    prog.AddBoundingBoxConstraint(-1e3, 1e3, t)
+    prog.AddLinearCost([-1.0], t)
+    result = Solve(prog)
+    if not result.is_success():
+        raise RuntimeError(f"escape_rate: the LP failed ({result.get_solution_result()})")
+    return float(result.GetSolution(t)[0]), result.GetSolution(u)
+
+
+BREACH_KINDS = ("late", "cornered", "squeezed", "outrun")
+
+
+def breach_kind(J: np.ndarray, drift: np.ndarray, viable, velocity) -> tuple[float, str]:
+    """(escape rate within the ``viable`` velocity bounds (u_lo, u_hi), its
+    kind in :data:`BREACH_KINDS` (module docstring); "no pair near" without
+    pairs) of the pairs with rows
+    ``J`` and rates at zero velocity ``drift``; ``velocity``: the velocity
+    bounds alone."""
+    escape, _ = escape_rate(J, drift, *viable)
+    if not len(drift):
+        return escape, "no pair near"
+    if escape >= 0.0:
+        return escape, "late"
+    if escape_rate(J, drift, *velocity)[0] >= 0.0:
+        return escape, "cornered"
+    lo, hi = velocity
+    # one pair alone: its best rate is its own row's largest over the box
+    alone = (np.maximum(J * lo, J * hi).sum(axis=1) + drift).min()
+    return escape, "squeezed" if alone >= 0.0 else "outrun"
+
+
+def viable_velocities(q, limits):
+    """(u_lo, u_hi): the velocity limits, and toward each position limit no
+    faster than braking at ``a_brake`` stops the joint there (the QP's
+    viable position bound in continuous time)."""
+    room_up = np.maximum(limits.q_max - q, 0.0)
+    room_down = np.maximum(q - limits.q_min, 0.0)
+    return (-np.minimum(limits.v_max, np.sqrt(2.0 * limits.a_brake * room_down)),
+            np.minimum(limits.v_max, np.sqrt(2.0 * limits.a_brake * room_up)))
 
 
 def read_contact(sim, logs: dict, d_min: float, pairs_per_moment: int = 3):
@@ -66,7 +146,10 @@ def read_contact(sim, logs: dict, d_min: float, pairs_per_moment: int = 3):
         return None
     worst = int(np.argmin(d))
     context = sim.simulator().get_context()
-    samples = [int(np.searchsorted(t, t[below[0]] - dt)) for dt in BEFORE_S] + [below[0], worst]
+    breach = np.flatnonzero(d < d_min - BREACH_M)
+    samples = [int(np.searchsorted(t, t[below[0]] - dt)) for dt in BEFORE_S] + [below[0]]
+    samples += sorted({int(breach[0]), worst} - {int(below[0])}) if breach.size else \
+        [worst] if worst != below[0] else []
     moments = [_moment(sim, logs, context, s, ball, d[s], pairs_per_moment) for s in samples]
     return ContactReading(ball, float(d[worst]), float(t[worst]), float(t[below[0]]),
                           int(below.size), moments)
@@ -82,12 +165,16 @@ def _moment(sim, logs, context, s: int, ball: int, d: float, k: int) -> Moment:
     mine = np.flatnonzero((pairs.kinds() == _BALL) & (pairs.obstacle == ball))
     nearest = mine[np.argsort(pairs.d[mine])][:k]
     q, v = x[:n], x[n:]
+    near = np.flatnonzero(pairs.d < sim.scene.whole_body.clearance.d_min + NEAR_M)
+    escape, kind = breach_kind(pairs.J[near], pairs.dd[near] - pairs.J[near] @ v,
+                               viable_velocities(q, sim.limits),
+                               (-sim.limits.v_max, sim.limits.v_max))
     return Moment(float(logs["t"][s]), float(d),
                   logs["body_names"][int(np.argmin(logs["body_clearance"][s, :, ball]))],
                   q - plant.GetPositionLowerLimits()[-n:], plant.GetPositionUpperLimits()[-n:] - q,
                   v / plant.GetVelocityUpperLimits()[-n:],
                   [(int(pairs.geometry[j]), float(pairs.d[j]), float(pairs.dd[j]),
-                    pairs.J[j].copy()) for j in nearest])
+                    pairs.J[j].copy()) for j in nearest], escape, kind)
 
 
 def format_reading(r: ContactReading | None, d_min: float) -> str:
@@ -100,7 +187,9 @@ def format_reading(r: ContactReading | None, d_min: float) -> str:
         lines += [f"t = {m.t:.3f} s, d = {m.d * 1e3:.1f} mm ({m.body})",
                   f"  margin to lower limits {np.round(m.margin_lower, 2)}",
                   f"  margin to upper limits {np.round(m.margin_upper, 2)}",
-                  f"  v / v_max              {np.round(m.velocity_ratio, 2)}"]
+                  f"  v / v_max              {np.round(m.velocity_ratio, 2)}",
+                  f"  escape rate            {m.escape:+.3f} m/s ({m.kind}; every pair within "
+                  f"d_min + {NEAR_M * 1e3:g} mm)"]
         lines += [f"  geometry {g}: d = {d * 1e3:6.1f} mm, d' = {dd:+.3f} m/s, "
                   f"J = {np.round(J, 3)}" for g, d, dd, J in m.pairs]
     return "\n".join(lines)

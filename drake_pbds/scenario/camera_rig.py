@@ -43,10 +43,7 @@ def camera_settings(section: CameraSection) -> PointCloudSettings:
 
 def camera_clearance(section: CameraSection) -> ClearanceConstraints | None:
     """The QP's clearance rows of the camera's balls (None when disabled)."""
-    c = section.clearance
-    if not c.enabled:
-        return None
-    return ClearanceConstraints(CAMERA_TASK, c.k1, c.k2, c.d_min, int(c.max_pairs))
+    return section.clearance.constraints(CAMERA_TASK) if section.clearance.enabled else None
 
 
 def known_model(config, file: str = "<config>"):

@@ -177,8 +177,7 @@ def clearance_constraints(task) -> ClearanceConstraints | None:
     without one, or with ``clearance.enabled: false``)."""
     if task is None or not task.clearance.enabled:
         return None
-    c = task.clearance
-    return ClearanceConstraints(task.name, c.k1, c.k2, c.d_min, int(c.max_pairs))
+    return task.clearance.constraints(task.name)
 
 
 def build(config: ScenarioConfig, visualize=None, file: str = "<config>",

@@ -35,6 +35,7 @@ import math
 from pydrake.common.schema import Rotation
 
 from drake_pbds.core import LOOKAHEAD
+from drake_pbds.core.qp import ClearanceConstraints
 
 REQUIRED = {"required": True}
 UNSET = math.nan  # the default of a required number
@@ -408,6 +409,10 @@ class ClearanceConfig:
     k2: float = 100.0
     d_min: float = 0.01
     max_pairs: int = 32
+
+    def constraints(self, task: str) -> ClearanceConstraints:
+        """The QP's rows of this section, for the pairs of the task ``task``."""
+        return ClearanceConstraints(task, self.k1, self.k2, self.d_min, int(self.max_pairs))
 
 
 @dc.dataclass

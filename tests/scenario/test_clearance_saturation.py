@@ -48,6 +48,9 @@ def _reads_as_saturated(sim, logs, wb):
         assert abs(moment.pairs[0][1] - moment.d) < 1e-3  # m
     assert np.abs(first_below.velocity_ratio).max() > 0.99
     assert min(first_below.margin_lower.min(), first_below.margin_upper.min()) > 0.1
+    # the ball closes faster than the arm may give way: no velocity within
+    # the bounds escapes it
+    assert first_below.kind == "outrun" and first_below.escape < 0
 
 
 def _velocities_within_limits(sim, logs):
