@@ -193,3 +193,14 @@ def format_reading(r: ContactReading | None, d_min: float) -> str:
         lines += [f"  geometry {g}: d = {d * 1e3:6.1f} mm, d' = {dd:+.3f} m/s, "
                   f"J = {np.round(J, 3)}" for g, d, dd, J in m.pairs]
     return "\n".join(lines)
+
+
+def summary_line(r: ContactReading | None) -> str:
+    """One line: the minimum, and the kind and escape rate at each moment
+    read (before, at the first sample below d_min, at the first breach, at
+    the minimum)."""
+    if r is None:
+        return "no ball came within d_min"
+    moments = ", ".join(f"{m.t:.2f} s {m.d * 1e3:.1f} mm {m.kind} {m.escape:+.2f}"
+                        for m in r.moments)
+    return f"ball {r.ball} {r.min_m * 1e3:.1f} mm at {r.t_min:.2f} s; {moments}"

@@ -4,7 +4,8 @@ against cases whose answer is known by hand."""
 import numpy as np
 import pytest
 
-from drake_pbds.analysis.contact_reading import breach_kind, escape_rate, viable_velocities
+from drake_pbds.analysis.contact_reading import (ContactReading, Moment, breach_kind, escape_rate,
+                                                summary_line, viable_velocities)
 from drake_pbds.core.qp import QpLimits
 
 BOX = -np.ones(2), np.ones(2)
@@ -65,3 +66,10 @@ def test_breach_kinds(J, drift, viable, kind):
 def test_no_pair_near_is_named():
     escape, kind = breach_kind(np.zeros((0, 2)), np.zeros(0), BOX, BOX)
     assert escape == np.inf and kind == "no pair near"
+
+
+def test_the_summary_line_names_each_moment_s_kind():
+    m = Moment(1.5, 0.0185, "link", np.zeros(2), np.zeros(2), np.zeros(2), [], -0.04, "cornered")
+    line = summary_line(ContactReading(3, 0.0185, 1.5, 1.4, 10, [m]))
+    assert line == "ball 3 18.5 mm at 1.50 s; 1.50 s 18.5 mm cornered -0.04"
+    assert summary_line(None) == "no ball came within d_min"
