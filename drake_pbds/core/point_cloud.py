@@ -13,8 +13,9 @@ A frame (one periodic update of :class:`PointCloudObstacles`, at
    cell's models), from SceneGraph at the estimated state of the same
    instant (the camera renders that state): :class:`KnownGeometry` (the
    spheres' poses from SceneGraph and one compiled loop for all points;
-   other shapes, a cell's boxes, by SceneGraph's point query, asked only
-   about the points near enough to the robot to matter). A point within
+   other shapes only for the points near enough to the robot to matter:
+   a ``Box`` by SceneGraph's oriented bounding box, which is the box, any
+   other shape by SceneGraph's point query where its bounding box is near). A point within
    ``robot_margin`` of it is known (the robot's visual surface lies outside
    its collision model by up to that much; 2.4 cm for the iiwa's dense
    spheres): dropped.
@@ -52,6 +53,7 @@ from typing import NamedTuple
 
 import numpy as np
 from pydrake.common.value import AbstractValue
+from pydrake.geometry import Box
 from pydrake.perception import PointCloud
 from pydrake.systems.framework import LeafSystem
 
@@ -154,6 +156,17 @@ def sphere_distances(points, centers, radii, out):
         out[k] = best
 
 
+def obb_distances(obb, points: np.ndarray) -> np.ndarray:
+    """(K,): each point's (K x 3) distance to an oriented box (SceneGraph's
+    ``Obb``; 0 inside it), a lower bound of its distance to what the box
+    holds; zeros without a box (a half-space has none)."""
+    if obb is None:
+        return np.zeros(len(points))
+    X = obb.pose()
+    local = (points - X.translation()) @ X.rotation().matrix()
+    return np.linalg.norm(np.maximum(np.abs(local) - obb.half_width(), 0.0), axis=1)
+
+
 class KnownGeometry:
     """The distances of points to a model's proximity geometries (every one
     the controller knows, or the robot's own: its model instances, anchored
@@ -170,47 +183,79 @@ class KnownGeometry:
         self.sphere_ids = [g for g, s in zip(geo.ids, sphere) if s]
         self.radii = np.ascontiguousarray(geo.radius[sphere])
         self._robot_sphere = robot[sphere]
-        self._others = {g.get_value(): r for g, s, r in zip(geo.ids, sphere, robot) if not s}
+        # the other shapes: id value -> (GeometryId, whether the robot's, whether a Box)
+        self._others = {g.get_value(): (g, r, isinstance(shape, Box))
+                        for g, s, r, shape in zip(geo.ids, sphere, robot, geo.shapes) if not s}
         self._spheres = compiled(sphere_distances)
 
-    def _sphere_distances(self, query, points, robot_only: bool) -> np.ndarray:
+    def _sphere_distances(self, query, points, robot_only: bool, centers=None) -> np.ndarray:
+        """(K,) least distance to the spheres (``robot_only``: the robot's);
+        ``centers``: the spheres' centres at this state (None: SceneGraph's)."""
         out = np.full(len(points), np.inf)
         keep = self._robot_sphere if robot_only else np.ones(len(self.sphere_ids), bool)
         if keep.any():
-            c = np.array([query.GetPoseInWorld(g).translation()
-                          for g, k in zip(self.sphere_ids, keep) if k])
-            self._spheres(np.ascontiguousarray(points, float), c,
+            c = self.sphere_centers(query) if centers is None else centers
+            self._spheres(np.ascontiguousarray(points, float), np.ascontiguousarray(c[keep]),
                           np.ascontiguousarray(self.radii[keep]), out)
         return out
 
+    def sphere_centers(self, query) -> np.ndarray:
+        """(S, 3): the spheres' centres in the world at the query's state."""
+        return np.array([query.GetPoseInWorld(g).translation() for g in self.sphere_ids]
+                        ).reshape(-1, 3)
+
     def _other_distances(self, query, points, out, which, robot_only: bool, cap: float):
         """``out`` lowered to each point's (of ``which``) distance to the
-        shapes that are no spheres, where that is below ``cap``."""
-        ids = {g for g, robot in self._others.items() if robot or not robot_only}
-        if not ids:
+        shapes that are no spheres, where that is below ``cap``. Each shape's
+        oriented bounding box (SceneGraph's ``Obb``) bounds the distance from
+        below: a point farther than ``cap`` from it is not asked; a ``Box``
+        is its own bounding box, so a point outside it has its distance
+        there. The rest are asked, one SceneGraph query each."""
+        shapes = {v: o for v, o in self._others.items() if o[1] or not robot_only}
+        if not shapes:
             return out
-        for k in np.flatnonzero(which):
+        asked = np.flatnonzero(which)
+        ask = np.zeros(len(asked), bool)
+        for g, _, box in shapes.values():
+            bound = obb_distances(query.ComputeObbInWorld(g), points[asked])
+            if box:
+                outside = bound > 0.0
+                np.minimum.at(out, asked[outside], bound[outside])
+                ask |= ~outside
+            else:
+                ask |= bound <= cap
+        for k in asked[ask]:
             for r in query.ComputeSignedDistanceToPoint(points[k], cap):
-                if r.id_G.get_value() in ids and r.distance < out[k]:
+                if r.id_G.get_value() in shapes and r.distance < out[k]:
                     out[k] = r.distance
         return out
 
-    def distances(self, query, points: np.ndarray, robot_only: bool = False) -> np.ndarray:
+    def distances(self, query, points: np.ndarray, robot_only: bool = False,
+                  cap: float = math.inf, centers=None) -> np.ndarray:
         """(K,): each point's (K x 3) least signed distance to the geometries
-        (``robot_only``: the robot's), m."""
-        out = self._sphere_distances(query, points, robot_only)
+        (``robot_only``: the robot's), m; exact where it is below ``cap``,
+        else some value above ``cap``. ``centers``: :meth:`sphere_centers`
+        at this state (None: asked)."""
+        out = self._sphere_distances(query, points, robot_only, centers)
         return self._other_distances(query, points, out, np.ones(len(points), bool),
-                                     robot_only, np.inf)
+                                     robot_only, cap)
 
-    def within(self, query, points: np.ndarray, margin: float, near: float) -> np.ndarray:
+    def within(self, query, points: np.ndarray, margin: float, near: float,
+               centers=None) -> np.ndarray:
         """(K,) bool: whether each point is within ``margin`` of a geometry;
         the shapes that are no spheres are asked only about the points
         within ``near`` of the robot's own, the others taken as not near
         them."""
-        out = self._sphere_distances(query, points, robot_only=False)
+        centers = self.sphere_centers(query) if centers is None else centers
+        out = self._sphere_distances(query, points, False, centers)
         if not self._others:
             return out < margin
-        asked = (out >= margin) & (self.distances(query, points, robot_only=True) <= near)
+        # the robot's own distances: the same pass when every sphere is the robot's
+        robot = out.copy() if self._robot_sphere.all() else \
+            self._sphere_distances(query, points, True, centers)
+        robot = self._other_distances(query, points, robot, np.ones(len(points), bool), True,
+                                      near)
+        asked = (out >= margin) & (robot <= near)
         return self._other_distances(query, points, out, asked, False, margin) < margin
 
 
@@ -287,12 +332,14 @@ class PointCloudObstacles(LeafSystem):
         points = xyz[:, np.isfinite(xyz[2])].T.astype(float)  # a NaN point is NaN in all three
         ws.set_state_vector(x)
         query = ws.query()
+        spheres = self._known.sphere_centers(query)
         # a point farther from the robot than reach + the half-diagonal is in
         # no voxel within reach
         unknown = points[~self._known.within(query, points, s.robot_margin,
-                                              s.reach + HALF_DIAGONAL * s.voxel_size)]
+                                              s.reach + HALF_DIAGONAL * s.voxel_size, spheres)]
         centers = voxel_centers(as_cloud(unknown), s.voxel_size)
-        distance = self._known.distances(query, centers, robot_only=True)
+        # exact within reach, which is all that is kept or ranked
+        distance = self._known.distances(query, centers, True, s.reach, spheres)
         far = distance > s.reach
         keep = np.flatnonzero(~far)
         if len(keep) > s.max_balls:

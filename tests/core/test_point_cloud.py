@@ -27,7 +27,8 @@ from drake_pbds.core import (
     plant_limits,
     voxel_centers,
 )
-from drake_pbds.core.point_cloud import HALF_DIAGONAL, KnownGeometry, PointCloudObstacles, as_cloud
+from drake_pbds.core.point_cloud import (HALF_DIAGONAL, KnownGeometry, PointCloudObstacles, as_cloud,
+                                         obb_distances)
 
 URL = "package://drake_models/iiwa_description/urdf/iiwa14_spheres_dense_collision.urdf"
 Q0 = np.array([-0.8, 0.6, 0.0, -1.2, 0.0, 0.9, 0.0])
@@ -124,6 +125,30 @@ def test_distances_to_a_box_in_the_cell_agree_with_scene_graph(boxed, rng):
     on_board = np.array([[0.6, 0.1, 0.32], [0.55, -0.2, 0.28]])  # 1 cm off its faces
     assert geometry.within(query, on_board, 0.03, near=2.0).all()
     assert not geometry.within(query, on_board, 0.03, near=0.01).any()  # far from the arm
+    # capped: exact below the cap, above it elsewhere (the board's bounding
+    # box keeps the far points from being asked at all)
+    exact, capped = geometry.distances(query, points), geometry.distances(query, points, cap=0.2)
+    below = exact < 0.2
+    assert 0 < below.sum() < len(points)
+    np.testing.assert_allclose(capped[below], exact[below], atol=1e-9)
+    assert np.all(capped[~below] >= 0.2)
+
+
+def test_the_box_bound_is_scene_graph_s_distance_outside_a_box(boxed, rng):
+    """obb_distances of a Box's own oriented box is SceneGraph's distance
+    to the box wherever the point is outside it, and 0 inside."""
+    ws = boxed.workspace()
+    ws.set_state_vector(X0)
+    query = ws.query()
+    board = next(g for g, robot in zip(boxed.scene_geometry.ids, boxed.scene_geometry.robot)
+                 if not robot)
+    points = np.vstack([rng.uniform([0.2, -0.6, 0.0], [1.0, 0.6, 0.6], (40, 3)),
+                        [[0.6, 0.0, 0.3], [0.7, 0.25, 0.305]]])  # the last two inside
+    bound = obb_distances(query.ComputeObbInWorld(board), points)
+    drake = np.array([next(r.distance for r in query.ComputeSignedDistanceToPoint(p, np.inf)
+                           if r.id_G == board) for p in points])
+    np.testing.assert_allclose(bound, np.maximum(drake, 0.0), atol=1e-9)
+    assert np.all(bound[-2:] == 0.0) and np.all(drake[-2:] < 0)
 
 
 def test_the_robot_points_go_and_the_others_stay(known, rng):
