@@ -34,8 +34,7 @@ import math
 
 from pydrake.common.schema import Rotation
 
-from drake_pbds.core import LOOKAHEAD
-from drake_pbds.core.qp import ClearanceConstraints
+from drake_pbds.core import LOOKAHEAD, ClearanceConstraints
 
 REQUIRED = {"required": True}
 UNSET = math.nan  # the default of a required number
