@@ -105,11 +105,10 @@ BREACH_KINDS = ("late", "cornered", "squeezed", "outrun")
 
 
 def breach_kind(J: np.ndarray, drift: np.ndarray, viable, velocity) -> tuple[float, str]:
-    """(escape rate within the ``viable`` velocity bounds (u_lo, u_hi), its
-    kind in :data:`BREACH_KINDS` (module docstring); "no pair near" without
-    pairs) of the pairs with rows
-    ``J`` and rates at zero velocity ``drift``; ``velocity``: the velocity
-    bounds alone."""
+    """(escape rate, kind) of the pairs with rows ``J`` and rates at zero
+    joint velocity ``drift``: the rate within the ``viable`` velocity bounds
+    (u_lo, u_hi), and its kind in :data:`BREACH_KINDS` (module docstring),
+    "no pair near" without pairs; ``velocity``: the velocity bounds alone."""
     escape, _ = escape_rate(J, drift, *viable)
     if not len(drift):
         return escape, "no pair near"
@@ -150,12 +149,13 @@ def read_contact(sim, logs: dict, d_min: float, pairs_per_moment: int = 3):
     samples = [int(np.searchsorted(t, t[below[0]] - dt)) for dt in BEFORE_S] + [below[0]]
     samples += sorted({int(breach[0]), worst} - {int(below[0])}) if breach.size else \
         [worst] if worst != below[0] else []
-    moments = [_moment(sim, logs, context, s, ball, d[s], pairs_per_moment) for s in samples]
+    moments = [_moment(sim, logs, context, s, ball, d[s], pairs_per_moment, d_min)
+               for s in samples]
     return ContactReading(ball, float(d[worst]), float(t[worst]), float(t[below[0]]),
                           int(below.size), moments)
 
 
-def _moment(sim, logs, context, s: int, ball: int, d: float, k: int) -> Moment:
+def _moment(sim, logs, context, s: int, ball: int, d: float, k: int, d_min: float) -> Moment:
     n, plant = sim.q0.size, sim.plant
     x = logs["state"][s]
     plant.SetPositionsAndVelocities(plant.GetMyMutableContextFromRoot(context), x)
@@ -165,7 +165,7 @@ def _moment(sim, logs, context, s: int, ball: int, d: float, k: int) -> Moment:
     mine = np.flatnonzero((pairs.kinds() == _BALL) & (pairs.obstacle == ball))
     nearest = mine[np.argsort(pairs.d[mine])][:k]
     q, v = x[:n], x[n:]
-    near = np.flatnonzero(pairs.d < sim.scene.whole_body.clearance.d_min + NEAR_M)
+    near = np.flatnonzero(pairs.d < d_min + NEAR_M)
     escape, kind = breach_kind(pairs.J[near], pairs.dd[near] - pairs.J[near] @ v,
                                viable_velocities(q, sim.limits),
                                (-sim.limits.v_max, sim.limits.v_max))

@@ -15,8 +15,8 @@ A frame (one periodic update of :class:`PointCloudObstacles`, at
    spheres' poses from SceneGraph and one compiled loop for all points;
    other shapes only for the points near enough to the robot to matter:
    a ``Box`` by SceneGraph's oriented bounding box, which is the box, any
-   other shape by SceneGraph's point query where its bounding box is near). A point within
-   ``robot_margin`` of it is known (the robot's visual surface lies outside
+   other shape by SceneGraph's point query where its bounding box is
+   near). A point within ``robot_margin`` of it is known (the robot's visual surface lies outside
    its collision model by up to that much; 2.4 cm for the iiwa's dense
    spheres): dropped.
 2. **Voxels.** ``PointCloud.VoxelizedDownSample(s)`` bins the rest into
